@@ -1,0 +1,47 @@
+"""Shared CLI plumbing: the one place where errors become one line and an exit code."""
+
+from __future__ import annotations
+
+import functools
+import sys
+
+import typer
+from rich.console import Console
+
+from fleetctl.errors import FleetctlError
+
+console = Console()
+err_console = Console(stderr=True, highlight=False, soft_wrap=True)
+
+
+def fail(message: str, code: int = 1) -> "typer.Exit":
+    """Print ``error: message`` on one line to stderr and return the Exit to raise."""
+    err_console.print(f"[bold red]error:[/] {message}", markup=True)
+    return typer.Exit(code)
+
+
+def handle_errors(fn):
+    """Decorator for typer commands: FleetctlError -> one line on stderr + its exit code.
+
+    Any other exception is a bug; it is reported on one line too (with its type) and exits 70,
+    so users never see a traceback; set FLEETCTL_DEBUG=1 to get the traceback.
+    """
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        import os
+
+        try:
+            return fn(*args, **kwargs)
+        except (typer.Exit, typer.Abort, SystemExit):
+            raise
+        except FleetctlError as e:
+            raise fail(str(e), e.exit_code) from None
+        except KeyboardInterrupt:
+            raise fail("interrupted", 130) from None
+        except Exception as e:  # pragma: no cover - bugs only
+            if os.environ.get("FLEETCTL_DEBUG"):
+                raise
+            raise fail(f"internal error ({type(e).__name__}): {e}", 70) from None
+
+    return wrapper

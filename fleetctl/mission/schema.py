@@ -1,0 +1,255 @@
+"""Mission file schema (YAML), validated with pydantic; unknown keys are rejected everywhere.
+
+A mission names a law, the fleet (count, masses m_i, input bounds û_i, sensing radii r_i,
+initial conditions), the graph (fixed digraph edges, or proximity graph with hysteresis ε), the
+law's gains and potential, an optional virtual leader and obstacles, and the flight settings used
+by ``fleetctl run``. Agents are numbered from 1 (thesis and PX4 system-id convention).
+
+Units: metres, seconds, kilograms, mission frame ENU. Defaults are documented per field and in
+README.md ("Mission format"). Per-law gains and potential keys are checked against
+:mod:`fleetctl.mission.lawspec`.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal, Union
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+LawName = Literal["consensus-digraph", "consensus-proximity", "flocking", "flocking-directed"]
+Number = float
+PerAgent = Union[float, list[float]]
+Vector = list[float]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, arbitrary_types_allowed=False)
+
+
+class Box(_Strict):
+    """Axis-aligned box ``[[lo, hi], ...]`` (one pair per dimension) to draw from uniformly."""
+
+    box: list[tuple[float, float]]
+
+    @field_validator("box")
+    @classmethod
+    def _ordered(cls, v):
+        for k, (lo, hi) in enumerate(v):
+            if not lo <= hi:
+                raise ValueError(f"box[{k}]: lower bound {lo} is above upper bound {hi}")
+        return v
+
+
+class Initial(_Strict):
+    """Initial conditions: explicit (N, n) lists, or boxes to draw from.
+
+    Attributes:
+        position: (N, n) list [m] or ``{box: ...}``. Default: a line along x spaced 0.8·d.
+        velocity: (N, n) list [m/s] or ``{box: ...}``. Default: zero.
+        resample_until_valid: redraw random conditions until the theorem's preconditions hold
+            (as the thesis's examples do). Default false.
+        max_draws: how many draws before giving up with a clear error. Default 2000.
+    """
+
+    position: Union[list[list[float]], Box, None] = None
+    velocity: Union[list[list[float]], Box, None] = None
+    resample_until_valid: bool = False
+    max_draws: int = Field(2000, ge=1)
+
+
+class Agents(_Strict):
+    """The fleet. ``mass``, ``input_bound`` and ``sensing_radius`` are a number or a per-agent list.
+
+    Attributes:
+        count: N >= 1.
+        mass: m_i > 0 [kg] (3.1). Default 1.
+        input_bound: û_i > 0 [N, i.e. m/s² for unit mass] or null for unbounded laws. Default null.
+        sensing_radius: r or r_i > 0 [m]. Default 2.
+        kind: vehicle kind per agent for ``run``/``sitl``: ``quad`` or ``rover``. Default quad.
+    """
+
+    count: int = Field(..., ge=1, le=100000)
+    mass: PerAgent = 1.0
+    input_bound: PerAgent | None = None
+    sensing_radius: PerAgent = 2.0
+    kind: Union[Literal["quad", "rover"], list[Literal["quad", "rover"]]] = "quad"
+    initial: Initial = Initial()
+
+
+class Graph(_Strict):
+    """Fixed digraph for ``consensus-digraph``: ``edges`` are ``[j, i]`` pairs meaning agent i
+    receives from agent j (1-based), with optional positive ``weights`` a_ij (default 1)."""
+
+    edges: list[tuple[int, int]] | None = None
+    weights: list[float] | None = None
+
+
+class _Accel(_Strict):
+    pass
+
+
+class AccelNone(_Accel):
+    """Constant velocity leader: a_0 = 0."""
+
+    kind: Literal["none"]
+
+
+class AccelConstant(_Accel):
+    """Constant acceleration ``value`` [m/s²]."""
+
+    kind: Literal["constant"]
+    value: Vector
+
+
+class AccelTurn(_Accel):
+    """Velocity rotating at ``angular_rate`` ω [rad/s] about +z: a circle of radius |v0|/ω.
+
+    With position (0, 1), velocity (-1, 0) and ω = 1 this is the unit circle of Examples 3.3,
+    3.4 and 3.7 (v_0(t) = [-cos t, -sin t]). In 1-D (Example 3.4) the x component is used.
+    """
+
+    kind: Literal["turn"]
+    angular_rate: float
+
+
+class AccelSinusoid(_Accel):
+    """a_0(t) = amplitude · sin(2π·frequency·t + phase) per axis [m/s²]."""
+
+    kind: Literal["sinusoid"]
+    amplitude: Vector
+    frequency: float = Field(..., gt=0)
+    phase: float = 0.0
+
+
+class AccelWaypoints(_Accel):
+    """Fly through ``points`` [m] at ``speed`` [m/s], turning corners with at most
+    ``max_accel`` [m/s²] (smooth, bounded acceleration); holds at the last point."""
+
+    kind: Literal["waypoints"]
+    points: list[Vector]
+    speed: float = Field(..., gt=0)
+    max_accel: float = Field(0.5, gt=0)
+
+
+LeaderAccel = Annotated[
+    Union[AccelNone, AccelConstant, AccelTurn, AccelSinusoid, AccelWaypoints],
+    Field(discriminator="kind"),
+]
+
+
+class Leader(_Strict):
+    """Virtual leader (agent 0). ``position``/``velocity`` are p_0(t0), v_0(t0); ``acceleration``
+    gives its motion (default none = constant velocity); ``informed`` lists the agent ids
+    (1-based) that see it; ``gain`` is h_i (number or per-informed-agent list)."""
+
+    position: Vector
+    velocity: Vector | None = None
+    acceleration: LeaderAccel = AccelNone(kind="none")
+    informed: list[int]
+    gain: PerAgent = 1.0
+
+
+class Sphere(_Strict):
+    center: Vector
+    radius: float = Field(..., gt=0)
+
+
+class Wall(_Strict):
+    """Half-space boundary through ``point`` with unit ``normal`` pointing into free space."""
+
+    point: Vector
+    normal: Vector
+
+
+class Obstacle(_Strict):
+    """One of ``{sphere: {center, radius}}`` or ``{wall: {point, normal}}``."""
+
+    sphere: Sphere | None = None
+    wall: Wall | None = None
+
+    @model_validator(mode="after")
+    def _one(self):
+        if (self.sphere is None) == (self.wall is None):
+            raise ValueError("an obstacle is exactly one of 'sphere' or 'wall'")
+        return self
+
+
+class Potential(_Strict):
+    """Artificial potential function parameters.
+
+    Attributes:
+        kind: APF family; default per law (``bounded`` (3.31) for consensus-proximity,
+            ``flocking`` (4.18) for flocking, ``directed`` for flocking-directed).
+        desired_distance: d [m] (4.18); default r/2.
+        psi_max: ψ̂, the APF's maximum value; default 100 (consensus) / 1 (flocking).
+        obstacle_distance: d_o [m], obstacle-APF range (4.33); default r/2.
+        obstacle_psi_max: ψ̂_o; default psi_max.
+    """
+
+    kind: str | None = None
+    desired_distance: float | None = Field(None, gt=0)
+    psi_max: float | None = Field(None, gt=0)
+    obstacle_distance: float | None = Field(None, gt=0)
+    obstacle_psi_max: float | None = Field(None, gt=0)
+
+
+class Geofence(_Strict):
+    """A box ``[[lo, hi], ...]`` in mission ENU [m], or a vertical cylinder."""
+
+    box: list[tuple[float, float]] | None = None
+    cylinder_center: Vector | None = None
+    cylinder_radius: float | None = Field(None, gt=0)
+    z_max: float | None = None
+
+
+class Flight(_Strict):
+    """Settings for ``fleetctl run`` (ignored by ``sim``).
+
+    Attributes:
+        rate_hz: outer-loop rate [Hz]. Default 20.
+        setpoint_mode: ``velocity`` (integrate u into a commanded velocity, with acceleration
+            feed-forward; default) or ``acceleration`` (u_i/m_i as acceleration setpoint).
+        altitude: flight altitude for 2-D missions [m above home]. Default 5.
+        altitude_stagger: extra altitude per vehicle index [m] for 2-D missions. Default 0.
+        end_action: ``land`` or ``return``. Default land.
+        lost_timeout_s: heartbeat/telemetry age after which a vehicle is lost [s]. Default 1.5.
+        on_lost: ``continue | hold-all | land-all``. Default hold-all.
+        on_breach: policy when a runtime theorem monitor is breached. Default hold-all.
+        min_separation: separation monitor threshold [m]. Default 0.3.
+        geofence: optional geofence.
+        origins: per-vehicle local-frame origins in mission ENU [m] (for vehicles without GPS).
+    """
+
+    rate_hz: float = Field(20.0, gt=0, le=200)
+    setpoint_mode: Literal["velocity", "acceleration"] = "velocity"
+    altitude: float = 5.0
+    altitude_stagger: float = 0.0
+    end_action: Literal["land", "return"] = "land"
+    lost_timeout_s: float = Field(1.5, gt=0)
+    on_lost: Literal["continue", "hold-all", "land-all"] = "hold-all"
+    on_breach: Literal["continue", "hold-all", "land-all"] = "hold-all"
+    min_separation: float = Field(0.3, ge=0)
+    geofence: Geofence | None = None
+    origins: list[Vector] | None = None
+
+
+class MissionModel(_Strict):
+    """The whole mission file. See README "Mission format"."""
+
+    name: str
+    description: str = ""
+    law: LawName
+    dim: Literal[1, 2, 3] = 2
+    duration: float = Field(..., gt=0)
+    dt: float = Field(0.01, gt=0)
+    seed: int = 0
+    agents: Agents
+    graph: Graph | None = None
+    hysteresis: float | None = Field(None, gt=0)
+    gains: dict[str, Union[float, list[float]]] = {}
+    offsets: list[list[float]] | None = None
+    leader: Leader | None = None
+    obstacles: list[Obstacle] = []
+    potential: Potential = Potential()
+    flight: Flight = Flight()
