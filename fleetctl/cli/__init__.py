@@ -16,6 +16,21 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(False, "--version", help="Print the version and exit.", is_eager=True),
+) -> None:
+    """Distributed consensus and flocking for fleets of PX4 vehicles (keeps subcommands even if
+    only one is installed)."""
+    if version:
+        from fleetctl import __version__
+
+        typer.echo(f"fleetctl {__version__}")
+        raise typer.Exit(0)
+
+
 # command modules, in the order they appear in --help
 COMMANDS = ["sim", "check", "run", "sitl", "replay", "sweep"]
 

@@ -1,0 +1,96 @@
+"""Crash-safe columnar results: one Parquet part file per flush, written atomically.
+
+A campaign directory holds ``campaign.json`` (the manifest: mission, grid, trials, seed) and
+``results/part-NNNNNN.parquet`` files, each a batch of finished trial rows. A part is written to a
+temporary name and renamed, so a crash or kill never leaves a half-written part: at most the
+rows not yet flushed are lost, and ``--resume`` recomputes exactly those (trial seeds do not
+depend on the order of execution). ``results.parquet`` is the consolidated, trial-sorted table
+written when a campaign finishes.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+MANIFEST = "campaign.json"
+PARTS = "results"
+FINAL = "results.parquet"
+
+
+class ResultStore:
+    """Append-only store of trial rows in ``root``. Opening creates nothing; ``write_manifest``
+    and ``append`` create files."""
+
+    def __init__(self, root: str | Path):
+        self.root = Path(root)
+
+    @property
+    def parts_dir(self) -> Path:
+        return self.root / PARTS
+
+    def exists(self) -> bool:
+        return (self.root / MANIFEST).is_file()
+
+    def write_manifest(self, manifest: dict) -> None:
+        self.root.mkdir(parents=True, exist_ok=True)
+        tmp = self.root / (MANIFEST + ".tmp")
+        tmp.write_text(json.dumps(manifest, indent=2, sort_keys=True))
+        os.replace(tmp, self.root / MANIFEST)
+
+    def read_manifest(self) -> dict:
+        return json.loads((self.root / MANIFEST).read_text())
+
+    def _next_part(self) -> Path:
+        self.parts_dir.mkdir(parents=True, exist_ok=True)
+        existing = sorted(self.parts_dir.glob("part-*.parquet"))
+        k = int(existing[-1].stem.split("-")[1]) + 1 if existing else 0
+        return self.parts_dir / f"part-{k:06d}.parquet"
+
+    def append(self, rows: list[dict]) -> None:
+        """Write ``rows`` as a new part, atomically (fsync'ed before the rename)."""
+        if not rows:
+            return
+        table = pa.Table.from_pylist(rows)
+        path = self._next_part()
+        tmp = path.with_suffix(".parquet.tmp")
+        with open(tmp, "wb") as fh:
+            pq.write_table(table, fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+
+    def read(self) -> pa.Table | None:
+        """All rows written so far (duplicates of a trial, possible after a crash between a
+        flush and its bookkeeping, are dropped keeping the first), sorted by trial."""
+        parts = sorted(self.parts_dir.glob("part-*.parquet")) if self.parts_dir.is_dir() else []
+        if not parts:
+            return None
+        tables = [pq.read_table(p) for p in parts]
+        table = pa.concat_tables(tables, promote_options="permissive")
+        trials = table.column("trial").to_pylist()
+        seen: set[int] = set()
+        keep = []
+        for k, t in enumerate(trials):
+            if t not in seen:
+                seen.add(t)
+                keep.append(k)
+        table = table.take(pa.array(keep))
+        return table.sort_by("trial")
+
+    def finished_trials(self) -> set[int]:
+        t = self.read()
+        return set() if t is None else set(t.column("trial").to_pylist())
+
+    def consolidate(self) -> Path:
+        """Write ``results.parquet`` (all rows, sorted by trial) atomically and return its path."""
+        table = self.read()
+        path = self.root / FINAL
+        tmp = path.with_suffix(".parquet.tmp")
+        pq.write_table(table, tmp)
+        os.replace(tmp, path)
+        return path

@@ -1,0 +1,92 @@
+"""One campaign trial: a ``fleetctl sim`` of the mission with its seed and varied parameters,
+reduced to one flat row of scalars. Runs inside Dask workers; imports nothing heavy at module
+level beyond numpy."""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+import numpy as np
+
+# summary fields copied into each row (scalars); anything missing becomes null
+SUMMARY_FIELDS = (
+    "n_agents", "dim", "duration_s", "steps", "min_pair_distance", "min_obstacle_clearance",
+    "edges_lost", "connected_throughout", "strongly_connected_throughout", "max_input_ratio",
+    "clamp_engaged_steps", "final_velocity_spread", "final_position_spread",
+    "energy_increase_max", "leader_tracking_error_final", "initial_draws",
+)
+
+
+def _scalar(x):
+    if isinstance(x, (np.generic,)):
+        x = x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None if math.isnan(x) else x
+    if isinstance(x, (bool, int, float, str)) or x is None:
+        return x
+    return None
+
+
+def convergence_time(t: np.ndarray, v: np.ndarray, tol: float) -> float | None:
+    """First time after which the velocity spread max_ij ||v_i - v_j|| stays below ``tol``.
+
+    ``t`` (T,), ``v`` (T, N, n). None if it never settles within the run.
+    """
+    if v.shape[1] < 2:
+        return float(t[0])
+    spread = np.linalg.norm(v - v.mean(axis=1, keepdims=True), axis=2).max(axis=1) * 2.0
+    bad = np.nonzero(spread >= tol)[0]
+    if bad.size == 0:
+        return float(t[0])
+    k = bad[-1] + 1
+    return float(t[k]) if k < t.shape[0] else None
+
+
+def run_trial(mission, trial: int, combo: int, params: dict[str, Any], seed: int,
+              thresholds: dict[str, float]) -> dict:
+    """Simulate one trial and return its row.
+
+    ``thresholds``: ``collision_distance`` [m], ``alignment_tol`` [m/s]. Guarantee columns:
+    ``no_collision`` (min pair distance above collision_distance, and obstacle clearance > 0),
+    ``no_edge_lost``, ``bounds_respected`` (max ‖u_i‖/û_i <= 1 and the clamp never engaged),
+    ``alignment_reached`` (final velocity spread below alignment_tol).
+    """
+    from fleetctl.errors import FleetctlError
+    from fleetctl.sim import simulate
+
+    row: dict[str, Any] = {"trial": int(trial), "combo": int(combo), "seed": int(seed)}
+    for k, v in params.items():
+        row[f"param.{k}"] = v
+    t0 = time.perf_counter()
+    try:
+        m = mission.with_overrides(params) if params else mission
+        res = simulate(m, seed=seed)
+    except FleetctlError as e:
+        row["error"] = str(e)
+        row["wall_s"] = time.perf_counter() - t0
+        return row
+    s = res.summary
+    for f in SUMMARY_FIELDS:
+        row[f] = _scalar(s.get(f))
+    tc = s.get("theorem_conditions") or {}
+    row["conditions_hold"] = _scalar(tc.get("all_hold")) if isinstance(tc, dict) else None
+    cd = thresholds["collision_distance"]
+    mpd = row.get("min_pair_distance")
+    clear = row.get("min_obstacle_clearance")
+    row["no_collision"] = bool((mpd is None or mpd > cd) and (clear is None or clear > 0))
+    row["no_edge_lost"] = bool((row.get("edges_lost") or 0) == 0)
+    ratio = row.get("max_input_ratio")
+    row["bounds_respected"] = bool((ratio is None or ratio <= 1.0 + 1e-9) and not (row.get("clamp_engaged_steps") or 0))
+    fvs = row.get("final_velocity_spread")
+    row["alignment_reached"] = bool(fvs is not None and fvs < thresholds["alignment_tol"])
+    row["convergence_time_s"] = convergence_time(np.asarray(res.t), np.asarray(res.v), thresholds["alignment_tol"])
+    row["error"] = None
+    row["wall_s"] = time.perf_counter() - t0
+    return row
+
+
+def run_chunk(mission, items: list[tuple[int, int, dict, int]], thresholds: dict[str, float]) -> list[dict]:
+    """Run a chunk of trials ``(trial, combo, params, seed)`` in one task (amortises Dask overhead)."""
+    return [run_trial(mission, t, c, p, s, thresholds) for (t, c, p, s) in items]

@@ -1,0 +1,137 @@
+"""``fleetctl sweep``: Monte Carlo and gain-sweep campaigns on Dask."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.progress import (BarColumn, MofNCompleteColumn, Progress, ProgressColumn, TextColumn,
+                           TimeElapsedColumn, TimeRemainingColumn)
+from rich.table import Table
+from rich.text import Text
+
+from fleetctl.cli.common import console, err_console, handle_errors
+from fleetctl.errors import CampaignError, UsageError
+
+
+class _RateColumn(ProgressColumn):
+    """Trials per second since this run started (resumed trials not counted)."""
+
+    def __init__(self, start_done: list[int], t0: float):
+        super().__init__()
+        self._start = start_done
+        self._t0 = t0
+
+    def render(self, task) -> Text:
+        dt = time.perf_counter() - self._t0
+        rate = (task.completed - self._start[0]) / dt if dt > 0 else 0.0
+        return Text(f"{rate:7.1f} trials/s", style="cyan")
+
+
+def sweep_command(mission_path: Path | None, out: Path | None, trials: int, vary: list[str],
+                  scheduler: str | None, workers: int | None, resume: Path | None, seed: int | None,
+                  chunk: int | None, collision_distance: float | None, alignment_tol: float,
+                  plots: bool) -> int:
+    """Library entry of the command; returns the exit code."""
+    from fleetctl.campaign import CampaignSpec, ResultStore, Vary, new_manifest, run_campaign
+    from fleetctl.campaign.report import GUARANTEES, write_report
+    from fleetctl.mission import load_mission, mission_from_dict
+
+    if resume is not None:
+        store = ResultStore(resume)
+        if not store.exists():
+            raise UsageError(f"--resume {resume}: no campaign.json there")
+        manifest = store.read_manifest()
+        mission = mission_from_dict(manifest["mission"], source=manifest["mission_path"])
+        out = resume
+    else:
+        if mission_path is None:
+            raise UsageError("give a MISSION file (or --resume DIR)")
+        if out is None:
+            raise UsageError("--out DIR is required for a new campaign")
+        if ResultStore(out).exists():
+            raise UsageError(f"--out {out}: a campaign is already there (use --resume {out})")
+        mission = load_mission(mission_path)
+        spec = CampaignSpec(str(mission_path), trials, [Vary.parse(v) for v in vary], seed,
+                            collision_distance, alignment_tol)
+        manifest = new_manifest(spec, mission)
+    start = [0]
+    t0 = time.perf_counter()
+    progress = Progress(TextColumn("[bold]sweep[/]"), BarColumn(), MofNCompleteColumn(),
+                        _RateColumn(start, t0), TimeElapsedColumn(), TextColumn("ETA"),
+                        TimeRemainingColumn(), console=err_console, transient=False)
+    task = progress.add_task("trials", total=manifest["trials"])
+    first = [True]
+
+    def on_progress(done: int, total: int) -> None:
+        if first[0]:
+            start[0] = done
+            first[0] = False
+        progress.update(task, completed=done, total=total)
+
+    with progress:
+        outcome = run_campaign(out, mission, manifest, scheduler=scheduler, workers=workers,
+                               chunk=chunk, on_progress=on_progress)
+    table = ResultStore(out).read()
+    if table is None:
+        raise CampaignError("no trial finished")
+    report = write_report(Path(out), table, manifest, plots=plots)
+    t = Table(title=f"campaign {out}: {report['trials']} trials "
+                    f"({outcome.trials_per_s:.1f} trials/s this run)")
+    t.add_column("parameter")
+    t.add_column("value")
+    t.add_column("trials", justify="right")
+    for g in GUARANTEES:
+        t.add_column(g.replace("_", " "), justify="right")
+    t.add_column("min sep median", justify="right")
+
+    def pct(x):
+        return "-" if x is None else f"{100 * x:.1f}%"
+
+    t.add_row("(all)", "", str(report["trials"] - report["errors"]),
+              *[pct(report["overall"][g]) for g in GUARANTEES],
+              f"{report['min_pair_distance'].get('median', float('nan')):.3f}")
+    for r in report["by_param"]:
+        mm = r["min_pair_distance_median"]
+        t.add_row(r["path"], str(r["value"]), str(r["trials"]), *[pct(r[g]) for g in GUARANTEES],
+                  "-" if mm is None else f"{mm:.3f}")
+    console.print(t)
+    if report["worst"]:
+        console.print("worst trials (rerun alone):")
+        for w in report["worst"]:
+            console.print(f"  trial {w['trial']}: min sep {w['min_pair_distance']}, "
+                          f"{w['error'] or ''}  ->  {w['rerun']}", markup=False)
+    console.print(f"results: {Path(out) / 'results.parquet' if outcome.complete else Path(out) / 'results'}"
+                  f"  report: {Path(out) / 'report.json'}", markup=False)
+    if not outcome.complete:
+        missing = outcome.total - outcome.done_before - outcome.done_now
+        err_console.print(f"[bold red]error:[/] {missing} trials did not finish "
+                          f"({outcome.failed_chunks} task(s) failed); finished rows are saved; "
+                          f"resume with: fleetctl sweep --resume {out}")
+        return 1
+    return 0
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("sweep")
+    @handle_errors
+    def sweep(
+        mission: Optional[Path] = typer.Argument(None, help="Mission YAML (omit with --resume)."),
+        trials: int = typer.Option(100, "--trials", "-n", help="Total number of trials, spread evenly over the grid."),
+        vary: list[str] = typer.Option([], "--vary", help="PATH=V1,V2,.. or PATH=LO:HI:N (repeatable)."),
+        out: Optional[Path] = typer.Option(None, "--out", "-o", help="Campaign directory."),
+        scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Dask scheduler address, e.g. tcp://host:8786 (default: a local cluster)."),
+        workers: Optional[int] = typer.Option(None, "--workers", help="Local worker processes (default: one per core)."),
+        resume: Optional[Path] = typer.Option(None, "--resume", help="Resume the campaign in this directory."),
+        seed: Optional[int] = typer.Option(None, "--seed", help="Campaign seed (default: the mission's seed)."),
+        chunk: Optional[int] = typer.Option(None, "--chunk", help="Trials per Dask task (default: automatic)."),
+        collision_distance: Optional[float] = typer.Option(None, "--collision-distance", help="Pair distance counted as a collision [m] (default: mission flight.min_separation)."),
+        alignment_tol: float = typer.Option(0.05, "--alignment-tol", help="Velocity spread counted as aligned [m/s]."),
+        plots: bool = typer.Option(True, "--plots/--no-plots", help="Write figures."),
+    ) -> None:
+        """Run a Monte Carlo / gain-sweep campaign of `fleetctl sim` trials on Dask."""
+        code = sweep_command(mission, out, trials, vary, scheduler, workers, resume, seed, chunk,
+                             collision_distance, alignment_tol, plots)
+        raise typer.Exit(code)
