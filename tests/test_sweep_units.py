@@ -1,0 +1,68 @@
+"""Campaign building blocks: --vary parsing, reproducible seeds, the crash-safe result store."""
+
+from __future__ import annotations
+
+import pyarrow.parquet as pq
+import pytest
+
+from fleetctl.campaign.seeds import trial_seed
+from fleetctl.campaign.store import ResultStore
+from fleetctl.campaign.vary import Vary, grid
+from fleetctl.errors import UsageError
+
+
+@pytest.mark.parametrize("expr,path,values", [
+    ("agents.count=7,20,50", "agents.count", (7, 20, 50)),
+    ("gains.c=0.5:5:10", "gains.c", tuple(0.5 + 0.5 * k for k in range(10))),
+    ("agents.count=10:50:5", "agents.count", (10, 20, 30, 40, 50)),
+    ("flight.setpoint_mode=velocity,acceleration", "flight.setpoint_mode", ("velocity", "acceleration")),
+    ("hysteresis = 0.1, 0.2", "hysteresis", (0.1, 0.2)),
+])
+def test_vary_parses(expr, path, values):
+    v = Vary.parse(expr)
+    assert v.path == path
+    assert v.values == pytest.approx(values) if not isinstance(values[0], str) else v.values == values
+
+
+@pytest.mark.parametrize("expr,needle", [
+    ("gains.c", "expected PATH="), ("gains.c=", "empty"), ("gains.c=1:2", "LO:HI:N"),
+    ("gains.c=1:2:1", ">= 2"), ("gains.c=1:2:x", "integer"), ("9x=1", "dotted"),
+    ("gains.c=1,1", "repeated"), ("gains.c=nan", "finite"), ("gains.c=1;2", "not a number"),
+])
+def test_vary_rejects_with_a_clear_message(expr, needle):
+    with pytest.raises(UsageError) as e:
+        Vary.parse(expr)
+    assert needle in str(e.value) and expr in str(e.value)
+
+
+def test_grid_is_the_cartesian_product_in_order():
+    g = grid([Vary.parse("a.b=1,2"), Vary.parse("c=x,y,z")])
+    assert g == [{"a.b": 1, "c": "x"}, {"a.b": 1, "c": "y"}, {"a.b": 1, "c": "z"},
+                 {"a.b": 2, "c": "x"}, {"a.b": 2, "c": "y"}, {"a.b": 2, "c": "z"}]
+    with pytest.raises(UsageError):
+        grid([Vary.parse("a=1"), Vary.parse("a=2")])
+
+
+def test_trial_seeds_are_reproducible_distinct_and_in_range():
+    seeds = [trial_seed(7, k) for k in range(2000)]
+    assert seeds == [trial_seed(7, k) for k in range(2000)]
+    assert len(set(seeds)) == len(seeds)
+    assert all(0 <= s < 2**63 for s in seeds)
+    assert trial_seed(8, 0) != trial_seed(7, 0)
+
+
+def test_store_appends_atomically_and_dedups(tmp_path):
+    st = ResultStore(tmp_path / "c")
+    assert not st.exists() and st.read() is None and not (tmp_path / "c").exists()
+    st.write_manifest({"trials": 3})
+    st.append([{"trial": 2, "x": 1.0, "e": None}])
+    st.append([{"trial": 0, "x": None, "e": "bad"}, {"trial": 2, "x": 9.0, "e": None}])
+    # a crash mid-write leaves only a .tmp file, which is ignored
+    (st.parts_dir / "part-000099.parquet.tmp").write_bytes(b"PAR1 truncated")
+    t = st.read()
+    assert t.column("trial").to_pylist() == [0, 2]
+    assert t.column("x").to_pylist() == [None, 1.0]
+    assert st.finished_trials() == {0, 2}
+    final = st.consolidate()
+    assert final.is_file() and not any(p.suffix == ".tmp" for p in tmp_path.joinpath("c").iterdir())
+    assert pq.read_table(final).column("trial").to_pylist() == [0, 2]
