@@ -1,0 +1,163 @@
+"""Frames: the ONLY place in fleetctl where mission ENU meets PX4 NED and geodetic origins.
+
+Conventions
+-----------
+- **Mission frame**: ENU (x east, y north, z up), metres, with its origin at the fleet
+  reference point ``ref`` (latitude [deg], longitude [deg], altitude [m AMSL]).
+- **Vehicle local frame**: PX4's LOCAL_POSITION_NED (x north, y east, z down), metres, with its
+  origin at the vehicle's own EKF origin (GPS_GLOBAL_ORIGIN), which differs per vehicle.
+- ``origin_enu`` of a vehicle is the position of its local-frame origin in the mission frame,
+  shape (3,) [m; ENU]. Then for every vehicle::
+
+      p_mission = origin_enu + ned_to_enu(p_local)            (position)
+      v_mission = ned_to_enu(v_local)                          (velocity, acceleration)
+      p_local   = enu_to_ned(p_mission - origin_enu)           (setpoints go back per vehicle)
+
+- Geodetic <-> local uses PX4's own azimuthal-equidistant map projection
+  (``PX4-Autopilot/src/lib/geo/geo.cpp``, ``MapProjection::project``/``reproject``, Earth radius
+  6 371 000 m), so offsets agree with what the autopilot computes to the millimetre over a field.
+- 2-D missions (dim = 2) fly at a fixed altitude per vehicle: :func:`lift` appends z,
+  :func:`flatten` drops it. 1-D missions use the east axis.
+
+All functions are vectorised: positions may be (3,) or (N, 3).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: PX4 CONSTANTS_RADIUS_OF_EARTH [m]
+EARTH_RADIUS = 6371000.0
+
+# ENU <-> NED is the same symmetric permutation with a sign flip on z: (e, n, u) <-> (n, e, -d)
+_SWAP = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+
+
+def enu_to_ned(x) -> np.ndarray:
+    """ENU vector(s) (..., 3) -> NED (..., 3): (e, n, u) -> (n, e, -u). Works for p, v, a."""
+    x = np.asarray(x, dtype=float)
+    return x @ _SWAP.T
+
+
+def ned_to_enu(x) -> np.ndarray:
+    """NED vector(s) (..., 3) -> ENU (..., 3): (n, e, d) -> (e, n, -d). Inverse of enu_to_ned."""
+    x = np.asarray(x, dtype=float)
+    return x @ _SWAP.T
+
+
+def yaw_ned_to_enu(yaw_ned: float) -> float:
+    """Heading [rad] clockwise from north (NED yaw) -> counter-clockwise from east (ENU yaw)."""
+    return float(np.arctan2(np.cos(yaw_ned), np.sin(yaw_ned)))
+
+
+@dataclass(frozen=True)
+class GeoPoint:
+    """A geodetic point: lat, lon [deg, WGS84], alt [m AMSL]."""
+
+    lat: float
+    lon: float
+    alt: float
+
+    @classmethod
+    def from_e7(cls, lat_e7: int, lon_e7: int, alt_mm: int) -> "GeoPoint":
+        """From MAVLink integer fields (degE7, degE7, mm) as in GPS_GLOBAL_ORIGIN / HOME_POSITION."""
+        return cls(lat_e7 * 1e-7, lon_e7 * 1e-7, alt_mm * 1e-3)
+
+
+def geo_to_ned(ref: GeoPoint, lat, lon, alt) -> np.ndarray:
+    """Geodetic point(s) -> NED offset(s) from ``ref`` [m], PX4 MapProjection::project.
+
+    ``lat``, ``lon`` [deg] and ``alt`` [m AMSL] may be scalars or (N,) arrays; returns (3,) or (N, 3).
+    """
+    lat_r = np.radians(np.asarray(lat, dtype=float))
+    lon_r = np.radians(np.asarray(lon, dtype=float))
+    rlat, rlon = np.radians(ref.lat), np.radians(ref.lon)
+    sin_lat, cos_lat = np.sin(lat_r), np.cos(lat_r)
+    cos_dlon = np.cos(lon_r - rlon)
+    arg = np.clip(np.sin(rlat) * sin_lat + np.cos(rlat) * cos_lat * cos_dlon, -1.0, 1.0)
+    c = np.arccos(arg)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        k = np.where(np.abs(c) < 1e-12, 1.0, c / np.sin(c))
+    north = k * (np.cos(rlat) * sin_lat - np.sin(rlat) * cos_lat * cos_dlon) * EARTH_RADIUS
+    east = k * cos_lat * np.sin(lon_r - rlon) * EARTH_RADIUS
+    down = -(np.asarray(alt, dtype=float) - ref.alt)
+    return np.stack(np.broadcast_arrays(north, east, down), axis=-1)
+
+
+def ned_to_geo(ref: GeoPoint, ned) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """NED offset(s) (..., 3) from ``ref`` -> (lat [deg], lon [deg], alt [m AMSL]); PX4 reproject."""
+    ned = np.asarray(ned, dtype=float)
+    x = ned[..., 0] / EARTH_RADIUS
+    y = ned[..., 1] / EARTH_RADIUS
+    rlat, rlon = np.radians(ref.lat), np.radians(ref.lon)
+    c = np.sqrt(x * x + y * y)
+    sin_c, cos_c = np.sin(c), np.cos(c)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        lat = np.where(c > 0, np.arcsin(np.clip(cos_c * np.sin(rlat) + x * sin_c * np.cos(rlat) / np.where(c > 0, c, 1.0), -1, 1)), rlat)
+        lon = np.where(c > 0, rlon + np.arctan2(y * sin_c, c * np.cos(rlat) * cos_c - x * np.sin(rlat) * sin_c), rlon)
+    return np.degrees(lat), np.degrees(lon), ref.alt - ned[..., 2]
+
+
+def origin_enu_from_geo(ref: GeoPoint, origin: GeoPoint) -> np.ndarray:
+    """Mission-frame ENU position (3,) [m] of a vehicle whose local origin is ``origin``."""
+    return ned_to_enu(geo_to_ned(ref, origin.lat, origin.lon, origin.alt))
+
+
+def origin_from_global_and_local(global_lat: float, global_lon: float, global_alt: float,
+                                 local_ned) -> GeoPoint:
+    """A vehicle's local origin from a simultaneous GLOBAL_POSITION_INT and LOCAL_POSITION_NED.
+
+    The origin is the geodetic point from which the vehicle's position is ``local_ned`` (3,) [m].
+    Uses the vehicle's own position as a temporary projection reference, then steps back by
+    ``local_ned``; exact to well under a millimetre for offsets of a few kilometres.
+    """
+    here = GeoPoint(global_lat, global_lon, global_alt)
+    lat, lon, alt = ned_to_geo(here, -np.asarray(local_ned, dtype=float))
+    # one fixed-point refinement: project from the candidate origin and correct the residual
+    cand = GeoPoint(float(lat), float(lon), float(alt))
+    resid = geo_to_ned(cand, global_lat, global_lon, global_alt) - np.asarray(local_ned, dtype=float)
+    lat, lon, alt = ned_to_geo(cand, -resid)
+    return GeoPoint(float(lat), float(lon), float(alt))
+
+
+def origin_from_home(home: GeoPoint, home_local_ned) -> GeoPoint:
+    """A vehicle's local origin from HOME_POSITION (home geodetic + home's local x, y, z NED)."""
+    return origin_from_global_and_local(home.lat, home.lon, home.alt, home_local_ned)
+
+
+def local_to_mission(p_local_ned, origin_enu) -> np.ndarray:
+    """Local NED position(s) (..., 3) of vehicle(s) with ``origin_enu`` (..., 3) -> mission ENU."""
+    return np.asarray(origin_enu, dtype=float) + ned_to_enu(p_local_ned)
+
+
+def mission_to_local(p_enu, origin_enu) -> np.ndarray:
+    """Mission ENU position(s) (..., 3) -> each vehicle's local NED (..., 3) (setpoints)."""
+    return enu_to_ned(np.asarray(p_enu, dtype=float) - np.asarray(origin_enu, dtype=float))
+
+
+def lift(x, dim: int, z=0.0) -> np.ndarray:
+    """Mission vectors (N, dim) -> (N, 3) ENU. dim 1 uses east; dim 2 (east, north) gets ``z``
+    (scalar or (N,)) as the third component; dim 3 is returned as is. ``z`` is an altitude [m]
+    for positions and 0 for velocities/accelerations."""
+    x = np.asarray(x, dtype=float)
+    if x.ndim == 1:
+        return lift(x[None, :], dim, z)[0]
+    n = x.shape[0]
+    out = np.zeros((n, 3))
+    out[:, :dim] = x[:, :dim]
+    if dim < 3:
+        out[:, 2] = np.broadcast_to(np.asarray(z, dtype=float), (n,))
+    return out
+
+
+def flatten(x3, dim: int) -> np.ndarray:
+    """(N, 3) ENU -> mission (N, dim): the first ``dim`` components (east[, north[, up]])."""
+    x3 = np.asarray(x3, dtype=float)
+    return x3[..., :dim].copy()
+
+
+def layer_altitudes(n: int, altitude: float, stagger: float) -> np.ndarray:
+    """Per-vehicle altitudes (n,) [m above the reference]: ``altitude + k·stagger`` for k = 0..n-1."""
+    return altitude + stagger * np.arange(n, dtype=float)

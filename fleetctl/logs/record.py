@@ -1,0 +1,114 @@
+"""Mission record writer (``record.jsonl``): what the controller saw and commanded each tick.
+
+Format (docs/DESIGN.md "Mission record", read by ``fleetctl replay``), one JSON object a line:
+
+- ``{"kind": "header", "version": 1, "mission": {...}, "mission_path": str, "vehicles": [{"index":
+  0, "link": str, "sysid": int, "origin_enu": [x, y, z]}], "frame": "ENU", "setpoint_mode":
+  "velocity"|"acceleration", "rate_hz": float}``
+- ``{"kind": "tick", "t": s, "p": [[..]], "v": [[..]], "u": [[..]], "setpoint": [[..]],
+  "alive": [bool], "telemetry_age_s": [..]}``: mission frame ENU, shapes (N, n), 0-based agent
+  order as in the header; ``t`` is mission time [s] on the run's clock.
+- ``{"kind": "event", "t": s, "what": str, "vehicle": sysid|null, "detail": any}``
+- last ``{"kind": "end", "t": s, "exit": "success"|"aborted"|"interrupted"}``.
+
+Lines are written as they come and flushed at least every ``flush_s`` (default 0.5 s, wall
+clock) and after every event, so a crash loses at most the last second of ticks.
+Non-finite floats are written as ``null`` (strict JSON).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+VERSION = 1
+
+
+def _clean(x):
+    """numpy arrays/scalars -> lists/floats; NaN/inf -> None (strict JSON)."""
+    if isinstance(x, np.ndarray):
+        if x.dtype.kind == "f":
+            if np.isfinite(x).all():
+                return np.round(x, 6).tolist()
+            return [_clean(r) for r in x] if x.ndim > 1 else [None if not math.isfinite(v) else round(float(v), 6) for v in x]
+        return x.tolist()
+    if isinstance(x, (np.floating, float)):
+        return float(x) if math.isfinite(x) else None
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, (np.bool_,)):
+        return bool(x)
+    if isinstance(x, dict):
+        return {str(k): _clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    return x
+
+
+class RecordWriter:
+    """Incremental writer of ``record.jsonl``. ``open()`` creates the file."""
+
+    def __init__(self, path: str | Path, flush_s: float = 0.5):
+        self.path = Path(path)
+        self.flush_s = float(flush_s)
+        self._f = None
+        self._last_flush = 0.0
+        self.ticks = 0
+        self.ended = False
+
+    def open(self) -> "RecordWriter":
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._f = open(self.path, "w", encoding="utf-8")
+        self._last_flush = time.monotonic()
+        return self
+
+    def _line(self, obj: dict, force_flush: bool = False) -> None:
+        if self._f is None:
+            return
+        self._f.write(json.dumps(_clean(obj), separators=(",", ":"), allow_nan=False) + "\n")
+        if force_flush or time.monotonic() - self._last_flush >= self.flush_s:
+            self.flush()
+
+    def header(self, *, mission: dict, mission_path: str, vehicles: list[dict], setpoint_mode: str,
+               rate_hz: float, **extra) -> None:
+        """First line. ``vehicles``: [{"index", "link", "sysid", "origin_enu"}] in agent order."""
+        self._line({"kind": "header", "version": VERSION, "mission": mission,
+                    "mission_path": mission_path, "vehicles": vehicles, "frame": "ENU",
+                    "setpoint_mode": setpoint_mode, "rate_hz": rate_hz, **extra}, force_flush=True)
+
+    def tick(self, *, t: float, p, v, u, setpoint, alive, telemetry_age_s, **extra) -> None:
+        """One control tick; arrays (N, n) in the mission frame, ``alive`` (N,) bool."""
+        self.ticks += 1
+        self._line({"kind": "tick", "t": t, "p": np.asarray(p, float), "v": np.asarray(v, float),
+                    "u": np.asarray(u, float), "setpoint": np.asarray(setpoint, float),
+                    "alive": [bool(a) for a in alive], "telemetry_age_s": np.asarray(telemetry_age_s, float),
+                    **extra})
+
+    def event(self, t: float, what: str, vehicle: int | None = None, detail=None) -> None:
+        self._line({"kind": "event", "t": t, "what": what, "vehicle": vehicle, "detail": detail},
+                   force_flush=True)
+
+    def end(self, t: float, exit: str) -> None:
+        if self.ended:
+            return
+        self.ended = True
+        self._line({"kind": "end", "t": t, "exit": exit}, force_flush=True)
+
+    def maybe_flush(self) -> None:
+        if self._f is not None and time.monotonic() - self._last_flush >= self.flush_s:
+            self.flush()
+
+    def flush(self) -> None:
+        if self._f is not None:
+            self._f.flush()
+            self._last_flush = time.monotonic()
+
+    def close(self) -> None:
+        if self._f is not None:
+            self.flush()
+            self._f.close()
+            self._f = None
