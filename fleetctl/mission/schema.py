@@ -48,13 +48,15 @@ class Initial(_Strict):
         position: (N, n) list [m] or ``{box: ...}``. Default: a line along x spaced 0.8·d.
         velocity: (N, n) list [m/s] or ``{box: ...}``. Default: zero.
         resample_until_valid: redraw random conditions until the theorem's preconditions hold
-            (as the thesis's examples do). Default false.
+            (as the thesis's examples do): ``true`` = every condition of ``fleetctl check``
+            must hold; a list of strings = only the conditions whose name contains one of them
+            (case-insensitive), e.g. ``[connected]`` as in Examples 3.5-3.7. Default false.
         max_draws: how many draws before giving up with a clear error. Default 2000.
     """
 
     position: Union[list[list[float]], Box, None] = None
     velocity: Union[list[list[float]], Box, None] = None
-    resample_until_valid: bool = False
+    resample_until_valid: Union[bool, list[str]] = False
     max_draws: int = Field(2000, ge=1)
 
 

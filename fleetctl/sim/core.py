@@ -1,0 +1,387 @@
+"""Fixed-step closed-loop integration of a mission on the ideal agent models.
+
+Model: inertial agents (3.1) ``ṗ_i = v_i, m_i v̇_i = u_i`` (the double integrator (2.33)/(4.1)
+when m_i = 1), with ``u = ctrl.inputs(state, topology, leader)`` from
+:func:`fleetctl.laws.build_controller`.
+
+Integration scheme (one step of length h = dt, the last step shortened to end at ``duration``):
+
+1. the topology (neighbour sets with the hysteresis memory of Definition 3.2) is updated from
+   the state at the start of the step and **held fixed within the step**; the topology in force
+   over [t_k, t_k+1) is ``ctrl.update_topology(topo, state(t_k))``;
+2. classical RK4 on (p, v); every stage evaluates the law at the stage state and the leader at
+   the stage time ``ctrl.leader(t + c·h)`` (analytic); the accelerations of the agents that
+   Assumption 3.1 lets the laws use (3.24)-(3.26), (3.47)-(3.49) are those applied at the
+   start of the step (``FleetState.a``), i.e. the previous step's applied u_i/m_i;
+3. last guard: where the mission has input bounds û_i, every stage input is clamped to
+   ‖u_i‖ ≤ û_i. A step in which any stage needed the clamp counts in ``clamp_engaged_steps``;
+   for the flocking laws under their theorem conditions it must stay 0.
+
+Recording: every ``record_every``-th step and the final state are kept (memory stays bounded
+for large N and long durations; the summary metrics are computed at every step regardless).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from fleetctl import metrics
+from fleetctl.graph import is_connected, is_strongly_connected
+from fleetctl.state import FleetState
+
+__all__ = ["simulate", "SimResult", "auto_record_every"]
+
+# budget of recorded samples: (T, N, n) float64 arrays p, v, u together stay under this
+_RECORD_BYTES = 256 * 2**20
+_MAX_FRAMES = 20000
+_CLAMP_TOL = 1e-9
+
+
+@dataclass
+class SimResult:
+    """Output of :func:`simulate`. Agent axis 0-based (agent k of the mission is row k-1).
+
+    Attributes:
+        t: (T,) sample times [s] (every ``record_every``-th step and the final time).
+        p: (T, N, n) positions [m; mission frame ENU].
+        v: (T, N, n) velocities [m/s; ENU].
+        u: (T, N, n) inputs u_i the law asked for at the sample (before the last-guard clamp)
+            [N; force, acceleration = u_i / m_i].
+        energy: (T,) collective energy of the law at the sample [J-like units of (3.36),
+            (3.45), (3.50), (4.9), (4.25), (4.29)].
+        sigma: (T, N) collision indicators σ_i (4.19), or None for laws without them.
+        n_edges: (T,) number of directed edges of the topology in force at the sample.
+        leader_p, leader_v: (T, n) virtual leader position/velocity, or None.
+        switch_times: (S,) times [s] at which the topology changed.
+        edges_initial, edges_final: (2, E) int arrays [src; dst] (0-based, dst receives from
+            src) of the topology at t0 and at the end.
+        initial_state: the FleetState at t0.
+        n_draws: draws the initial state took.
+        record_every: recording stride in steps.
+        summary: dict, see :func:`simulate`.
+    """
+
+    t: np.ndarray
+    p: np.ndarray
+    v: np.ndarray
+    u: np.ndarray
+    energy: np.ndarray
+    sigma: np.ndarray | None
+    n_edges: np.ndarray
+    leader_p: np.ndarray | None
+    leader_v: np.ndarray | None
+    switch_times: np.ndarray
+    edges_initial: np.ndarray
+    edges_final: np.ndarray
+    initial_state: FleetState
+    n_draws: int
+    record_every: int
+    summary: dict = field(default_factory=dict)
+    mission: Any = None
+
+
+def auto_record_every(steps: int, n_agents: int, dim: int) -> int:
+    """Recording stride keeping p, v, u under ~256 MiB and at most 20,000 frames."""
+    per_frame = 3 * n_agents * dim * 8
+    k_mem = math.ceil((steps + 1) * per_frame / _RECORD_BYTES)
+    k_frames = math.ceil((steps + 1) / _MAX_FRAMES)
+    return max(1, k_mem, k_frames)
+
+
+def _edge_keys(topo) -> np.ndarray:
+    nb = topo.neighbours
+    return np.sort(nb.dst.astype(np.int64) * nb.n_agents + nb.src.astype(np.int64))
+
+
+def _obstacle_clearance(p: np.ndarray, spheres, walls) -> float:
+    """Smallest signed distance [m] of any agent to any obstacle surface (negative = inside)."""
+    best = math.inf
+    for c, r in spheres:
+        best = min(best, float((np.linalg.norm(p - c, axis=1) - r).min()))
+    for y, a in walls:
+        best = min(best, float(((p - y) @ a).min()))
+    return best
+
+
+def _obstacles(mission):
+    spheres, walls = [], []
+    for ob in mission.model.obstacles:
+        if ob.sphere is not None:
+            spheres.append((np.asarray(ob.sphere.center, float), float(ob.sphere.radius)))
+        else:
+            a = np.asarray(ob.wall.normal, float)
+            walls.append((np.asarray(ob.wall.point, float), a / np.linalg.norm(a)))
+    return spheres, walls
+
+
+def simulate(mission, *, seed: int | None = None, duration: float | None = None,
+             progress: Callable[[int, int], None] | None = None,
+             record_every: int | None = None, controller=None,
+             state: FleetState | None = None, check: Callable | None = None) -> SimResult:
+    """Integrate the closed loop of ``mission`` (see the module docstring for the scheme).
+
+    Args:
+        mission: validated :class:`~fleetctl.mission.Mission`.
+        seed: seed of the initial-condition draw; default ``mission.seed``. Same seed, same
+            result (bit for bit on one machine).
+        duration: simulated time [s]; default ``mission.duration``.
+        progress: ``progress(done_steps, total_steps)``, called about 200 times per run.
+        record_every: keep every k-th step (default: automatic, see :func:`auto_record_every`).
+        controller: a Controller (default ``fleetctl.laws.build_controller(mission)``).
+        state: explicit initial FleetState (default: drawn by
+            :func:`fleetctl.mission.sampling.initial_state`, resampled if the mission asks).
+        check: ``check(mission, state) -> CheckReport`` (default
+            ``fleetctl.theory.check_mission``), for resampling and ``theorem_conditions``.
+
+    Returns:
+        :class:`SimResult`; ``summary`` holds ``mission, law, n_agents, dim, duration_s, dt,
+        steps, seed, n_draws, wall_s, min_pair_distance`` [m, over all steps],
+        ``min_obstacle_clearance`` [m, null without obstacles], ``edges_lost`` (links removed
+        over the run; an undirected link counts once), ``edges_added``, ``n_switches``,
+        ``connected_throughout``, ``strongly_connected_throughout`` (null for undirected
+        graphs), ``max_input_ratio`` (max over agents and steps of ‖u_i‖/û_i, null without
+        bounds), ``clamp_engaged_steps``, ``final_velocity_spread`` and
+        ``final_position_spread`` (max ‖v_i − v_j‖, max ‖p_i − p_j‖ at the end),
+        ``energy_initial``, ``energy_final``, ``energy_increase_max`` (largest increase
+        E(t) − E(s), s ≤ t, of the law's collective energy within one interval of fixed
+        topology), ``energy_increase_max_relative`` (the same divided by max(|E(t0)|, 1e-12)),
+        ``min_sigma`` (smallest σ_i (4.19) over recorded samples, null without),
+        ``leader_tracking_error_final`` (max over informed agents of ‖p_i − δ_i − p_0‖ at the
+        end [m], null without leader), ``leader_velocity_error_final`` (max over all agents of
+        ‖v_i − v_0‖ [m/s]) and ``theorem_conditions`` (the ``fleetctl check`` object for the
+        initial state, or null when no checker is available).
+    """
+    wall0 = time.perf_counter()
+    if controller is None:
+        from fleetctl.laws import build_controller
+
+        controller = build_controller(mission)
+    ctrl = controller
+    seed = int(mission.model.seed if seed is None else seed)
+    T_end = float(mission.model.duration if duration is None else duration)
+    if not T_end > 0 or not math.isfinite(T_end):
+        from fleetctl.errors import UsageError
+
+        raise UsageError(f"duration must be a positive number of seconds, got {T_end:g}")
+    dt = float(mission.model.dt)
+    n_draws = 1
+    if state is None:
+        from fleetctl.mission.sampling import initial_state
+
+        state, n_draws = initial_state(mission, np.random.default_rng(seed), check=check)
+    N, n = state.p.shape
+    mass = np.asarray(getattr(ctrl, "mass", mission.mass), float).reshape(N)
+    bounds = getattr(ctrl, "input_bounds", None)
+    bounds = None if bounds is None else np.asarray(bounds, float).reshape(N)
+    steps = max(1, int(math.ceil(T_end / dt - 1e-9)))
+    k_rec = int(record_every) if record_every else auto_record_every(steps, N, n)
+    if k_rec < 1:
+        from fleetctl.errors import UsageError
+
+        raise UsageError(f"record-every must be >= 1, got {k_rec}")
+    rec_idx = list(range(0, steps, k_rec)) + [steps]
+    T = len(rec_idx)
+    has_sigma = callable(getattr(ctrl, "sigma", None))
+    leader0 = ctrl.leader(0.0)
+    has_leader = leader0 is not None
+
+    t_rec = np.empty(T)
+    p_rec = np.empty((T, N, n))
+    v_rec = np.empty((T, N, n))
+    u_rec = np.empty((T, N, n))
+    e_rec = np.empty(T)
+    ne_rec = np.empty(T, dtype=np.int64)
+    s_rec = np.empty((T, N)) if has_sigma else None
+    lp_rec = np.empty((T, n)) if has_leader else None
+    lv_rec = np.empty((T, n)) if has_leader else None
+
+    clamp_steps = 0
+
+    def accel(t, p, v, a_prev, topo):
+        """(u_raw, acceleration) at a stage: u from the law, clamped as last guard."""
+        st = FleetState(t=t, p=p, v=v, a=a_prev)
+        u = np.asarray(ctrl.inputs(st, topo, ctrl.leader(t)), float)
+        ua = u
+        clamped = False
+        if bounds is not None:
+            nrm = np.sqrt(np.einsum("ij,ij->i", u, u))
+            over = nrm > bounds * (1 + _CLAMP_TOL)
+            if over.any():
+                clamped = True
+                scale = np.where(over, bounds / np.where(nrm > 0, nrm, 1.0), 1.0)
+                ua = u * scale[:, None]
+        return u, ua / mass[:, None], clamped
+
+    spheres, walls = _obstacles(mission)
+    directed = bool(mission.model.law in ("consensus-digraph", "flocking-directed")
+                    or mission.directed_sensing)
+
+    p = np.array(state.p, float)
+    v = np.array(state.v, float)
+    a_prev = np.zeros_like(p) if state.a is None else np.array(state.a, float)
+    topo = ctrl.init_topology(FleetState(t=0.0, p=p, v=v, a=a_prev))
+    keys0 = _edge_keys(topo)
+    keys = keys0
+    edges_initial = np.vstack([topo.neighbours.src, topo.neighbours.dst]).astype(np.int64)
+    connected_all = is_connected(topo.neighbours)
+    strong_all = is_strongly_connected(topo.neighbours) if directed else None
+    removed = 0
+    added = 0
+    switch_times: list[float] = []
+    min_pair = metrics.min_pair_distance(p)
+    clearance = _obstacle_clearance(p, spheres, walls) if (spheres or walls) else None
+    u0, a_start, c_start = accel(0.0, p, v, a_prev, topo)
+    max_ratio = metrics.input_ratio(u0, bounds) if bounds is not None else None
+    E = float(ctrl.energy(FleetState(t=0.0, p=p, v=v, a=a_prev), topo, leader0))
+    E0 = E
+    interval_min = E
+    inc_max = 0.0
+    r = 0  # next record slot
+
+    def record(k, t, p, v, u, E, topo):
+        nonlocal r
+        t_rec[r] = t
+        p_rec[r] = p
+        v_rec[r] = v
+        u_rec[r] = u
+        e_rec[r] = E
+        ne_rec[r] = topo.neighbours.n_edges
+        if has_sigma:
+            s = ctrl.sigma(FleetState(t=t, p=p, v=v), topo)
+            if s is None:
+                s_rec[r] = np.nan
+            else:
+                s_rec[r] = s
+        if has_leader:
+            L = ctrl.leader(t)
+            lp_rec[r] = L.p
+            lv_rec[r] = L.v
+        r += 1
+
+    every = max(1, steps // 200)
+    u_start = u0
+    for k in range(steps):
+        t = k * dt
+        h = min(dt, T_end - t) if k == steps - 1 else dt
+        if k % k_rec == 0:
+            record(k, t, p, v, u_start, E, topo)
+        # RK4 with the topology held fixed over the step
+        a1, c1 = a_start, c_start  # stage 1 = the input at the start of the step
+        p2, v2 = p + 0.5 * h * v, v + 0.5 * h * a1
+        _, a2, c2 = accel(t + 0.5 * h, p2, v2, a_prev, topo)
+        p3, v3 = p + 0.5 * h * v2, v + 0.5 * h * a2
+        _, a3, c3 = accel(t + 0.5 * h, p3, v3, a_prev, topo)
+        p4, v4 = p + h * v3, v + h * a3
+        _, a4, c4 = accel(t + h, p4, v4, a_prev, topo)
+        p = p + (h / 6.0) * (v + 2 * v2 + 2 * v3 + v4)
+        v = v + (h / 6.0) * (a1 + 2 * a2 + 2 * a3 + a4)
+        if c1 or c2 or c3 or c4:
+            clamp_steps += 1
+        a_prev = a1
+        t1 = t + h if k == steps - 1 else (k + 1) * dt
+        st1 = FleetState(t=t1, p=p, v=v, a=a_prev)
+        L1 = ctrl.leader(t1)
+        # energy at the end of the step, still under the step's topology
+        E_end = float(ctrl.energy(st1, topo, L1))
+        inc_max = max(inc_max, E_end - interval_min)
+        interval_min = min(interval_min, E_end)
+        new = ctrl.update_topology(topo, st1)
+        if new is not topo:
+            nk = _edge_keys(new)
+            if nk.shape != keys.shape or not np.array_equal(nk, keys):
+                removed += int(np.setdiff1d(keys, nk, assume_unique=True).size)
+                added += int(np.setdiff1d(nk, keys, assume_unique=True).size)
+                switch_times.append(t1)
+                keys = nk
+                connected_all = connected_all and is_connected(new.neighbours)
+                if directed:
+                    strong_all = strong_all and is_strongly_connected(new.neighbours)
+                topo = new
+                E_end = float(ctrl.energy(st1, topo, L1))
+                interval_min = E_end
+            else:
+                topo = new
+        E = E_end
+        min_pair = min(min_pair, metrics.min_pair_distance(p))
+        if clearance is not None:
+            clearance = min(clearance, _obstacle_clearance(p, spheres, walls))
+        u_start, a_start, c_start = accel(t1, p, v, a_prev, topo)
+        if bounds is not None:
+            max_ratio = max(max_ratio, metrics.input_ratio(u_start, bounds))
+        if progress is not None and ((k + 1) % every == 0 or k + 1 == steps):
+            progress(k + 1, steps)
+    record(steps, T_end, p, v, u_start, E, topo)
+    assert r == T
+
+    symmetric = not directed
+    lost = removed // 2 if symmetric else removed
+    gained = added // 2 if symmetric else added
+    final_leader = ctrl.leader(T_end)
+    track = vel_err = None
+    if final_leader is not None:
+        offs = np.zeros((N, n)) if mission.model.offsets is None else np.asarray(mission.model.offsets, float)
+        informed = np.asarray(mission.model.leader.informed, int) - 1 if mission.model.leader is not None else np.arange(N)
+        dev = np.linalg.norm(p - offs - final_leader.p, axis=1)
+        track = float(dev[informed].max())
+        vel_err = float(np.linalg.norm(v - final_leader.v, axis=1).max())
+    theorem = None
+    try:
+        if check is None:
+            from fleetctl.theory import check_mission as check
+        theorem = check(mission, FleetState(t=0.0, p=np.array(state.p), v=np.array(state.v), a=state.a)).to_dict()
+    except ImportError:
+        theorem = None
+    sig_min = None
+    if s_rec is not None and np.isfinite(s_rec).any():
+        sig_min = float(np.nanmin(s_rec))
+    summary = {
+        "mission": mission.model.name,
+        "law": mission.model.law,
+        "n_agents": int(N),
+        "dim": int(n),
+        "duration_s": T_end,
+        "dt": dt,
+        "steps": int(steps),
+        "seed": seed,
+        "n_draws": int(n_draws),
+        "record_every": int(k_rec),
+        "wall_s": None,
+        "min_pair_distance": _finite(min_pair),
+        "min_obstacle_clearance": clearance,
+        "edges_initial": int(keys0.size // 2 if symmetric else keys0.size),
+        "edges_final": int(keys.size // 2 if symmetric else keys.size),
+        "edges_lost": int(lost),
+        "edges_added": int(gained),
+        "n_switches": len(switch_times),
+        "connected_throughout": bool(connected_all),
+        "strongly_connected_throughout": None if strong_all is None else bool(strong_all),
+        "max_input_ratio": max_ratio,
+        "clamp_engaged_steps": int(clamp_steps),
+        "final_velocity_spread": metrics.velocity_spread(v),
+        "final_position_spread": metrics.position_spread(p),
+        "energy_initial": E0,
+        "energy_final": E,
+        "energy_increase_max": float(inc_max),
+        "energy_increase_max_relative": float(inc_max / max(abs(E0), 1e-12)),
+        "min_sigma": sig_min,
+        "leader_tracking_error_final": track,
+        "leader_velocity_error_final": vel_err,
+        "theorem_conditions": theorem,
+    }
+    summary["wall_s"] = time.perf_counter() - wall0
+    return SimResult(
+        t=t_rec, p=p_rec, v=v_rec, u=u_rec, energy=e_rec, sigma=s_rec, n_edges=ne_rec,
+        leader_p=lp_rec, leader_v=lv_rec, switch_times=np.asarray(switch_times, float),
+        edges_initial=edges_initial,
+        edges_final=np.vstack([topo.neighbours.src, topo.neighbours.dst]).astype(np.int64),
+        initial_state=state, n_draws=int(n_draws), record_every=k_rec, summary=summary,
+        mission=mission)
+
+
+def _finite(x: float):
+    return float(x) if math.isfinite(x) else None
