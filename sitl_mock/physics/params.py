@@ -104,8 +104,11 @@ class QuadParams(_ParamsBase):
     - ``z_vel_p``, ``z_vel_i``, ``z_vel_d`` [MPC_Z_VEL_P_ACC, _I_ACC, _D_ACC].
     - ``xy_vel_max`` [MPC_XY_VEL_MAX] horizontal speed limit (m/s).
     - ``z_vel_max_up`` [MPC_Z_VEL_MAX_UP], ``z_vel_max_dn`` [MPC_Z_VEL_MAX_DN] (m/s).
-    - ``acc_hor_max`` [MPC_ACC_HOR_MAX] limit on the horizontal acceleration setpoint
-      (m/s^2); applied to the output of the velocity loop and to acceleration setpoints.
+    - ``acc_hor_max`` [MPC_ACC_HOR_MAX] limit on the horizontal acceleration *setpoint*
+      (m/s^2), i.e. acceleration feed-forward / acceleration-only offboard setpoints. The
+      velocity loop's output is limited by the tilt and thrust limits only, as in PX4
+      offboard (PX4 applies MPC_ACC_HOR_MAX in its trajectory smoothing, not in
+      PositionControl).
     - ``tilt_max_rad`` [MPC_TILTMAX_AIR] tilt limit of the thrust vector (rad).
     - ``thr_min``, ``thr_max`` [MPC_THR_MIN, MPC_THR_MAX] normalised collective thrust
       limits in flight; ``thr_xy_marg`` [MPC_THR_XY_MARG] horizontal thrust margin.
@@ -120,10 +123,10 @@ class QuadParams(_ParamsBase):
     iyy: float = 0.025
     izz: float = 0.030
     thrust_max_n: float = 20.0
-    torque_max_xy_nm: float = 1.0
+    torque_max_xy_nm: float = 2.0
     torque_max_z_nm: float = 0.2
     motor_tau_s: float = 0.05
-    drag_lin: float = 0.1
+    drag_lin: float = 1.0
     drag_ang: float = 0.025
     att_kappa2: float = 20.0
     rate_max_xy: float = _deg(220.0)

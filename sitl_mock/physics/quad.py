@@ -8,8 +8,9 @@ Per vehicle and per physics step ``dt`` (250 Hz by default), in this order:
 2. **Velocity PID** (``_velocityControl``): ``a_sp = K_v e_v + int - K_d v_dot + a_ff`` with
    PX4's vertical integrator clamp (+-g), vertical anti-windup at the thrust limits, vertical
    thrust priority with a horizontal margin, and tracking anti-windup horizontally. The
-   horizontal acceleration setpoint is limited to ``acc_hor_max`` (treated as a saturation by
-   the anti-windup).
+   horizontal acceleration *setpoint* (feed-forward / acceleration-only offboard) is limited to
+   ``acc_hor_max``; as on PX4 in offboard, the velocity loop's own output is limited only by
+   the tilt and thrust limits (the PX4 recordings confirm it, see docs/mock_fidelity.md).
 3. **Acceleration -> thrust and attitude** (``_accelerationControl``): thesis (2.26), (2.29),
    (2.31) generalised to 3-D with yaw: desired body z axis
    ``z_b = (-a_x, -a_y, g)/|.|`` (horizontal and vertical decoupled as PX4's MPC_ACC_DECOUPLE),
@@ -149,23 +150,25 @@ def quad_step_kernel(dt, P, pos, vel, acc, quat, omega, act, vel_int, veld, yaw_
                 vsp[2] = clamp(vsp[2], -P[ZVUP, i], P[ZVDN, i])
             # ---------------- velocity PID ----------------
             vel_int[i, 2] = clamp(vel_int[i, 2], -G, G)
+            # acceleration setpoint (feed-forward), horizontal part limited to acc_hor_max
+            afx = sp_acc[i, 0]
+            afy = sp_acc[i, 1]
+            afn = math.hypot(afx, afy)
+            if afn > P[ACCH, i]:
+                afx = afx / afn * P[ACCH, i]
+                afy = afy / afn * P[ACCH, i]
             for k in range(3):
                 kp = P[XYVP, i] if k < 2 else P[ZVP, i]
                 kd = P[XYVD, i] if k < 2 else P[ZVD, i]
                 verr[k] = vsp[k] - vel[i, k]
                 a_vel = verr[k] * kp + vel_int[i, k] - veld[i, k] * kd
-                a_ff = sp_acc[i, k]
+                a_ff = afx if k == 0 else (afy if k == 1 else sp_acc[i, 2])
                 if math.isfinite(a_vel):
                     asp[k] = a_vel + a_ff if math.isfinite(a_ff) else a_vel
                 else:
                     asp[k] = a_ff if math.isfinite(a_ff) else 0.0
-            # horizontal acceleration limit (MPC_ACC_HOR_MAX)
-            ah = math.hypot(asp[0], asp[1])
             alim_x = asp[0]
             alim_y = asp[1]
-            if ah > P[ACCH, i] and ah > 0.0:
-                alim_x = asp[0] / ah * P[ACCH, i]
-                alim_y = asp[1] / ah * P[ACCH, i]
             # ---------------- acceleration -> thrust vector (2.26), (2.29), (2.31) ----------------
             bz0 = -alim_x
             bz1 = -alim_y
