@@ -1,0 +1,135 @@
+"""The vehicle-link interface used by the runtime, and the per-vehicle telemetry it exposes.
+
+A *fleet link* owns every connection of a flight (one process, many links) and identifies a
+vehicle by ``VehicleKey(link, sysid)`` (link = index of the ``--connect`` link), so fleets over
+255 vehicles work across links. Everything here is in the vehicle's own frame (local NED, m);
+conversion to the mission frame happens only in :mod:`fleetctl.link.frames`.
+
+Backends: :class:`fleetctl.link.mavlink.MavlinkFleetLink` (pymavlink, real PX4 and sitl_mock).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import NamedTuple, Protocol
+
+import numpy as np
+
+from fleetctl.link.frames import GeoPoint
+
+# PX4 custom main modes (px4_custom_mode.h) and AUTO sub modes
+MAIN_MODES = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD", 7: "STABILIZED", 8: "RATTITUDE"}
+AUTO_SUB = {1: "READY", 2: "TAKEOFF", 3: "HOLD", 4: "MISSION", 5: "RTL", 6: "LAND", 8: "FOLLOW", 9: "PRECLAND"}
+#: named modes -> (main, sub) for DO_SET_MODE
+MODES = {"OFFBOARD": (6, 0), "HOLD": (4, 3), "LAND": (4, 6), "RTL": (4, 5), "TAKEOFF": (4, 2),
+         "POSCTL": (3, 0), "MISSION": (4, 4)}
+
+
+def mode_name(custom_mode: int) -> str:
+    """PX4 ``custom_mode`` (main in bits 16-23, sub in bits 24-31) -> e.g. "OFFBOARD", "HOLD"."""
+    main = (custom_mode >> 16) & 0xFF
+    sub = (custom_mode >> 24) & 0xFF
+    if main == 4:
+        return AUTO_SUB.get(sub, f"AUTO.{sub}")
+    return MAIN_MODES.get(main, f"MODE{main}")
+
+
+class VehicleKey(NamedTuple):
+    """Identity of a vehicle: (link index, MAVLink system id)."""
+
+    link: int
+    sysid: int
+
+
+@dataclass
+class Telemetry:
+    """Latest known state of one vehicle (mutated in place by the link as packets arrive).
+
+    Times ``*_t`` are on the link's clock [s] (see :mod:`fleetctl.runtime.clock`); ``*_wall`` on
+    the wall clock. Positions/velocities: local NED of the vehicle [m, m/s].
+    """
+
+    key: VehicleKey
+    link_url: str
+    compid: int = 1
+    addr: object = None
+    vehicle_type: int = 0
+    autopilot: int = 0
+    base_mode: int = 0
+    custom_mode: int = 0
+    system_status: int = 0
+    armed: bool = False
+    heartbeat_t: float = -np.inf
+    heartbeat_wall: float = -np.inf
+    last_rx_t: float = -np.inf
+    pos_ned: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    vel_ned: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    pos_t: float = -np.inf
+    pos_boot_ms: int = -1
+    yaw: float = float("nan")
+    time_boot_ms: int = -1
+    global_pos: tuple | None = None          # (lat deg, lon deg, alt m AMSL, relative_alt m)
+    global_local_pair: tuple | None = None   # (lat, lon, alt, pos_ned(3,)) taken together
+    gps_origin: GeoPoint | None = None
+    home: GeoPoint | None = None
+    home_local_ned: np.ndarray | None = None
+    landed_state: int = 0                    # MAV_LANDED_STATE: 1 on ground, 2 air, 3 takeoff, 4 landing
+    sensors_health: int = 0
+    sensors_present: int = 0
+    sys_status_t: float = -np.inf
+    statustext: list = field(default_factory=list)
+    acks: dict = field(default_factory=dict)  # command id -> (result, t_wall)
+    rx_packets: int = 0
+    rx_lost: int = 0
+    last_seq: int = -1
+    tx_packets: int = 0
+
+    @property
+    def mode(self) -> str:
+        return mode_name(self.custom_mode) if self.heartbeat_wall > -np.inf else "?"
+
+    @property
+    def position_valid(self) -> bool:
+        return bool(np.isfinite(self.pos_ned).all())
+
+    @property
+    def armable(self) -> bool | None:
+        """PX4 prearm check bit (MAV_SYS_STATUS_PREARM_CHECK) of SYS_STATUS; None if never seen."""
+        bit = 0x10000000
+        if self.sys_status_t == -np.inf:
+            return None
+        if not self.sensors_present & bit:
+            return True  # autopilot does not report the bit: assume armable, arming will tell
+        return bool(self.sensors_health & bit)
+
+    @property
+    def loss_ratio(self) -> float:
+        tot = self.rx_packets + self.rx_lost
+        return self.rx_lost / tot if tot else 0.0
+
+    def origin(self) -> GeoPoint | None:
+        """The vehicle's local-frame origin, best source first: GPS_GLOBAL_ORIGIN, HOME_POSITION,
+        then a simultaneous GLOBAL_POSITION_INT + LOCAL_POSITION_NED pair."""
+        from fleetctl.link import frames
+
+        if self.gps_origin is not None:
+            return self.gps_origin
+        if self.home is not None and self.home_local_ned is not None:
+            return frames.origin_from_home(self.home, self.home_local_ned)
+        if self.global_local_pair is not None:
+            lat, lon, alt, ned = self.global_local_pair
+            return frames.origin_from_global_and_local(lat, lon, alt, ned)
+        return None
+
+
+class FleetLink(Protocol):
+    """What the runtime needs from a fleet link (MAVLink or another backend)."""
+
+    vehicles: dict[VehicleKey, Telemetry]
+
+    def open(self) -> None: ...
+    def close(self) -> None: ...
+    def pump(self, timeout: float) -> None: ...
+    def command(self, keys, command: int, params, *, retries: int = 3, timeout: float = 0.5) -> dict: ...
+    def set_mode(self, keys, mode: str, *, timeout: float = 3.0) -> dict: ...
+    def send_setpoints(self, keys, *, pos=None, vel=None, acc=None) -> None: ...

@@ -1,0 +1,560 @@
+"""MAVLink implementation of the fleet link (pymavlink), one process for the whole fleet.
+
+- Every ``--connect`` link is a :class:`~fleetctl.link.transport.Transport` with its own
+  pymavlink parser/packer (sequence numbers, optional MAVLink 2 signing); a vehicle is
+  ``VehicleKey(link, sysid)``. On UDP-in links each vehicle is answered at its own address.
+- Single-threaded and non-blocking: :meth:`MavlinkFleetLink.pump` waits on all sockets with
+  ``select`` up to a timeout, parses what arrived, updates :class:`~fleetctl.link.base.Telemetry`
+  in place, sends the ground-station HEARTBEAT at 1 Hz and calls the registered ``streamer``
+  (the setpoint stream) whenever it is due. Blocking helpers (:meth:`command`,
+  :meth:`set_mode`, :meth:`wait_for`) are built on ``pump`` so the setpoint stream and the
+  heartbeats never stop while waiting for a vehicle.
+- Commands: COMMAND_LONG sent to all addressed vehicles at once, re-sent (``retries``,
+  ``timeout`` apart, like MAVSDK) to those that have not answered; COMMAND_ACK results
+  collected per vehicle; IN_PROGRESS keeps waiting.
+- Stream rates: :meth:`request_streams` sends SET_MESSAGE_INTERVAL for what the loop needs and
+  turns the rest down (PX4 sends ~350 msg/s per vehicle on the onboard link; parsing that for
+  100 vehicles in Python would not fit in a 20 Hz loop).
+- Every packet in and out is written to the tlog if one is given.
+
+Setpoints are SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_LOCAL_NED (each vehicle's own local
+frame, NED, m, m/s, m/s²; acceleration gravity-compensated as PX4 expects).
+"""
+
+from __future__ import annotations
+
+import math
+import select
+import time
+from typing import Callable, Iterable
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from fleetctl.errors import CommandRejected, LinkError
+from fleetctl.link.base import MODES, Telemetry, VehicleKey
+from fleetctl.link.frames import GeoPoint
+from fleetctl.link.transport import LinkSpec, make_transport, parse_link
+
+# MAV_CMD
+CMD_ARM = 400
+CMD_TAKEOFF = 22
+CMD_LAND = 21
+CMD_RTL = 20
+CMD_SET_MODE = 176
+CMD_SET_MESSAGE_INTERVAL = 511
+CMD_REQUEST_MESSAGE = 512
+ACK_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
+             5: "IN_PROGRESS", 6: "CANCELLED", None: "no answer"}
+
+# type_mask ignore bits (MAV_POSITION_TARGET_TYPEMASK)
+_IGN_POS = 1 | 2 | 4
+_IGN_VEL = 8 | 16 | 32
+_IGN_ACC = 64 | 128 | 256
+_IGN_YAW = 1024
+_IGN_YAW_RATE = 2048
+
+#: message id -> rate [Hz] the run loop asks for (<=0 disables); see request_streams()
+def default_stream_rates(rate_hz: float = 20.0) -> dict[int, float]:
+    lp = max(30.0, 1.5 * rate_hz)
+    return {
+        mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: lp,
+        mavlink.MAVLINK_MSG_ID_ATTITUDE: 5.0,
+        mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 2.0,
+        mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 2.0,
+        mavlink.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+        mavlink.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
+        mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
+        mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
+        mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: -1,
+        mavlink.MAVLINK_MSG_ID_HIGHRES_IMU: -1,
+        mavlink.MAVLINK_MSG_ID_ODOMETRY: -1,
+        mavlink.MAVLINK_MSG_ID_ALTITUDE: -1,
+        mavlink.MAVLINK_MSG_ID_VFR_HUD: -1,
+        mavlink.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: -1,
+        mavlink.MAVLINK_MSG_ID_ESTIMATOR_STATUS: -1,
+        mavlink.MAVLINK_MSG_ID_TIMESYNC: -1,
+    }
+
+
+def load_signing_key(path: str) -> bytes:
+    """Read a MAVLink 2 signing key file: 64 hex characters (whitespace ignored) or 32 raw bytes."""
+    try:
+        raw = open(path, "rb").read()
+    except OSError as e:
+        raise LinkError(f"--signing-key {path}: cannot read: {e.strerror}") from None
+    txt = b"".join(raw.split())
+    if len(txt) == 64:
+        try:
+            return bytes.fromhex(txt.decode("ascii"))
+        except (ValueError, UnicodeDecodeError):
+            pass
+    if len(raw) == 32:
+        return raw
+    raise LinkError(f"--signing-key {path}: expected 64 hexadecimal characters or 32 raw bytes, got {len(raw)} bytes")
+
+
+class _Wall:
+    def now(self) -> float:
+        return time.monotonic()
+
+
+class _Link:
+    """One transport + its pymavlink codec."""
+
+    def __init__(self, index: int, spec: LinkSpec, srcsys: int, srccomp: int):
+        self.index = index
+        self.spec = spec
+        self.transport = make_transport(spec)
+        self.mav = mavlink.MAVLink(None, srcSystem=srcsys, srcComponent=srccomp)
+        self.mav.robust_parsing = True
+        self.stream_mav: dict = {}
+
+    def parser_for(self, addr):
+        """Streams share one parser; datagrams from different senders get their own (a parser
+        keeps partial-packet state)."""
+        if self.transport.stream or addr is None:
+            return self.mav
+        p = self.stream_mav.get(addr)
+        if p is None:
+            p = mavlink.MAVLink(None, srcSystem=self.mav.srcSystem, srcComponent=self.mav.srcComponent)
+            p.robust_parsing = True
+            p.signing = self.mav.signing
+            self.stream_mav[addr] = p
+        return p
+
+
+class MavlinkFleetLink:
+    """The fleet's MAVLink connections. Constructor opens nothing; :meth:`open` does.
+
+    Args:
+        urls: ``--connect`` values (see :func:`fleetctl.link.transport.parse_link`).
+        clock: object with ``now() -> s``; telemetry times are stamped with it (default: wall).
+        source_system, source_component: our MAVLink identity (MAVSDK GCS: 245/190).
+        signing_key: 32-byte MAVLink 2 signing key or None; when set, outgoing packets are signed
+            and unsigned incoming packets are rejected.
+        tlog: a :class:`~fleetctl.logs.tlog.TlogWriter` (opened) or None.
+        on_message: optional callback ``(Telemetry, msg)`` for every parsed message.
+    """
+
+    def __init__(self, urls: Iterable[str], *, clock=None, source_system: int = 245,
+                 source_component: int = 190, signing_key: bytes | None = None, tlog=None,
+                 on_message: Callable | None = None):
+        specs: list[LinkSpec] = []
+        for u in urls:
+            specs.extend(parse_link(u))
+        if not specs:
+            raise LinkError("no link to open (give --connect or let run start the mock)")
+        self.specs = specs
+        self.clock = clock or _Wall()
+        self.srcsys = source_system
+        self.srccomp = source_component
+        self.signing_key = signing_key
+        self.tlog = tlog
+        self.on_message = on_message
+        self.links: list[_Link] = []
+        self.vehicles: dict[VehicleKey, Telemetry] = {}
+        self.streamer: Callable[[], None] | None = None
+        self.stream_period = 0.05
+        self._next_stream = 0.0
+        self._next_hb = 0.0
+        self._fdmap: dict[int, _Link] = {}
+        self._t0 = time.monotonic()
+        self.rx_bytes = 0
+        self.tx_packets = 0
+        self.bad_signature = 0
+
+    # ---------------------------------------------------------------- connections
+    def open(self) -> "MavlinkFleetLink":
+        try:
+            for i, spec in enumerate(self.specs):
+                lk = _Link(i, spec, self.srcsys, self.srccomp)
+                lk.transport.open()
+                if self.signing_key is not None:
+                    self._setup_signing(lk, i)
+                self.links.append(lk)
+                self._fdmap[lk.transport.fileno()] = lk
+        except Exception:
+            self.close()
+            raise
+        return self
+
+    def _setup_signing(self, lk: _Link, link_id: int) -> None:
+        s = lk.mav.signing
+        s.secret_key = self.signing_key
+        s.sign_outgoing = True
+        s.link_id = link_id & 0xFF
+        s.timestamp = int((max(time.time(), 1420070400) - 1420070400) * 100000)
+        s.allow_unsigned_callback = lambda mav, msgid: msgid == mavlink.MAVLINK_MSG_ID_RADIO_STATUS
+
+    def close(self) -> None:
+        for lk in self.links:
+            try:
+                lk.transport.close()
+            except Exception:  # pragma: no cover
+                pass
+        self.links = []
+        self._fdmap = {}
+
+    def __enter__(self):
+        return self.open()
+
+    def __exit__(self, *exc):
+        self.close()
+
+    # ---------------------------------------------------------------- sending
+    def _send(self, lk: _Link, msg, addr=None) -> None:
+        buf = msg.pack(lk.mav)
+        lk.mav.seq = (lk.mav.seq + 1) % 256
+        lk.transport.send(buf, addr)
+        self.tx_packets += 1
+        if self.tlog is not None:
+            self.tlog.write(buf)
+
+    def send_to(self, key: VehicleKey, msg) -> None:
+        """Send a pymavlink message object to one vehicle (its own address on UDP-in links)."""
+        lk = self.links[key.link]
+        tel = self.vehicles.get(key)
+        addr = tel.addr if tel is not None else None
+        self._send(lk, msg, addr)
+        if tel is not None:
+            tel.tx_packets += 1
+
+    def send_heartbeats(self) -> None:
+        """GCS HEARTBEAT (MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID) on every link, to every vehicle."""
+        for lk in self.links:
+            msg = lk.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE)
+            addrs = {t.addr for k, t in self.vehicles.items() if k.link == lk.index and t.addr is not None}
+            if addrs:
+                for a in addrs:
+                    self._send(lk, msg, a)
+            else:
+                self._send(lk, msg)  # udpout/tcp/serial: speak first so the vehicle learns us
+
+    # ---------------------------------------------------------------- receiving
+    def pump(self, timeout: float = 0.0) -> None:
+        """Receive and process for up to ``timeout`` seconds (wall); run heartbeats and the
+        setpoint streamer when due. Returns at the deadline (never early if timeout > 0)."""
+        deadline = time.monotonic() + max(0.0, timeout)
+        fds = list(self._fdmap)
+        while True:
+            now = time.monotonic()
+            if now >= self._next_hb:
+                self._next_hb = now + 1.0
+                self.send_heartbeats()
+            if self.streamer is not None and now >= self._next_stream:
+                self._next_stream = now + self.stream_period
+                self.streamer()
+            wait = deadline - now
+            if self.streamer is not None:
+                wait = min(wait, self._next_stream - now)
+            wait = min(wait, self._next_hb - now)
+            try:
+                ready, _, _ = select.select(fds, [], [], max(0.0, wait))
+            except InterruptedError:  # pragma: no cover - signals
+                ready = []
+            for fd in ready:
+                self._drain(self._fdmap[fd])
+            if time.monotonic() >= deadline:
+                if self.tlog is not None:
+                    self.tlog.maybe_flush()
+                return
+
+    def drain(self) -> None:
+        """Process everything already waiting, without blocking."""
+        self.pump(0.0)
+
+    def _drain(self, lk: _Link) -> None:
+        try:
+            chunks = lk.transport.recv()
+        except LinkError:
+            raise
+        for data, addr in chunks:
+            self.rx_bytes += len(data)
+            mav = lk.parser_for(addr)
+            try:
+                msgs = mav.parse_buffer(data)
+            except mavlink.MAVError:
+                continue
+            if not msgs:
+                continue
+            for m in msgs:
+                self._handle(lk, m, addr)
+
+    def _handle(self, lk: _Link, m, addr) -> None:
+        mid = m.get_msgId()
+        if mid < 0:  # BAD_DATA / bad signature
+            if m.get_type() == "BAD_DATA" and getattr(m, "reason", "").startswith("Invalid signature"):
+                self.bad_signature += 1
+            return
+        if self.tlog is not None:
+            self.tlog.write(m.get_msgbuf())
+        sysid = m.get_srcSystem()
+        compid = m.get_srcComponent()
+        key = VehicleKey(lk.index, sysid)
+        tel = self.vehicles.get(key)
+        if tel is None:
+            # only autopilots (HEARTBEAT from a non-GCS) create vehicles
+            if mid != mavlink.MAVLINK_MSG_ID_HEARTBEAT or m.type in (mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER) \
+                    or m.autopilot == mavlink.MAV_AUTOPILOT_INVALID:
+                return
+            tel = Telemetry(key=key, link_url=lk.spec.url, compid=compid)
+            self.vehicles[key] = tel
+        if compid != tel.compid and mid != mavlink.MAVLINK_MSG_ID_COMMAND_ACK:
+            return  # other components of the system (camera, gimbal ...)
+        if addr is not None:
+            tel.addr = addr
+        now = self.clock.now()
+        tel.last_rx_t = now
+        seq = m.get_seq()
+        if tel.last_seq >= 0:
+            gap = (seq - tel.last_seq - 1) % 256
+            if gap < 128:  # larger gaps are reordering/restarts, not loss
+                tel.rx_lost += gap
+        tel.last_seq = seq
+        tel.rx_packets += 1
+        h = _HANDLERS.get(mid)
+        if h is not None:
+            h(self, tel, m, now)
+        if self.on_message is not None:
+            self.on_message(tel, m)
+
+    # handlers ------------------------------------------------------------------
+    def _on_heartbeat(self, tel: Telemetry, m, now: float) -> None:
+        tel.vehicle_type = m.type
+        tel.autopilot = m.autopilot
+        tel.base_mode = m.base_mode
+        tel.custom_mode = m.custom_mode
+        tel.system_status = m.system_status
+        tel.armed = bool(m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        tel.heartbeat_t = now
+        tel.heartbeat_wall = time.monotonic()
+
+    def _on_local(self, tel: Telemetry, m, now: float) -> None:
+        tel.pos_ned = np.array([m.x, m.y, m.z])
+        tel.vel_ned = np.array([m.vx, m.vy, m.vz])
+        tel.pos_t = now
+        tel.pos_boot_ms = m.time_boot_ms
+        self._boot(tel, m.time_boot_ms)
+
+    def _on_global(self, tel: Telemetry, m, now: float) -> None:
+        tel.global_pos = (m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3, m.relative_alt * 1e-3)
+        if tel.position_valid and abs(m.time_boot_ms - tel.pos_boot_ms) <= 5 and (m.lat or m.lon):
+            tel.global_local_pair = (m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3, tel.pos_ned.copy())
+        self._boot(tel, m.time_boot_ms)
+
+    def _on_origin(self, tel: Telemetry, m, now: float) -> None:
+        tel.gps_origin = GeoPoint.from_e7(m.latitude, m.longitude, m.altitude)
+
+    def _on_home(self, tel: Telemetry, m, now: float) -> None:
+        tel.home = GeoPoint.from_e7(m.latitude, m.longitude, m.altitude)
+        tel.home_local_ned = np.array([m.x, m.y, m.z])
+
+    def _on_attitude(self, tel: Telemetry, m, now: float) -> None:
+        tel.yaw = m.yaw
+        self._boot(tel, m.time_boot_ms)
+
+    def _on_ext(self, tel: Telemetry, m, now: float) -> None:
+        tel.landed_state = m.landed_state
+
+    def _on_sys_status(self, tel: Telemetry, m, now: float) -> None:
+        tel.sensors_health = m.onboard_control_sensors_health
+        tel.sensors_present = m.onboard_control_sensors_present
+        tel.sys_status_t = now
+
+    def _on_ack(self, tel: Telemetry, m, now: float) -> None:
+        tel.acks[m.command] = (m.result, time.monotonic())
+
+    def _on_statustext(self, tel: Telemetry, m, now: float) -> None:
+        txt = m.text if isinstance(m.text, str) else m.text.decode("utf-8", "replace")
+        tel.statustext.append((now, m.severity, txt.rstrip("\x00")))
+        del tel.statustext[:-20]
+
+    def _on_system_time(self, tel: Telemetry, m, now: float) -> None:
+        self._boot(tel, m.time_boot_ms)
+
+    def _boot(self, tel: Telemetry, ms: int) -> None:
+        if ms > tel.time_boot_ms:
+            tel.time_boot_ms = ms
+            obs = getattr(self.clock, "observe", None)
+            if obs is not None:
+                obs(ms * 1e-3)
+
+    # ---------------------------------------------------------------- waiting
+    def wait_for(self, cond: Callable[[], bool], timeout: float, poll: float = 0.02) -> bool:
+        """Pump until ``cond()`` is true or ``timeout`` wall seconds pass. Returns cond()."""
+        end = time.monotonic() + timeout
+        while True:
+            if cond():
+                return True
+            left = end - time.monotonic()
+            if left <= 0:
+                return bool(cond())
+            self.pump(min(poll, left))
+
+    def discover(self, expected: int | None, timeout: float) -> list[VehicleKey]:
+        """Wait for vehicles' heartbeats: until ``expected`` vehicles are known, or, with
+        ``expected=None``, until no new vehicle appeared for 1.5 s. Returns the keys sorted by
+        (link, sysid)."""
+        if expected is not None:
+            self.wait_for(lambda: len(self.vehicles) >= expected, timeout)
+        else:
+            end = time.monotonic() + timeout
+            last_n, last_change = -1, time.monotonic()
+            while time.monotonic() < end:
+                self.pump(0.05)
+                if len(self.vehicles) != last_n:
+                    last_n, last_change = len(self.vehicles), time.monotonic()
+                elif last_n > 0 and time.monotonic() - last_change > 1.5:
+                    break
+        return sorted(self.vehicles)
+
+    # ---------------------------------------------------------------- commands
+    def command(self, keys: Iterable[VehicleKey], command: int, params=(), *, retries: int = 3,
+                timeout: float = 0.5, in_progress_timeout: float = 10.0) -> dict[VehicleKey, int | None]:
+        """COMMAND_LONG to every vehicle in ``keys`` at once, re-sent up to ``retries`` times
+        ``timeout`` [s, wall] apart to those that have not answered (``confirmation`` counts up as
+        MAVLink asks). Returns ``{key: MAV_RESULT or None (no answer)}``."""
+        keys = list(keys)
+        p = [float(x) for x in params] + [0.0] * (7 - len(params))
+        start = time.monotonic()
+        for k in keys:
+            self.vehicles[k].acks.pop(command, None)
+        result: dict[VehicleKey, int | None] = {k: None for k in keys}
+        pending = set(keys)
+        attempt = 0
+        next_send = start
+        while pending:
+            now = time.monotonic()
+            if now >= next_send:
+                if attempt > retries:
+                    break
+                for k in pending:
+                    t = self.vehicles[k]
+                    lk = self.links[k.link]
+                    msg = lk.mav.command_long_encode(k.sysid, t.compid, command, attempt, *p)
+                    self.send_to(k, msg)
+                attempt += 1
+                next_send = now + timeout
+            self.pump(min(0.02, max(0.0, next_send - time.monotonic())))
+            for k in list(pending):
+                ack = self.vehicles[k].acks.get(command)
+                if ack is None or ack[1] < start:
+                    continue
+                if ack[0] == mavlink.MAV_RESULT_IN_PROGRESS:
+                    result[k] = ack[0]
+                    next_send = max(next_send, time.monotonic() + timeout)  # wait, don't resend
+                    if time.monotonic() - start > in_progress_timeout:
+                        pending.discard(k)
+                    continue
+                result[k] = ack[0]
+                pending.discard(k)
+        return result
+
+    def command_ok(self, keys, command: int, params=(), *, what: str, **kw) -> None:
+        """:meth:`command` that raises CommandRejected naming the vehicles that refused."""
+        res = self.command(keys, command, params, **kw)
+        bad = {k: r for k, r in res.items() if r != mavlink.MAV_RESULT_ACCEPTED}
+        if bad:
+            raise CommandRejected(f"{what} refused by " + ", ".join(
+                f"vehicle {self.describe(k)} ({ACK_NAMES.get(r, r)})" for k, r in sorted(bad.items())))
+
+    def describe(self, key: VehicleKey) -> str:
+        """Human name of a vehicle: ``sysid`` alone for a single link, ``sysid@link-url`` otherwise."""
+        if len(self.links) <= 1 or all(k.sysid == k.link + 1 for k in self.vehicles) and len({k.sysid for k in self.vehicles}) == len(self.vehicles):
+            return str(key.sysid)
+        return f"{key.sysid}@{self.links[key.link].spec.url}"
+
+    def set_mode(self, keys: Iterable[VehicleKey], mode: str, *, timeout: float = 3.0,
+                 retries: int = 3) -> dict[VehicleKey, str]:
+        """DO_SET_MODE (176) to PX4 main/sub ``mode`` (e.g. "OFFBOARD", "HOLD", "LAND"), then
+        confirm from HEARTBEAT. Returns ``{key: "ok" | reason}``; never raises."""
+        keys = list(keys)
+        main, sub = MODES[mode]
+        base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        res = self.command(keys, CMD_SET_MODE, (base, main, sub), retries=retries)
+        out: dict[VehicleKey, str] = {}
+        want = {k for k, r in res.items() if r == mavlink.MAV_RESULT_ACCEPTED}
+        for k, r in res.items():
+            if k not in want:
+                out[k] = f"mode {mode} {ACK_NAMES.get(r, r)}"
+
+        def in_mode(k):
+            c = self.vehicles[k].custom_mode
+            return ((c >> 16) & 0xFF) == main and (main != 4 or ((c >> 24) & 0xFF) == sub)
+
+        # confirmation from heartbeat, ignoring heartbeats older than the ACK
+        t0 = time.monotonic()
+        self.wait_for(lambda: all(in_mode(k) and self.vehicles[k].heartbeat_wall > t0 for k in want), timeout)
+        for k in want:
+            out[k] = "ok" if in_mode(k) else f"acknowledged {mode} but heartbeat still shows {self.vehicles[k].mode}"
+        return out
+
+    def request_streams(self, keys: Iterable[VehicleKey], rates: dict[int, float] | None = None) -> dict:
+        """SET_MESSAGE_INTERVAL for each message id -> rate [Hz] (<=0 disables) on every vehicle.
+        Returns ``{msg_id: {key: result}}``; refusals are not errors (PX4 may not stream some)."""
+        keys = list(keys)
+        rates = rates or default_stream_rates()
+        out = {}
+        for mid, hz in rates.items():
+            interval = -1.0 if hz <= 0 else 1e6 / hz
+            out[mid] = self.command(keys, CMD_SET_MESSAGE_INTERVAL, (mid, interval), retries=2, timeout=0.3)
+        return out
+
+    def request_message(self, keys, msg_id: int) -> dict:
+        """REQUEST_MESSAGE (512): ask each vehicle to send ``msg_id`` once (e.g. HOME_POSITION)."""
+        return self.command(keys, CMD_REQUEST_MESSAGE, (msg_id,), retries=1, timeout=0.3)
+
+    # ---------------------------------------------------------------- setpoints
+    def send_setpoints(self, keys: list[VehicleKey], *, pos=None, vel=None, acc=None, yaw=None) -> None:
+        """SET_POSITION_TARGET_LOCAL_NED to each vehicle in its own local frame (NED).
+
+        ``pos``, ``vel``, ``acc``: (N, 3) arrays aligned with ``keys`` or None (ignored axes);
+        NaN entries are ignored per axis. ``yaw`` (N,) [rad NED] or None (PX4 keeps its heading).
+        Masks match MAVSDK's: position 2552-style, velocity 2503-style, acceleration 3135.
+        """
+        n = len(keys)
+        tbm = int((time.monotonic() - self._t0) * 1000) & 0xFFFFFFFF
+        for i in range(n):
+            k = keys[i]
+            mask = 0
+            vals = []
+            for arr, ign in ((pos, (1, 2, 4)), (vel, (8, 16, 32)), (acc, (64, 128, 256))):
+                if arr is None:
+                    mask |= ign[0] | ign[1] | ign[2]
+                    vals.extend((0.0, 0.0, 0.0))
+                    continue
+                row = arr[i]
+                for j in range(3):
+                    x = float(row[j])
+                    if math.isnan(x):
+                        mask |= ign[j]
+                        vals.append(0.0)
+                    else:
+                        vals.append(x)
+            y = 0.0
+            if yaw is None or math.isnan(float(yaw[i])):
+                mask |= _IGN_YAW
+            else:
+                y = float(yaw[i])
+            mask |= _IGN_YAW_RATE
+            t = self.vehicles[k]
+            lk = self.links[k.link]
+            msg = lk.mav.set_position_target_local_ned_encode(
+                tbm, k.sysid, t.compid, mavlink.MAV_FRAME_LOCAL_NED, mask, *vals, y, 0.0)
+            self.send_to(k, msg)
+
+
+_HANDLERS = {
+    mavlink.MAVLINK_MSG_ID_HEARTBEAT: MavlinkFleetLink._on_heartbeat,
+    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: MavlinkFleetLink._on_local,
+    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: MavlinkFleetLink._on_global,
+    mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: MavlinkFleetLink._on_origin,
+    mavlink.MAVLINK_MSG_ID_HOME_POSITION: MavlinkFleetLink._on_home,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE: MavlinkFleetLink._on_attitude,
+    mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: MavlinkFleetLink._on_ext,
+    mavlink.MAVLINK_MSG_ID_SYS_STATUS: MavlinkFleetLink._on_sys_status,
+    mavlink.MAVLINK_MSG_ID_COMMAND_ACK: MavlinkFleetLink._on_ack,
+    mavlink.MAVLINK_MSG_ID_STATUSTEXT: MavlinkFleetLink._on_statustext,
+    mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: MavlinkFleetLink._on_system_time,
+}

@@ -1,0 +1,298 @@
+"""The MAVLink fleet link against small pymavlink peers over real UDP on 127.0.0.1.
+
+The peer (``Peer``) behaves like PX4's onboard link as described in PX4_PROTOCOL.md: it sends
+first (HEARTBEAT, LOCAL_POSITION_NED, GPS_GLOBAL_ORIGIN), learns our address from our first
+packet, answers COMMAND_LONG with COMMAND_ACK, changes mode on DO_SET_MODE (confirmed in its
+next heartbeat), honours SET_MESSAGE_INTERVAL and records setpoints. It can be told to refuse
+arming, to reject a mode, to drop commands, and to sign.
+"""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from conftest import free_udp_ports
+from fleetctl.errors import CommandRejected, LinkError
+from fleetctl.link.base import mode_name
+from fleetctl.link.mavlink import CMD_ARM, MavlinkFleetLink, load_signing_key
+from fleetctl.link.transport import parse_link
+from fleetctl.logs.tlog import TlogWriter
+
+
+class Peer(threading.Thread):
+    """A tiny PX4-like vehicle: binds ``local_port``, sends to ``gcs_port`` (like PX4 SITL)."""
+
+    def __init__(self, sysid, gcs_port, *, refuse_arm=False, reject_modes=(), drop_commands=0,
+                 key=None, lpn_hz=50.0, pos=(1.0, 2.0, -3.0)):
+        super().__init__(daemon=True)
+        self.sysid = sysid
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.01)
+        self.dest = ("127.0.0.1", gcs_port)
+        self.mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=1)
+        self.mav.robust_parsing = True
+        if key is not None:
+            self.mav.signing.secret_key = key
+            self.mav.signing.sign_outgoing = True
+            self.mav.signing.link_id = 0
+            self.mav.signing.timestamp = int((time.time() - 1420070400) * 100000)
+            self.mav.signing.allow_unsigned_callback = lambda m, i: False
+        self.refuse_arm = refuse_arm
+        self.reject_modes = set(reject_modes)
+        self.drop_commands = drop_commands
+        self.custom_mode = (4 << 16) | (3 << 24)
+        self.armed = False
+        self.pos = np.array(pos, float)
+        self.intervals = {}
+        self.commands = []
+        self.setpoints = []
+        self.lpn_hz = lpn_hz
+        self.t0 = time.monotonic()
+        self.running = True
+        self.silent = False
+
+    def send(self, msg):
+        if not self.silent:
+            self.sock.sendto(msg.pack(self.mav), self.dest)
+            self.mav.seq = (self.mav.seq + 1) % 256
+
+    def ms(self):
+        return int((time.monotonic() - self.t0) * 1000)
+
+    def run(self):
+        next_hb = next_lp = 0.0
+        while self.running:
+            now = time.monotonic()
+            if now >= next_hb:
+                next_hb = now + 0.2
+                base = 1 | (128 if self.armed else 0)
+                self.send(self.mav.heartbeat_encode(2, 12, base, self.custom_mode, 4 if self.armed else 3))
+                self.send(self.mav.gps_global_origin_encode(473977420, 85455940, 488000))
+            if now >= next_lp:
+                hz = 1e6 / self.intervals.get(32, 1e6 / self.lpn_hz) if self.intervals.get(32, 1) > 0 else 0
+                next_lp = now + (1.0 / hz if hz > 0 else 1.0)
+                if hz > 0:
+                    self.send(self.mav.local_position_ned_encode(self.ms(), *self.pos, 0.1, 0.2, 0.3))
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except (socket.timeout, BlockingIOError):
+                continue
+            for m in self.mav.parse_buffer(data) or []:
+                self.handle(m)
+
+    def handle(self, m):
+        t = m.get_type()
+        if t == "COMMAND_LONG":
+            self.commands.append((m.command, m.confirmation, m.param1, m.param2, m.param3))
+            if self.drop_commands > 0:
+                self.drop_commands -= 1
+                return
+            res = 0
+            if m.command == CMD_ARM:
+                if self.refuse_arm:
+                    res = 1
+                else:
+                    self.armed = m.param1 == 1
+            elif m.command == 176:
+                main, sub = int(m.param2), int(m.param3)
+                if (main, sub) in self.reject_modes:
+                    res = 1
+                else:
+                    self.custom_mode = (main << 16) | (sub << 24)
+            elif m.command == 511:
+                self.intervals[int(m.param1)] = m.param2
+            self.send(self.mav.command_ack_encode(m.command, res))
+        elif t == "SET_POSITION_TARGET_LOCAL_NED":
+            self.setpoints.append((m.target_system, m.type_mask, m.x, m.y, m.z, m.vx, m.vy, m.vz, m.afx, m.afy, m.afz))
+
+    def stop(self):
+        self.running = False
+        self.join(2)
+        self.sock.close()
+
+
+@pytest.fixture
+def peers():
+    made = []
+
+    def make(n, **kw):
+        ports = free_udp_ports(n)
+        ps = [Peer(i + 1, ports[i], **kw) for i in range(n)]
+        for p in ps:
+            p.start()
+        made.extend(ps)
+        return ps, [f"udpin://127.0.0.1:{p}" for p in ports]
+
+    yield make
+    for p in made:
+        p.stop()
+
+
+def test_parse_link_forms():
+    assert [s.port for s in parse_link("px4-sitl:3")] == [14540, 14541, 14542]
+    assert parse_link("udpout://10.0.0.2:14550")[0].kind == "udpout"
+    assert parse_link("tcp://localhost:5760")[0].host == "localhost"
+    s = parse_link("serial:///dev/ttyUSB0:57600")[0]
+    assert (s.device, s.baud) == ("/dev/ttyUSB0", 57600)
+    for bad in ("udpin://0.0.0.0", "http://x:1", "px4-sitl:0", "udpin://h:99999", "serial:///dev/x"):
+        with pytest.raises(LinkError) as e:
+            parse_link(bad)
+        assert bad in str(e.value) and "\n" not in str(e.value)
+
+
+def test_port_in_use_is_one_clear_line():
+    (port,) = free_udp_ports(1)
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", port))
+    try:
+        link = MavlinkFleetLink([f"udpin://127.0.0.1:{port}"])
+        with pytest.raises(LinkError, match="in use"):
+            link.open()
+    finally:
+        s.close()
+
+
+def test_serial_missing_device_clear():
+    link = MavlinkFleetLink(["serial:///dev/does-not-exist-fleetctl:57600"])
+    with pytest.raises(LinkError) as e:
+        link.open()
+    assert "serial:///dev/does-not-exist-fleetctl:57600" in str(e.value)
+
+
+def test_discover_commands_modes_setpoints_and_tlog(peers, tmp_path):
+    ps, urls = peers(3)
+    tlog = TlogWriter(tmp_path / "t.tlog").open()
+    with MavlinkFleetLink(urls, tlog=tlog) as link:
+        keys = link.discover(3, timeout=10)
+        assert [k.sysid for k in keys] == [1, 2, 3]
+        assert [k.link for k in keys] == [0, 1, 2]
+        assert link.wait_for(lambda: all(link.vehicles[k].position_valid for k in keys), 5)
+        t = link.vehicles[keys[0]]
+        assert np.allclose(t.pos_ned, [1, 2, -3], atol=1e-6) and np.allclose(t.vel_ned, [0.1, 0.2, 0.3], atol=1e-6)
+        assert t.origin() is not None and abs(t.origin().lat - 47.397742) < 1e-6
+        res = link.command(keys, CMD_ARM, (1,))
+        assert all(r == 0 for r in res.values())
+        assert link.wait_for(lambda: all(link.vehicles[k].armed for k in keys), 3)
+        out = link.set_mode(keys, "OFFBOARD")
+        assert out == {k: "ok" for k in keys}
+        assert all(link.vehicles[k].mode == "OFFBOARD" for k in keys)
+        vel = np.array([[1.0, 0, 0], [0, 1.0, 0], [0, 0, -1.0]])
+        acc = np.array([[0.1, 0, 0], [0, 0.2, 0], [0, 0, np.nan]])
+        link.send_setpoints(keys, vel=vel, acc=acc)
+        link.wait_for(lambda: all(p.setpoints for p in ps), 3)
+        for i, p in enumerate(ps):
+            sysid, mask, x, y, z, vx, vy, vz, ax, ay, az = p.setpoints[-1]
+            assert sysid == i + 1
+            assert mask & 7 == 7 and not mask & 56  # position ignored, velocity used
+            assert np.allclose([vx, vy, vz], vel[i])
+            assert bool(mask & 256) == (i == 2)     # NaN az ignored
+    tlog.close()
+    # pymavlink reads the tlog back: our commands and their heartbeats/acks are all there
+    from pymavlink import mavutil
+
+    m = mavutil.mavlink_connection(str(tmp_path / "t.tlog"))
+    seen = {}
+    while True:
+        msg = m.recv_match()
+        if msg is None:
+            break
+        seen.setdefault(msg.get_type(), set()).add(msg.get_srcSystem())
+    assert {1, 2, 3} <= seen["HEARTBEAT"] and 245 in seen["HEARTBEAT"]
+    assert seen["COMMAND_LONG"] == {245} and seen["COMMAND_ACK"] == {1, 2, 3}
+    assert seen["SET_POSITION_TARGET_LOCAL_NED"] == {245}
+
+
+def test_retries_until_answered_and_rejections_named(peers):
+    ps, urls = peers(2, drop_commands=2)
+    ps[1].refuse_arm = True
+    ps[1].reject_modes = {(6, 0)}
+    with MavlinkFleetLink(urls) as link:
+        keys = link.discover(2, timeout=10)
+        res = link.command(keys, CMD_ARM, (1,), retries=3, timeout=0.2)
+        assert res[keys[0]] == 0 and res[keys[1]] == 1
+        # the first two sends were dropped: the third attempt (confirmation 2) got through
+        confirmations = [c for (cmd, c, *_r) in ps[0].commands if cmd == CMD_ARM]
+        assert confirmations[:3] == [0, 1, 2]
+        with pytest.raises(CommandRejected, match=r"vehicle 2 \(TEMPORARILY_REJECTED\)"):
+            link.command_ok(keys, CMD_ARM, (1,), what="arming")
+        out = link.set_mode(keys, "OFFBOARD")
+        assert out[keys[0]] == "ok" and "TEMPORARILY_REJECTED" in out[keys[1]]
+
+
+def test_no_answer_is_reported(peers):
+    ps, urls = peers(1, drop_commands=100)
+    with MavlinkFleetLink(urls) as link:
+        keys = link.discover(1, timeout=10)
+        t0 = time.monotonic()
+        res = link.command(keys, CMD_ARM, (1,), retries=2, timeout=0.1)
+        assert res == {keys[0]: None}
+        assert len([c for c in ps[0].commands if c[0] == CMD_ARM]) == 3
+        assert time.monotonic() - t0 < 3
+
+
+def test_stream_rates_requested(peers):
+    ps, urls = peers(1, lpn_hz=5.0)
+    with MavlinkFleetLink(urls) as link:
+        keys = link.discover(1, timeout=10)
+        link.request_streams(keys, {32: 40.0, 31: -1})
+        assert ps[0].intervals[32] == pytest.approx(25000.0) and ps[0].intervals[31] == -1
+        t = link.vehicles[keys[0]]
+        n0 = t.rx_packets
+        link.pump(1.0)
+        assert t.rx_packets - n0 > 20  # LOCAL_POSITION_NED now at 40 Hz instead of 5
+
+
+def test_signing(peers, tmp_path):
+    key = bytes(range(32))
+    kf = tmp_path / "key.txt"
+    kf.write_text(key.hex().upper()[:32] + "\n" + key.hex()[32:] + "\n")
+    assert load_signing_key(str(kf)) == key
+    raw = tmp_path / "key.bin"
+    raw.write_bytes(key)
+    assert load_signing_key(str(raw)) == key
+    bad = tmp_path / "bad.txt"
+    bad.write_text("zz")
+    with pytest.raises(LinkError, match="64 hexadecimal"):
+        load_signing_key(str(bad))
+    ps, urls = peers(1, key=key)
+    # without the key, the signed vehicle ignores us (commands get no answer)
+    with MavlinkFleetLink(urls) as link:
+        keys = link.discover(1, timeout=10)
+        assert link.command(keys, CMD_ARM, (1,), retries=1, timeout=0.1) == {keys[0]: None}
+    with MavlinkFleetLink(urls, signing_key=key) as link:
+        keys = link.discover(1, timeout=10)
+        assert link.command(keys, CMD_ARM, (1,)) == {keys[0]: 0}
+
+
+def test_two_vehicles_on_one_link_and_same_sysid_on_two_links(udp_ports):
+    """Vehicles are (link, sysid): same sysid on two links = two vehicles; two sysids on one."""
+    (p1, p2) = udp_ports(2)
+    a = Peer(1, p1)
+    b = Peer(2, p1)
+    c = Peer(1, p2)
+    for p in (a, b, c):
+        p.start()
+    try:
+        with MavlinkFleetLink([f"udpin://127.0.0.1:{p1}", f"udpin://127.0.0.1:{p2}"]) as link:
+            keys = link.discover(3, timeout=10)
+            assert sorted(keys) == [(0, 1), (0, 2), (1, 1)]
+            res = link.command(keys, CMD_ARM, (1,))
+            assert all(r == 0 for r in res.values())
+            assert a.armed and b.armed and c.armed
+            assert link.describe(keys[2]).startswith("1@udpin://127.0.0.1:")
+    finally:
+        for p in (a, b, c):
+            p.stop()
+
+
+def test_mode_names():
+    assert mode_name((6 << 16)) == "OFFBOARD"
+    assert mode_name((4 << 16) | (3 << 24)) == "HOLD"
+    assert mode_name((4 << 16) | (6 << 24)) == "LAND"
