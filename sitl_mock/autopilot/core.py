@@ -1,0 +1,344 @@
+"""PX4-like commander for a fleet: arming, modes, offboard rules, failsafes, parameters.
+
+Vectorised over vehicles: every per-vehicle quantity is an ``(n,)`` or ``(n, 3)`` array; the
+per-step work (:meth:`Autopilot.update`) is numpy over the whole fleet, while commands (arm, mode
+change, setpoints) are per vehicle and come from the MAVLink handler.
+
+Frames: ``world`` = the common NED frame of the physics banks (origin at the common home, metres);
+each vehicle's *local* frame (LOCAL_POSITION_NED, setpoints in MAV_FRAME_LOCAL_NED) is the world
+frame shifted to the vehicle's own origin ``origin_ned[i]`` (where its estimator started, i.e. its
+spawn point), as on PX4.
+
+Modes and transitions (PX4 commander): disarmed in any mode; Hold (AUTO.LOITER) holds the
+position it was entered at; Takeoff climbs to MIS_TAKEOFF_ALT above home at MPC_TKO_SPEED and
+then holds; Land descends at MPC_LAND_SPEED and disarms COM_DISARM_LAND seconds after touchdown;
+Return climbs to RTL_RETURN_ALT, flies home at MPC_XY_CRUISE and lands; Offboard follows the
+latest setpoint. Switching to Offboard needs a setpoint stream (last setpoint at most 0.5 s old,
+i.e. >= 2 Hz); after COM_OF_LOSS_T without setpoints the vehicle leaves Offboard and does
+COM_OBL_RC_ACT.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import px4
+from .px4 import HOLD, LAND, OFFBOARD, RTL, TAKEOFF
+
+__all__ = ["Autopilot", "OFFBOARD_STREAM_MAX_AGE_S", "SETPOINT_POS_MAX_M", "SETPOINT_VEL_MAX",
+           "SETPOINT_ACC_MAX"]
+
+#: A switch into Offboard needs a setpoint no older than this (a >= 2 Hz stream).
+OFFBOARD_STREAM_MAX_AGE_S = 0.5
+#: Setpoints beyond these magnitudes are "absurd": rejected and counted, never used.
+SETPOINT_POS_MAX_M = 1.0e5
+SETPOINT_VEL_MAX = 100.0
+SETPOINT_ACC_MAX = 100.0
+
+
+class Autopilot:
+    """Commander state of n vehicles.
+
+    Arrays (all length n): ``mode`` (int, px4.HOLD..OFFBOARD), ``armed`` (bool), ``failsafe``
+    (bool), ``is_rover`` (bool), ``origin_ned`` (n, 3) world NED of each local origin (m),
+    ``hold_ned`` (n, 3) world NED held in Hold / Takeoff target, ``off_pos``/``off_vel``/
+    ``off_acc`` (n, 3) latest offboard setpoint in world NED (NaN = unset), ``off_yaw``,
+    ``off_yaw_rate`` (n,) rad, rad/s; ``off_last_t`` (n,) sim time of the last setpoint (s);
+    ``rejected_setpoints`` (n,) count. ``params[i]`` is a dict NAME -> value (PX4 units).
+    Events for STATUSTEXT go to ``self.events`` as ``(i, severity, text)``.
+    """
+
+    def __init__(self, n: int, is_rover: np.ndarray, origin_ned: np.ndarray, params: list[dict]):
+        self.n = n
+        self.is_rover = np.asarray(is_rover, dtype=bool)
+        self.origin_ned = np.asarray(origin_ned, dtype=np.float64).reshape(n, 3)
+        self.params = params
+        self.mode = np.full(n, HOLD, dtype=np.int64)
+        self.armed = np.zeros(n, dtype=bool)
+        self.failsafe = np.zeros(n, dtype=bool)
+        self.dead = np.zeros(n, dtype=bool)
+        self.hold_ned = self.origin_ned.copy()
+        self.hold_yaw = np.full(n, np.nan)
+        self.off_pos = np.full((n, 3), np.nan)
+        self.off_vel = np.full((n, 3), np.nan)
+        self.off_acc = np.full((n, 3), np.nan)
+        self.off_yaw = np.full(n, np.nan)
+        self.off_yaw_rate = np.full(n, np.nan)
+        self.off_type_mask = np.full(n, 0xFFF, dtype=np.int64)
+        self.off_last_t = np.full(n, -np.inf)
+        self.setpoints_received = np.zeros(n, dtype=np.int64)
+        self.rejected_setpoints = np.zeros(n, dtype=np.int64)
+        self.armed_t = np.zeros(n)
+        self.touchdown_t = np.full(n, np.nan)
+        self.took_off = np.zeros(n, dtype=bool)
+        self.rtl_phase = np.zeros(n, dtype=np.int64)
+        self.events: list[tuple[int, int, str]] = []
+        self._refresh_param_arrays()
+
+    # ------------------------------------------------------------------ parameters
+    def _refresh_param_arrays(self) -> None:
+        g = lambda name: np.array([float(p[name]) for p in self.params])  # noqa: E731
+        self.of_loss_t = g("COM_OF_LOSS_T")
+        self.obl_act = g("COM_OBL_RC_ACT").astype(np.int64)
+        self.takeoff_alt = g("MIS_TAKEOFF_ALT")
+        self.land_speed = g("MPC_LAND_SPEED")
+        self.tko_speed = g("MPC_TKO_SPEED")
+        self.xy_cruise = g("MPC_XY_CRUISE")
+        self.rtl_alt = g("RTL_RETURN_ALT")
+        self.disarm_land = g("COM_DISARM_LAND")
+        self.disarm_prflt = g("COM_DISARM_PRFLT")
+        self.xy_vel_max = g("MPC_XY_VEL_MAX")
+        self.z_up_max = g("MPC_Z_VEL_MAX_UP")
+        self.z_dn_max = g("MPC_Z_VEL_MAX_DN")
+
+    def set_param(self, i: int, name: str, value: float) -> float:
+        """Set a parameter of vehicle i (clamped to its range); returns the stored value."""
+        spec = px4.PARAMS[px4.PARAM_INDEX[name]]
+        v = min(max(float(value), spec.lo), spec.hi)
+        if spec.type == px4.PARAM_INT32:
+            v = float(int(round(v)))
+        self.params[i][name] = v
+        self._refresh_param_arrays()
+        return v
+
+    # ------------------------------------------------------------------ helpers
+    def _event(self, i: int, text: str, severity: int = 6) -> None:
+        self.events.append((i, severity, text))
+
+    def _enter(self, i: int, mode: int, pos_ned: np.ndarray, yaw: float, t: float) -> None:
+        if mode == HOLD:
+            self.hold_ned[i] = pos_ned[i]
+            self.hold_yaw[i] = yaw
+        elif mode == TAKEOFF:
+            self.hold_ned[i, :2] = pos_ned[i, :2]
+            self.hold_ned[i, 2] = self.origin_ned[i, 2] - self.takeoff_alt[i]
+            self.hold_yaw[i] = yaw
+        elif mode == LAND:
+            self.hold_ned[i] = pos_ned[i]
+            self.hold_yaw[i] = yaw
+            self.touchdown_t[i] = np.nan
+        elif mode == RTL:
+            self.rtl_phase[i] = 0
+            self.hold_ned[i] = pos_ned[i]
+            self.hold_yaw[i] = yaw
+        if self.mode[i] != mode:
+            self._event(i, f"{px4.MODE_NAMES[mode].capitalize()} mode")
+        self.mode[i] = mode
+        self.failsafe[i] = False
+
+    def stream_ok(self, i: int, t: float) -> bool:
+        """True if an offboard setpoint stream is running (last setpoint <= 0.5 s old)."""
+        return (t - self.off_last_t[i]) <= OFFBOARD_STREAM_MAX_AGE_S
+
+    # ------------------------------------------------------------------ commands
+    def request_mode(self, i: int, mode: int, t: float, pos_ned: np.ndarray, yaw: np.ndarray) -> int:
+        """Mode change (DO_SET_MODE / SET_MODE / NAV_*); returns a MAV_RESULT."""
+        if self.dead[i]:
+            return px4.FAILED
+        if mode == OFFBOARD and not self.stream_ok(i, t):
+            self._event(i, "Switching to Offboard is currently not available", 4)
+            return px4.TEMPORARILY_REJECTED
+        if self.is_rover[i] and mode in (TAKEOFF, LAND):
+            return px4.DENIED
+        self._enter(i, mode, pos_ned, float(yaw[i]), t)
+        return px4.ACCEPTED
+
+    def arm(self, i: int, arm: bool, force: bool, t: float, landed: np.ndarray,
+            pos_ned: np.ndarray, yaw: np.ndarray) -> int:
+        """ARM/DISARM (MAV_CMD 400). PX4 rules: disarming in the air needs force; arming in
+        Offboard needs a setpoint stream, and is refused in Land and Return."""
+        if self.dead[i]:
+            return px4.FAILED
+        if arm:
+            if self.armed[i]:
+                return px4.ACCEPTED
+            if not force:
+                if self.mode[i] in (LAND, RTL):
+                    self._event(i, "Arming denied: not in a manual, Hold, Takeoff or Offboard mode", 3)
+                    return px4.DENIED
+                if self.mode[i] == OFFBOARD and not self.stream_ok(i, t):
+                    self._event(i, "Arming denied: no offboard setpoints", 3)
+                    return px4.DENIED
+            self.armed[i] = True
+            self.armed_t[i] = t
+            self.took_off[i] = False
+            self.touchdown_t[i] = np.nan
+            if self.mode[i] == HOLD:
+                self.hold_ned[i] = pos_ned[i]
+                self.hold_yaw[i] = float(yaw[i])
+            self._event(i, "Armed by external command")
+            return px4.ACCEPTED
+        if not self.armed[i]:
+            return px4.ACCEPTED
+        if not landed[i] and not force:
+            self._event(i, "Disarming denied: not landed", 3)
+            return px4.DENIED
+        self._disarm(i, "Disarmed by external command")
+        return px4.ACCEPTED
+
+    def _disarm(self, i: int, why: str) -> None:
+        self.armed[i] = False
+        self._event(i, why)
+
+    def takeoff(self, i: int, alt_amsl: float, home_alt: float, t: float, pos_ned, yaw) -> int:
+        """NAV_TAKEOFF: PX4 takes the altitude from MIS_TAKEOFF_ALT unless param7 (AMSL) is set."""
+        if self.dead[i]:
+            return px4.FAILED
+        if self.is_rover[i]:
+            return px4.DENIED
+        self._enter(i, TAKEOFF, pos_ned, float(yaw[i]), t)
+        if math.isfinite(alt_amsl):
+            self.hold_ned[i, 2] = -(alt_amsl - home_alt)
+        return px4.ACCEPTED
+
+    def offboard_setpoint(self, i: int, t: float, pos, vel, acc, yaw: float, yaw_rate: float,
+                          type_mask: int) -> bool:
+        """Store one offboard setpoint (world NED; NaN = unset). Returns False when rejected
+        (non-finite used field, or absurd magnitude); rejected setpoints are counted and do not
+        refresh the stream timer."""
+        pos = np.asarray(pos, dtype=np.float64)
+        vel = np.asarray(vel, dtype=np.float64)
+        acc = np.asarray(acc, dtype=np.float64)
+        bad = False
+        for arr, lim in ((pos, SETPOINT_POS_MAX_M), (vel, SETPOINT_VEL_MAX), (acc, SETPOINT_ACC_MAX)):
+            used = ~np.isnan(arr)
+            if np.any(~np.isfinite(arr[used])) or np.any(np.abs(arr[used]) > lim):
+                bad = True
+        for val, lim in ((yaw, 1e3), (yaw_rate, 1e3)):
+            if not math.isnan(val) and (not math.isfinite(val) or abs(val) > lim):
+                bad = True
+        if bad:
+            self.rejected_setpoints[i] += 1
+            return False
+        self.off_pos[i] = pos
+        self.off_vel[i] = vel
+        self.off_acc[i] = acc
+        self.off_yaw[i] = yaw
+        self.off_yaw_rate[i] = yaw_rate
+        self.off_type_mask[i] = type_mask
+        self.off_last_t[i] = t
+        self.setpoints_received[i] += 1
+        return True
+
+    def kill(self, i: int) -> None:
+        """The vehicle dies: motors off, no further commands."""
+        self.dead[i] = True
+        self.armed[i] = False
+
+    # ------------------------------------------------------------------ per step
+    def update(self, t: float, pos_ned: np.ndarray, yaw: np.ndarray, landed: np.ndarray,
+               sp_pos: np.ndarray, sp_vel: np.ndarray, sp_acc: np.ndarray, sp_yaw: np.ndarray,
+               sp_yaw_rate: np.ndarray) -> None:
+        """Advance the mode machine to sim time t and write this step's setpoints (world NED).
+
+        ``pos_ned`` (n, 3) world NED position (m), ``yaw`` (n,) rad, ``landed`` (n,) bool.
+        Outputs are written in place into ``sp_*`` ((n, 3) / (n,), NaN = unset).
+        """
+        sp_pos[:] = np.nan
+        sp_vel[:] = np.nan
+        sp_acc[:] = np.nan
+        sp_yaw[:] = np.nan
+        sp_yaw_rate[:] = np.nan
+        armed = self.armed
+        mode = self.mode
+
+        # offboard loss -> COM_OBL_RC_ACT
+        lost = np.nonzero((mode == OFFBOARD) & armed & ((t - self.off_last_t) > self.of_loss_t))[0]
+        for i in lost:
+            act = px4.OBL_ACTION.get(int(self.obl_act[i]), HOLD)
+            self._event(int(i), "Failsafe: offboard signal lost", 2)
+            if act == "disarm":
+                self._enter(int(i), HOLD, pos_ned, float(yaw[i]), t)
+                self._disarm(int(i), "Failsafe: disarming")
+            else:
+                if act == LAND and self.is_rover[i]:
+                    act = HOLD
+                self._enter(int(i), act, pos_ned, float(yaw[i]), t)
+            self.failsafe[i] = True
+
+        # auto-disarm: never took off within COM_DISARM_PRFLT, or landed for COM_DISARM_LAND
+        airborne = armed & ~landed
+        self.took_off |= airborne
+        idle = np.nonzero(armed & landed & ~self.took_off & (self.disarm_prflt > 0)
+                          & ((t - self.armed_t) > self.disarm_prflt) & ~self.is_rover)[0]
+        for i in idle:
+            self._disarm(int(i), "Disarmed: no takeoff after arming")
+        td = armed & landed & self.took_off & ~self.is_rover
+        newly = td & np.isnan(self.touchdown_t)
+        self.touchdown_t[newly] = t
+        self.touchdown_t[~td] = np.nan
+        done = np.nonzero(td & (self.disarm_land >= 0) & ((t - self.touchdown_t) > self.disarm_land))[0]
+        for i in done:
+            self._disarm(int(i), "Landing detected, disarmed")
+            if self.mode[i] in (LAND, RTL):
+                self._enter(int(i), HOLD, pos_ned, float(yaw[i]), t)
+
+        mode = self.mode
+        # Hold
+        m = mode == HOLD
+        sp_pos[m] = self.hold_ned[m]
+        sp_yaw[m] = self.hold_yaw[m]
+        # Takeoff: climb at MPC_TKO_SPEED to the target, then Hold
+        m = mode == TAKEOFF
+        if m.any():
+            sp_pos[m, :2] = self.hold_ned[m, :2]
+            dz = self.hold_ned[m, 2] - pos_ned[m, 2]
+            sp_vel[m, 2] = np.clip(dz * 1.0, -self.tko_speed[m], self.tko_speed[m])
+            sp_yaw[m] = self.hold_yaw[m]
+            reached = np.nonzero(m & armed & (np.abs(self.hold_ned[:, 2] - pos_ned[:, 2]) < 0.15))[0]
+            for i in reached:
+                target = self.hold_ned[i].copy()
+                self._enter(int(i), HOLD, pos_ned, float(yaw[i]), t)
+                self.hold_ned[i] = target
+        # Land: hold x, y; descend at MPC_LAND_SPEED
+        m = self.mode == LAND
+        sp_pos[m, :2] = self.hold_ned[m, :2]
+        sp_vel[m, 2] = self.land_speed[m]
+        sp_yaw[m] = self.hold_yaw[m]
+        # Return: climb to RTL_RETURN_ALT (if lower), fly home, land
+        m = np.nonzero(self.mode == RTL)[0]
+        for i in m:
+            home = self.origin_ned[i]
+            rtl_z = min(pos_ned[i, 2], home[2] - self.rtl_alt[i]) if self.rtl_phase[i] == 0 else self.hold_ned[i, 2]
+            if self.rtl_phase[i] == 0:
+                self.hold_ned[i, 2] = rtl_z
+                if abs(pos_ned[i, 2] - rtl_z) < 0.5 or self.is_rover[i]:
+                    self.rtl_phase[i] = 1
+                sp_pos[i] = (self.hold_ned[i, 0], self.hold_ned[i, 1], rtl_z)
+            else:
+                d = home[:2] - pos_ned[i, :2]
+                dist = float(np.hypot(*d))
+                if dist < 1.0:
+                    if self.is_rover[i]:
+                        self._enter(int(i), HOLD, pos_ned, float(yaw[i]), t)
+                        sp_pos[i] = self.hold_ned[i]
+                        continue
+                    self._enter(int(i), LAND, pos_ned, float(yaw[i]), t)
+                    self.hold_ned[i, :2] = home[:2]
+                    sp_pos[i, :2] = home[:2]
+                    sp_vel[i, 2] = self.land_speed[i]
+                    continue
+                sp_pos[i] = (home[0], home[1], self.hold_ned[i, 2])
+                sp_vel[i, :2] = d / dist * min(self.xy_cruise[i], dist)
+        # Offboard: the latest setpoint, limited by the vehicle's speed parameters
+        m = self.mode == OFFBOARD
+        if m.any():
+            sp_pos[m] = self.off_pos[m]
+            vel = self.off_vel[m].copy()
+            hv = np.hypot(vel[:, 0], vel[:, 1])
+            lim = self.xy_vel_max[m]
+            scale = np.where(hv > lim, lim / np.where(hv > 0, hv, 1.0), 1.0)
+            vel[:, 0] *= scale
+            vel[:, 1] *= scale
+            vel[:, 2] = np.clip(vel[:, 2], -self.z_up_max[m], self.z_dn_max[m])
+            sp_vel[m] = vel
+            sp_acc[m] = self.off_acc[m]
+            sp_yaw[m] = self.off_yaw[m]
+            sp_yaw_rate[m] = self.off_yaw_rate[m]
+        # disarmed or dead: nothing
+        off = ~self.armed
+        sp_pos[off] = np.nan
+        sp_vel[off] = np.nan
+        sp_acc[off] = np.nan

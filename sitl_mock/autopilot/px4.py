@@ -1,0 +1,182 @@
+"""PX4 facts the mock honours: mode encoding, HEARTBEAT flags, SYS_STATUS bits, parameters.
+
+Sources (see ``../shared/design/PX4_PROTOCOL.md``): PX4 ``px4_custom_mode.h``,
+``streams/HEARTBEAT.hpp``, ``commander``; MAVSDK ``telemetry_impl.cpp`` (which SYS_STATUS bits it
+reads for health).
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from dataclasses import dataclass
+
+# --- our flight modes (index into MODES) -------------------------------------------------------
+HOLD, TAKEOFF, LAND, RTL, OFFBOARD = 0, 1, 2, 3, 4
+MODE_NAMES = ("HOLD", "TAKEOFF", "LAND", "RTL", "OFFBOARD")
+
+# PX4 main modes / AUTO sub modes (px4_custom_mode.h)
+MAIN_MANUAL, MAIN_ALTCTL, MAIN_POSCTL, MAIN_AUTO, MAIN_ACRO, MAIN_OFFBOARD, MAIN_STABILIZED = 1, 2, 3, 4, 5, 6, 7
+SUB_READY, SUB_TAKEOFF, SUB_LOITER, SUB_MISSION, SUB_RTL, SUB_LAND = 1, 2, 3, 4, 5, 6
+
+#: (main, sub) for each of our modes
+PX4_MODE = {
+    HOLD: (MAIN_AUTO, SUB_LOITER),
+    TAKEOFF: (MAIN_AUTO, SUB_TAKEOFF),
+    LAND: (MAIN_AUTO, SUB_LAND),
+    RTL: (MAIN_AUTO, SUB_RTL),
+    OFFBOARD: (MAIN_OFFBOARD, 0),
+}
+FROM_PX4 = {v: k for k, v in PX4_MODE.items()}
+
+
+def custom_mode(mode: int) -> int:
+    """PX4 custom_mode word: main mode in bits 16-23, sub mode in bits 24-31."""
+    main, sub = PX4_MODE[mode]
+    return (main << 16) | (sub << 24)
+
+
+def decode_custom_mode(word: int) -> tuple[int, int]:
+    """(main, sub) from a PX4 custom_mode word."""
+    return (word >> 16) & 0xFF, (word >> 24) & 0xFF
+
+
+# HEARTBEAT base_mode flags
+MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+MODE_FLAG_GUIDED = 8
+MODE_FLAG_AUTO = 4
+MODE_FLAG_STABILIZE = 16
+MODE_FLAG_SAFETY_ARMED = 128
+
+
+def base_mode(mode: int, armed: bool) -> int:
+    """HEARTBEAT base_mode as PX4 encodes it (custom mode enabled, stabilised, auto|guided)."""
+    b = MODE_FLAG_CUSTOM_MODE_ENABLED | MODE_FLAG_STABILIZE
+    if mode in (HOLD, TAKEOFF, LAND, RTL, OFFBOARD):
+        b |= MODE_FLAG_AUTO | MODE_FLAG_GUIDED
+    if armed:
+        b |= MODE_FLAG_SAFETY_ARMED
+    return b
+
+
+# system_status
+MAV_STATE_STANDBY, MAV_STATE_ACTIVE, MAV_STATE_CRITICAL = 3, 4, 5
+MAV_TYPE_QUADROTOR, MAV_TYPE_GROUND_ROVER = 2, 10
+MAV_AUTOPILOT_PX4 = 12
+
+# landed state (EXTENDED_SYS_STATE)
+LANDED_UNDEFINED, LANDED_ON_GROUND, LANDED_IN_AIR, LANDED_TAKEOFF, LANDED_LANDING = 0, 1, 2, 3, 4
+
+# SYS_STATUS sensor bits MAVSDK reads (telemetry_impl.cpp process_sys_status)
+SENSOR_3D_GYRO = 1
+SENSOR_3D_ACCEL = 2
+SENSOR_3D_MAG = 4
+SENSOR_ABS_PRESSURE = 8
+SENSOR_GPS = 32
+SENSOR_ANGULAR_RATE_CONTROL = 1024
+SENSOR_ATTITUDE_STABILIZATION = 2048
+SENSOR_YAW_POSITION = 4096
+SENSOR_Z_ALTITUDE_CONTROL = 8192
+SENSOR_XY_POSITION_CONTROL = 16384
+SENSOR_MOTOR_OUTPUTS = 32768
+SENSOR_AHRS = 2097152
+SENSOR_BATTERY = 33554432
+SENSOR_PREARM_CHECK = 268435456
+SENSORS_ALL = (SENSOR_3D_GYRO | SENSOR_3D_ACCEL | SENSOR_3D_MAG | SENSOR_ABS_PRESSURE | SENSOR_GPS
+               | SENSOR_ANGULAR_RATE_CONTROL | SENSOR_ATTITUDE_STABILIZATION | SENSOR_YAW_POSITION
+               | SENSOR_Z_ALTITUDE_CONTROL | SENSOR_XY_POSITION_CONTROL | SENSOR_MOTOR_OUTPUTS
+               | SENSOR_AHRS | SENSOR_BATTERY | SENSOR_PREARM_CHECK)
+
+# AUTOPILOT_VERSION capabilities the mock really implements
+CAP_PARAM_FLOAT = 2
+CAP_COMMAND_INT = 8
+CAP_PARAM_ENCODE_BYTEWISE = 16
+CAP_SET_POSITION_TARGET_LOCAL_NED = 128
+CAP_SET_POSITION_TARGET_GLOBAL_INT = 256
+CAP_MAVLINK2 = 8192
+CAPABILITIES = (CAP_PARAM_FLOAT | CAP_COMMAND_INT | CAP_PARAM_ENCODE_BYTEWISE
+                | CAP_SET_POSITION_TARGET_LOCAL_NED | CAP_SET_POSITION_TARGET_GLOBAL_INT | CAP_MAVLINK2)
+#: PX4 v1.15.0 release, as flight_sw_version encodes it (major<<24 | minor<<16 | patch<<8 | type 255)
+FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255
+
+# COMMAND_ACK results
+ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED, IN_PROGRESS = 0, 1, 2, 3, 4, 5
+
+# MAV_CMD ids
+CMD_NAV_RETURN_TO_LAUNCH = 20
+CMD_NAV_LAND = 21
+CMD_NAV_TAKEOFF = 22
+CMD_DO_SET_MODE = 176
+CMD_COMPONENT_ARM_DISARM = 400
+CMD_GET_MESSAGE_INTERVAL = 510
+CMD_SET_MESSAGE_INTERVAL = 511
+CMD_REQUEST_MESSAGE = 512
+CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
+ARM_FORCE_MAGIC = 21196
+
+# COM_OBL_RC_ACT -> our action
+OBL_ACTION = {0: HOLD, 1: HOLD, 2: HOLD, 3: RTL, 4: LAND, 5: HOLD, 6: "disarm", 7: "disarm"}
+
+PARAM_INT32, PARAM_REAL32 = 6, 9
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One PX4 parameter: name, MAVLink type (6 INT32, 9 REAL32), default, unit, range, meaning."""
+
+    name: str
+    type: int
+    default: float
+    unit: str
+    lo: float
+    hi: float
+    doc: str
+
+
+#: The PX4 parameters the mock serves (PX4 defaults). Per-vehicle values live in ``Params``.
+PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec("COM_DISARM_LAND", PARAM_REAL32, 2.0, "s", -1, 20, "auto-disarm delay after landing"),
+    ParamSpec("COM_DISARM_PRFLT", PARAM_REAL32, 10.0, "s", -1, 20, "auto-disarm if no takeoff after arming"),
+    ParamSpec("COM_OBL_RC_ACT", PARAM_INT32, 0, "", 0, 7, "offboard-loss action: 0-2,5 Hold, 3 Return, 4 Land, 6-7 Disarm"),
+    ParamSpec("COM_OF_LOSS_T", PARAM_REAL32, 1.0, "s", 0, 60, "offboard setpoint timeout"),
+    ParamSpec("MAV_SYS_ID", PARAM_INT32, 1, "", 1, 250, "MAVLink system id (informative; set at start)"),
+    ParamSpec("MAV_TYPE", PARAM_INT32, 2, "", 0, 30, "MAVLink vehicle type"),
+    ParamSpec("MIS_TAKEOFF_ALT", PARAM_REAL32, 2.5, "m", 0, 80, "takeoff altitude above home"),
+    ParamSpec("MPC_ACC_HOR_MAX", PARAM_REAL32, 3.0, "m/s^2", 2, 15, "horizontal acceleration limit"),
+    ParamSpec("MPC_LAND_SPEED", PARAM_REAL32, 0.7, "m/s", 0.3, 3, "landing descent speed"),
+    ParamSpec("MPC_TILTMAX_AIR", PARAM_REAL32, 45.0, "deg", 20, 89, "tilt limit in flight"),
+    ParamSpec("MPC_TKO_SPEED", PARAM_REAL32, 1.5, "m/s", 1, 5, "takeoff climb speed"),
+    ParamSpec("MPC_XY_CRUISE", PARAM_REAL32, 5.0, "m/s", 3, 20, "horizontal speed in Return"),
+    ParamSpec("MPC_XY_VEL_MAX", PARAM_REAL32, 12.0, "m/s", 0, 20, "horizontal speed limit"),
+    ParamSpec("MPC_Z_VEL_MAX_DN", PARAM_REAL32, 1.5, "m/s", 0.5, 4, "descent speed limit"),
+    ParamSpec("MPC_Z_VEL_MAX_UP", PARAM_REAL32, 3.0, "m/s", 0.5, 8, "climb speed limit"),
+    ParamSpec("RTL_RETURN_ALT", PARAM_REAL32, 60.0, "m", 0, 150, "Return altitude above home"),
+    ParamSpec("SYS_AUTOSTART", PARAM_INT32, 10040, "", 0, 9999999, "airframe (10040 = SIH quadrotor)"),
+)
+PARAM_INDEX = {p.name: i for i, p in enumerate(PARAMS)}
+
+#: PX4 parameter -> (QuadParams field, scale from PX4 units to SI)
+PHYSICS_PARAM = {
+    "MPC_XY_VEL_MAX": ("xy_vel_max", 1.0),
+    "MPC_Z_VEL_MAX_UP": ("z_vel_max_up", 1.0),
+    "MPC_Z_VEL_MAX_DN": ("z_vel_max_dn", 1.0),
+    "MPC_ACC_HOR_MAX": ("acc_hor_max", 1.0),
+    "MPC_TILTMAX_AIR": ("tilt_max_rad", math.pi / 180.0),
+}
+
+
+def encode_param_value(spec: ParamSpec, value: float) -> float:
+    """PX4 bytewise encoding: an INT32 travels as its 4 bytes reinterpreted as a float."""
+    if spec.type == PARAM_INT32:
+        return struct.unpack("<f", struct.pack("<i", int(value)))[0]
+    return float(value)
+
+
+def decode_param_value(param_type: int, wire: float) -> float:
+    """Inverse of :func:`encode_param_value` for an incoming PARAM_SET."""
+    if param_type in (1, 2, 3, 4, 5, 6):  # 8/16/32-bit ints, bytewise
+        raw = struct.pack("<f", wire)
+        fmt = {1: "<B", 2: "<b", 3: "<H", 4: "<h", 5: "<I", 6: "<i"}[param_type]
+        size = struct.calcsize(fmt)
+        return float(struct.unpack(fmt, raw[:size])[0])
+    return float(wire)

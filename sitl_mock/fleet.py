@@ -1,0 +1,615 @@
+"""MockConfig and MockFleet: n PX4-like vehicles, one loop thread, real MAVLink over UDP.
+
+```python
+from sitl_mock import MockConfig, MockFleet
+cfg = MockConfig(n_quads=3, spawn_enu=[(0, 0, 0), (2, 0, 0), (0, 2, 0)]).with_free_ports()
+with MockFleet(cfg) as fleet:          # start() binds and runs the loop in a thread
+    fleet.inject(vehicle=0, link="api", loss=0.2)
+    fleet.truth(0)  # {'position_ned', 'velocity_ned', 'mode', 'armed', 'landed', ...}
+```
+
+Addressing (PX4 multi-vehicle SITL): vehicle i has system id ``1 + i`` (wrapping after 240 so
+ids never collide with ground stations 245-255), component 1; the API link sends from
+``local_base_port + i`` to ``127.0.0.1:api_port(i)`` (``api_base_port + i``, skipping
+``gcs_port``), the GCS link from ``gcs_local_base_port + i`` to ``127.0.0.1:gcs_port``.
+
+Loop (one thread for the whole fleet): read pending datagrams (non-blocking sockets, one
+selector), handle them, run the autopilot and the physics banks at ``physics_hz`` on the
+simulated clock, emit due telemetry every ``1/net_hz`` s of sim time (several MAVLink messages
+per datagram, as PX4 does), flush. The loop sleeps to keep sim time = ``speed`` x wall time; if
+the machine cannot keep up, sim time runs slower (``real_time_factor`` reports it) and every
+timestamp stays on the sim clock.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import random
+import selectors
+import socket
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .autopilot import px4
+from .autopilot.core import Autopilot
+from .endpoint.geo import reproject
+from .endpoint.handler import Handler
+from .endpoint.link import LinkSet
+from .endpoint.packer import layout
+from .endpoint.telemetry import NORMAL_RATES, ONBOARD_RATES, PRODUCERS, Snapshot, Streams, produce
+
+__all__ = ["MockConfig", "MockFleet", "ConfigError", "load_signing_key"]
+
+_SYSID_WRAP = 240
+#: messages the vehicles still accept unsigned while signing is on (as PX4's MAV_SIGN_CFG=1)
+_UNSIGNED_OK = frozenset({0, 109})  # HEARTBEAT, RADIO_STATUS
+
+
+class ConfigError(ValueError):
+    """Invalid mock configuration; the message names the field."""
+
+
+def load_signing_key(path: str) -> bytes:
+    """Signing key file: 64 hex characters (whitespace ignored) or exactly 32 raw bytes."""
+    try:
+        raw = open(path, "rb").read()
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read signing key: {exc.strerror}") from None
+    text = b"".join(raw.split())
+    if len(text) == 64:
+        try:
+            return bytes.fromhex(text.decode("ascii"))
+        except (ValueError, UnicodeDecodeError):
+            pass
+    if len(raw) == 32:
+        return raw
+    raise ConfigError(f"{path}: signing key must be 64 hexadecimal characters or 32 raw bytes")
+
+
+@dataclass
+class MockConfig:
+    """Configuration of a mock fleet (plain values; validated by :meth:`validate`).
+
+    - ``n_quads``, ``n_rovers``: vehicle counts; quads are vehicles 0..n_quads-1, rovers follow.
+    - ``spawn_enu``: list of (east, north, up) m from the common home, one per vehicle, or None
+      to place them on a line ``spacing`` m apart along east.
+    - ports: see the module docstring. ``bind_host`` is the local address sockets bind to.
+    - ``speed``: sim seconds per wall second (``math.inf`` = as fast as possible).
+    - ``physics_hz`` (250), ``net_hz`` (100): physics step and telemetry/flush rates (sim Hz).
+    - ``home``: (lat deg, lon deg, alt m AMSL) of the common home (origin of the world frame).
+    - ``params``: PX4 parameter overrides for every vehicle, e.g. ``{"COM_OF_LOSS_T": 1.0}``.
+    - ``signing_key``: 32 bytes or None. ``loss``, ``latency_ms``, ``jitter_ms``: faults of every
+      link. ``wind_ned`` (3,) m/s mean wind, ``gust_m_s`` gust std, ``noise_pos_m`` /
+      ``noise_vel_m_s`` telemetry noise std. ``seed``: randomness of faults and disturbances.
+    """
+
+    n_quads: int = 1
+    n_rovers: int = 0
+    spawn_enu: list | None = None
+    spacing: float = 2.0
+    api_base_port: int = 14540
+    local_base_port: int = 14580
+    gcs_port: int = 14550
+    gcs_local_base_port: int = 18570
+    bind_host: str = "0.0.0.0"
+    speed: float = 1.0
+    physics_hz: float = 250.0
+    net_hz: float = 100.0
+    home: tuple = (47.397742, 8.545594, 488.0)
+    params: dict = field(default_factory=dict)
+    signing_key: bytes | None = None
+    loss: float = 0.0
+    latency_ms: float = 0.0
+    jitter_ms: float = 0.0
+    wind_ned: tuple = (0.0, 0.0, 0.0)
+    gust_m_s: float = 0.0
+    noise_pos_m: float = 0.0
+    noise_vel_m_s: float = 0.0
+    seed: int = 0
+
+    @property
+    def n(self) -> int:
+        return int(self.n_quads) + int(self.n_rovers)
+
+    def api_port(self, i: int) -> int:
+        """Remote API port of vehicle i: api_base_port + i, skipping gcs_port."""
+        p = self.api_base_port + i
+        if self.api_base_port <= self.gcs_port <= p:
+            p += 1
+        return p
+
+    def sysid(self, i: int) -> int:
+        return 1 + (i % _SYSID_WRAP)
+
+    def spawn_ned(self) -> np.ndarray:
+        """(n, 3) world NED spawn positions (north, east, down) m."""
+        n = self.n
+        if self.spawn_enu is None:
+            enu = np.zeros((n, 3))
+            enu[:, 0] = np.arange(n) * self.spacing
+        else:
+            enu = np.asarray(self.spawn_enu, dtype=np.float64).reshape(-1, 3)
+        return np.stack([enu[:, 1], enu[:, 0], -enu[:, 2]], axis=1)
+
+    def with_free_ports(self, host: str = "127.0.0.1") -> "MockConfig":
+        """A copy on free UDP port ranges of ``host`` (for tests; never the PX4 defaults)."""
+        n = self.n
+        for _ in range(200):
+            base = random.randrange(20000, 60000 - 4 * (n + 2))
+            ports = {"api_base_port": base, "gcs_port": base + n + 1,
+                     "local_base_port": base + n + 2, "gcs_local_base_port": base + 2 * n + 2}
+            needed = list(range(base, base + 3 * n + 2))
+            if _ports_free(host, needed):
+                return dataclasses.replace(self, bind_host=host, **ports)
+        raise ConfigError("no free UDP port range found")
+
+    def validate(self) -> None:
+        """Raise :class:`ConfigError` naming the first bad field."""
+        if not (isinstance(self.n_quads, int) and self.n_quads >= 0):
+            raise ConfigError(f"n_quads: expected an integer >= 0, got {self.n_quads!r}")
+        if not (isinstance(self.n_rovers, int) and self.n_rovers >= 0):
+            raise ConfigError(f"n_rovers: expected an integer >= 0, got {self.n_rovers!r}")
+        if self.n < 1:
+            raise ConfigError("vehicles: need at least one vehicle")
+        if self.spawn_enu is not None:
+            arr = np.asarray(self.spawn_enu, dtype=np.float64)
+            if arr.shape != (self.n, 3) or not np.all(np.isfinite(arr)):
+                raise ConfigError(f"spawn_enu: expected {self.n} finite (east, north, up) triples, got shape {arr.shape}")
+        if not (self.speed > 0):
+            raise ConfigError(f"speed: must be > 0, got {self.speed!r}")
+        if not (10 <= self.physics_hz <= 5000):
+            raise ConfigError(f"physics_hz: must be within 10..5000, got {self.physics_hz!r}")
+        if not (1 <= self.net_hz <= self.physics_hz):
+            raise ConfigError(f"net_hz: must be within 1..physics_hz, got {self.net_hz!r}")
+        lat, lon, alt = (tuple(self.home) + (None,) * 3)[:3]
+        if lat is None or not (-90 < float(lat) < 90 and -180 <= float(lon) <= 180 and math.isfinite(float(alt))):
+            raise ConfigError(f"home: expected (lat, lon, alt) with |lat| < 90, got {self.home!r}")
+        for name in ("loss",):
+            v = getattr(self, name)
+            if not (0 <= v <= 1):
+                raise ConfigError(f"{name}: must be within 0..1, got {v!r}")
+        for name in ("latency_ms", "jitter_ms", "gust_m_s", "noise_pos_m", "noise_vel_m_s", "spacing"):
+            v = getattr(self, name)
+            if not (v >= 0 and math.isfinite(v)):
+                raise ConfigError(f"{name}: must be a finite number >= 0, got {v!r}")
+        for k, v in self.params.items():
+            if k not in px4.PARAM_INDEX:
+                raise ConfigError(f"params.{k}: unknown parameter (known: {', '.join(p.name for p in px4.PARAMS)})")
+            try:
+                fv = float(v)
+            except (TypeError, ValueError):
+                raise ConfigError(f"params.{k}: expected a number, got {v!r}") from None
+            spec = px4.PARAMS[px4.PARAM_INDEX[k]]
+            if not (spec.lo <= fv <= spec.hi):
+                raise ConfigError(f"params.{k}: {fv} outside {spec.lo}..{spec.hi}")
+        if self.signing_key is not None and len(self.signing_key) != 32:
+            raise ConfigError("signing_key: must be 32 bytes")
+        ports: dict[int, str] = {}
+        n = self.n
+        groups = [("api_port", [self.api_port(i) for i in range(n)]),
+                  ("local_base_port", [self.local_base_port + i for i in range(n)]),
+                  ("gcs_local_base_port", [self.gcs_local_base_port + i for i in range(n)]),
+                  ("gcs_port", [self.gcs_port])]
+        for name, plist in groups:
+            for p in plist:
+                if not (1 <= p <= 65535):
+                    raise ConfigError(f"{name}: port {p} outside 1..65535")
+                if p in ports and ports[p] != name:
+                    raise ConfigError(f"{name}: port {p} overlaps the {ports[p]} range")
+                ports[p] = name
+
+
+def _ports_free(host: str, ports: list[int]) -> bool:
+    socks = []
+    try:
+        for p in ports:
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            socks.append(s)
+            s.bind((host, p))
+        return True
+    except OSError:
+        return False
+    finally:
+        for s in socks:
+            s.close()
+
+
+class MockFleet:
+    """A running fleet of mock PX4 vehicles (see module docstring). Constructors open nothing."""
+
+    def __init__(self, config: MockConfig):
+        config.validate()
+        self.cfg = cfg = config
+        self.n = n = cfg.n
+        self.nq = cfg.n_quads
+        self.t = 0.0
+        self.dt = 1.0 / cfg.physics_hz
+        self.sysid = np.array([cfg.sysid(i) for i in range(n)], dtype=np.uint8)
+        self.is_rover = np.arange(n) >= self.nq
+        self.spawn = cfg.spawn_ned()
+        self.home = (float(cfg.home[0]), float(cfg.home[1]), float(cfg.home[2]))
+        hl, ho, ha = reproject(self.spawn, self.home)
+        self.home_lat, self.home_lon, self.home_alt = hl, ho, ha
+        params = []
+        for i in range(n):
+            p = {s.name: float(s.default) for s in px4.PARAMS}
+            p["MAV_SYS_ID"] = float(self.sysid[i])
+            p["MAV_TYPE"] = float(px4.MAV_TYPE_GROUND_ROVER if self.is_rover[i] else px4.MAV_TYPE_QUADROTOR)
+            if self.is_rover[i]:
+                p["SYS_AUTOSTART"] = 1060.0
+            p.update({k: float(v) for k, v in cfg.params.items()})
+            params.append(p)
+        self.ap = Autopilot(n, self.is_rover, self.spawn, params)
+        self.mav_type = np.where(self.is_rover, px4.MAV_TYPE_GROUND_ROVER, px4.MAV_TYPE_QUADROTOR).astype(np.uint8)
+        self._build_physics()
+        self.streams = {"api": Streams(n, ONBOARD_RATES), "gcs": Streams(n, NORMAL_RATES)}
+        self.rng = np.random.default_rng(cfg.seed)
+        key = cfg.signing_key
+        self.links = {
+            "api": LinkSet("api", self.sysid, [cfg.local_base_port + i for i in range(n)],
+                           [("127.0.0.1", cfg.api_port(i)) for i in range(n)], cfg.bind_host, key,
+                           self.rng, link_id=0, unsigned_ok=_UNSIGNED_OK),
+            "gcs": LinkSet("gcs", self.sysid, [cfg.gcs_local_base_port + i for i in range(n)],
+                           [("127.0.0.1", cfg.gcs_port)] * n, cfg.bind_host, key,
+                           self.rng, link_id=1, unsigned_ok=_UNSIGNED_OK),
+        }
+        if cfg.loss or cfg.latency_ms or cfg.jitter_ms:
+            for L in self.links.values():
+                for i in range(n):
+                    L.set_fault(i, loss=cfg.loss, latency_s=cfg.latency_ms / 1e3, jitter_s=cfg.jitter_ms / 1e3)
+        self.handler = Handler(self)
+        self.silent_from = np.full(n, np.inf)
+        self.silent_until = np.full(n, np.inf)
+        self.dead_from = np.full(n, np.inf)
+        self.muted = np.zeros(n, dtype=bool)
+        self._sig_reported = np.zeros(n, dtype=bool)
+        self.sp_world = {k: np.full((n, 3), np.nan) for k in ("pos", "vel", "acc")}
+        self.sp_yaw = np.full(n, np.nan)
+        self.sp_yaw_rate = np.full(n, np.nan)
+        self._lock = threading.RLock()
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._selector: selectors.BaseSelector | None = None
+        self._snap: Snapshot | None = None
+        self._snap_t = -1.0
+        self.unix0 = time.time()
+        self.steps = 0
+        self.wall_started = None
+        self.error: BaseException | None = None
+        self.real_time_factor = float("nan")
+        self._next_net = 0.0
+
+    # ------------------------------------------------------------------ physics
+    def _build_physics(self) -> None:
+        from .physics import QuadBank, QuadParams, RoverBank, RoverParams, Setpoints, Wind
+
+        cfg, nq, nr = self.cfg, self.cfg.n_quads, self.cfg.n_rovers
+        qp = QuadParams().per_vehicle(nq) if nq else QuadParams()
+        self.quads = QuadBank(nq, params=qp, spawn_ned=self.spawn[:nq], seed=cfg.seed) if nq else None
+        self.rovers = (RoverBank(nr, params=RoverParams(), spawn_ned=self.spawn[nq:], seed=cfg.seed + 1)
+                       if nr else None)
+        for i in range(nq):
+            for name, (fld, scale) in px4.PHYSICS_PARAM.items():
+                getattr(qp, fld)[i] = self.ap.params[i][name] * scale
+        self._sp_q = Setpoints.empty(nq) if nq else None
+        self._sp_r = Setpoints.empty(nr) if nr else None
+        self.wind = (Wind(nq, mean_ned=cfg.wind_ned, sigma_m_s=cfg.gust_m_s, seed=cfg.seed + 2)
+                     if nq and (cfg.gust_m_s > 0 or any(cfg.wind_ned)) else None)
+        self.noise = None
+        if cfg.noise_pos_m > 0 or cfg.noise_vel_m_s > 0:
+            from .physics import TelemetryNoise
+            self.noise = TelemetryNoise(self.n, pos_sigma_m=cfg.noise_pos_m,
+                                        vel_sigma_m_s=cfg.noise_vel_m_s, seed=cfg.seed + 3)
+
+    def _field(self, name: str) -> np.ndarray:
+        parts = [getattr(b, name) for b in (self.quads, self.rovers) if b is not None]
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)
+
+    def world_pos(self) -> np.ndarray:
+        """(n, 3) world NED positions (m) from the common home."""
+        return self._field("pos_ned")
+
+    def yaw(self) -> np.ndarray:
+        return self._field("euler")[:, 2]
+
+    def landed(self) -> np.ndarray:
+        return self._field("landed")
+
+    def home_alt_of(self, i: int) -> float:
+        return float(self.home_alt[i])
+
+    def uid(self, i: int) -> int:
+        return 0x4D4F434B00000000 + int(i)  # "MOCK" + index
+
+    def set_param(self, i: int, name: str, value: float) -> float:
+        v = self.ap.set_param(i, name, value)
+        if name in px4.PHYSICS_PARAM and not self.is_rover[i]:
+            fld, scale = px4.PHYSICS_PARAM[name]
+            getattr(self.quads.params, fld)[i] = v * scale
+        return v
+
+    # ------------------------------------------------------------------ snapshot
+    def snapshot(self) -> Snapshot:
+        """Fleet state now (cached per sim time)."""
+        if self._snap is not None and self._snap_t == self.t:
+            return self._snap
+        pos_w = self.world_pos()
+        vel = self._field("vel_ned")
+        if self.noise is not None:
+            pos_w, vel = self.noise.apply(pos_w, vel)
+        lat, lon, alt = reproject(pos_w, self.home)
+        landed = self.landed()
+        armed = self.ap.armed
+        ls = np.where(landed, px4.LANDED_ON_GROUND, px4.LANDED_IN_AIR)
+        ls = np.where(~landed & (self.ap.mode == px4.TAKEOFF), px4.LANDED_TAKEOFF, ls)
+        ls = np.where(~landed & (self.ap.mode == px4.LAND), px4.LANDED_LANDING, ls)
+        drops = self.links["api"].rx_bad + self.links["gcs"].rx_bad
+        S = Snapshot(
+            t=self.t, unix0=self.unix0, pos=pos_w - self.spawn, vel=vel, acc=self._field("acc_ned"),
+            quat=self._field("quat"), omega=self._field("omega"), euler=self._field("euler"),
+            lat=lat, lon=lon, alt=alt, rel_alt=alt - self.home_alt,
+            home_lat=self.home_lat, home_lon=self.home_lon, home_alt=self.home_alt,
+            landed_state=ls.astype(np.uint8), battery=self._field("battery_remaining"),
+            thrust=self._field("thrust"), armed=armed.copy(), mode=self.ap.mode.copy(),
+            failsafe=self.ap.failsafe.copy(), mav_type=self.mav_type,
+            sp_pos=self.sp_world["pos"] - self.spawn, sp_vel=self.sp_world["vel"],
+            sp_acc=self.sp_world["acc"], sp_yaw=self.sp_yaw, sp_yaw_rate=self.sp_yaw_rate, drops=drops)
+        self._snap, self._snap_t = S, self.t
+        return S
+
+    # ------------------------------------------------------------------ public API
+    def start(self) -> "MockFleet":
+        """Bind every socket and start the loop thread (raises OSError naming a taken port)."""
+        if self._thread is not None:
+            return self
+        self._selector = selectors.DefaultSelector()
+        opened = []
+        try:
+            for L in self.links.values():
+                L.open(self._selector)
+                opened.append(L)
+        except OSError:
+            for L in opened:
+                L.close(self._selector)
+            self._selector.close()
+            raise
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="sitl_mock", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self, timeout: float = 5.0) -> None:
+        """Stop the loop and close the sockets (idempotent)."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout)
+            self._thread = None
+        if self._selector is not None:
+            for L in self.links.values():
+                L.close(self._selector)
+            self._selector.close()
+            self._selector = None
+
+    def __enter__(self) -> "MockFleet":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    @property
+    def sim_time(self) -> float:
+        """Simulated time since start (s)."""
+        return self.t
+
+    def wait_sim_time(self, t: float, timeout: float = 60.0) -> bool:
+        """Block until sim time reaches t (True) or ``timeout`` wall seconds pass (False)."""
+        end = time.monotonic() + timeout
+        while self.t < t:
+            if time.monotonic() > end or not self.running:
+                return False
+            time.sleep(0.005)
+        return True
+
+    def api_port(self, i: int) -> int:
+        return self.cfg.api_port(i)
+
+    def inject(self, vehicle: int, link: str | None = None, *, loss: float | None = None,
+               latency_ms: float | None = None, jitter_ms: float | None = None,
+               down_from: float | None = None, down_for: float | None = None,
+               silent_from: float | None = None, silent_for: float | None = None,
+               dies_at: float | None = None) -> None:
+        """Fault injection at any time (times are sim seconds since start).
+
+        Link faults (``link`` "api", "gcs" or None = both): ``loss`` probability per datagram,
+        ``latency_ms`` + uniform ``jitter_ms``, an outage ``[down_from, down_from + down_for)``.
+        Vehicle faults: ``silent_from`` (optionally for ``silent_for`` s) the vehicle stops
+        sending and ignores everything it receives but keeps flying (its offboard failsafe will
+        trigger); ``dies_at``: motors off and silence for good.
+        """
+        if not (0 <= vehicle < self.n):
+            raise ValueError(f"inject.vehicle: expected 0..{self.n - 1}, got {vehicle!r}")
+        if link not in (None, "api", "gcs"):
+            raise ValueError(f"inject.link: expected 'api', 'gcs' or None, got {link!r}")
+        kinds = ["api", "gcs"] if link is None else [link]
+        with self._lock:
+            kw = {}
+            if loss is not None:
+                if not (0 <= loss <= 1):
+                    raise ValueError(f"inject.loss: must be within 0..1, got {loss!r}")
+                kw["loss"] = float(loss)
+            if latency_ms is not None:
+                kw["latency_s"] = float(latency_ms) / 1e3
+            if jitter_ms is not None:
+                kw["jitter_s"] = float(jitter_ms) / 1e3
+            if down_from is not None:
+                kw["down"] = (float(down_from), float(down_from) + float(down_for if down_for is not None else math.inf))
+            for k in kinds:
+                if kw:
+                    self.links[k].set_fault(vehicle, **kw)
+            if silent_from is not None:
+                self.silent_from[vehicle] = float(silent_from)
+                self.silent_until[vehicle] = float(silent_from) + (math.inf if silent_for is None else float(silent_for))
+            if dies_at is not None:
+                self.dead_from[vehicle] = float(dies_at)
+
+    def truth(self, i: int) -> dict:
+        """Ground truth of vehicle i for tests: world NED position/velocity (m, m/s), local NED
+        position (relative to its origin), mode name, armed, landed, counters."""
+        with self._lock:
+            p = self.world_pos()[i].copy()
+            return {
+                "position_ned": p, "local_position_ned": p - self.spawn[i],
+                "velocity_ned": self._field("vel_ned")[i].copy(),
+                "mode": px4.MODE_NAMES[int(self.ap.mode[i])], "armed": bool(self.ap.armed[i]),
+                "landed": bool(self.landed()[i]), "failsafe": bool(self.ap.failsafe[i]),
+                "dead": bool(self.ap.dead[i]), "sysid": int(self.sysid[i]),
+                "rejected_setpoints": int(self.ap.rejected_setpoints[i]),
+                "setpoints_received": int(self.ap.setpoints_received[i]),
+                "rx_bad": int(self.links["api"].rx_bad[i] + self.links["gcs"].rx_bad[i]),
+                "rx_bad_signature": int(self.links["api"].rx_bad_signature[i] + self.links["gcs"].rx_bad_signature[i]),
+                "ignored_other_target": int(self.handler.ignored_other_target[i]),
+            }
+
+    def counters(self) -> dict:
+        """Fleet-wide counters (sums over vehicles and links)."""
+        out = {}
+        for k, L in self.links.items():
+            for c in ("rx_datagrams", "rx_messages", "rx_bad", "rx_bad_signature", "rx_fault_dropped",
+                      "tx_datagrams", "tx_fault_dropped", "tx_errors"):
+                out[f"{k}.{c}"] = int(getattr(L, c).sum())
+            out[f"{k}.tx_packets"] = int(L.outbox.packets)
+        out["rejected_setpoints"] = int(self.ap.rejected_setpoints.sum())
+        return out
+
+    def statustext(self, i: int, severity: int, text: str, link: str | None = None) -> None:
+        """Queue a STATUSTEXT from vehicle i on one link or both."""
+        lay = layout("STATUSTEXT")
+        for k in ([link] if link else ["api", "gcs"]):
+            self.links[k].outbox.add_one(lay, i, severity=severity, text=text[:50])
+
+    # ------------------------------------------------------------------ loop
+    def _run(self) -> None:
+        try:
+            self._loop()
+        except BaseException as exc:  # keep the error for the owner; never die silently
+            self.error = exc
+            raise
+
+    def _loop(self) -> None:
+        cfg = self.cfg
+        speed = cfg.speed
+        sel = self._selector
+        wall0 = time.monotonic()
+        self.wall_started = wall0
+        sim0 = self.t
+        net_dt = 1.0 / cfg.net_hz
+        rtf_wall, rtf_sim = wall0, self.t
+        while not self._stop.is_set():
+            # pace: sim time tracks speed x wall time
+            target = wall0 + (self.t - sim0) / speed if math.isfinite(speed) else 0.0
+            now = time.monotonic()
+            wait = target - now
+            if wait > 0:
+                events = sel.select(min(wait, 0.05))
+            else:
+                events = sel.select(0)
+                if -wait > 0.25:  # too far behind: re-anchor, do not burst to catch up
+                    wall0, sim0 = now, self.t
+            with self._lock:
+                for key, _ in events:
+                    L, i = key.data
+                    for item in L.receive(i, self.t):
+                        self._deliver(L, *item)
+                if time.monotonic() < target:
+                    continue
+                for L in self.links.values():
+                    for item in L.due_received(self.t):
+                        self._deliver(L, *item)
+                self._step()
+                if self.t + 1e-9 >= self._next_net:
+                    self._telemetry()
+                    self._next_net += net_dt
+                    if self._next_net <= self.t:
+                        self._next_net = self.t + net_dt
+                self._flush()
+            w = time.monotonic()
+            if w - rtf_wall >= 1.0:
+                self.real_time_factor = (self.t - rtf_sim) / (w - rtf_wall)
+                rtf_wall, rtf_sim = w, self.t
+
+    def _deliver(self, L: LinkSet, i: int, addr, data: bytes) -> None:
+        if self.muted[i]:
+            return
+        before = L.rx_bad_signature[i]
+        msgs = L.parse(i, addr, data)
+        if L.rx_bad_signature[i] > before and not self._sig_reported[i]:
+            self._sig_reported[i] = True
+            self.statustext(i, 4, "Rejected unsigned or wrongly signed MAVLink")
+        for m in msgs:
+            self.handler.handle(L, i, m)
+
+    def _step(self) -> None:
+        t = self.t
+        # vehicle faults
+        self.muted = ((t >= self.silent_from) & (t < self.silent_until)) | (t >= self.dead_from)
+        newly_dead = np.nonzero((t >= self.dead_from) & ~self.ap.dead)[0]
+        for i in newly_dead:
+            self.ap.kill(int(i))
+        ap = self.ap
+        pos_w = self.world_pos()
+        ap.update(t, pos_w, self.yaw(), self.landed(), self.sp_world["pos"], self.sp_world["vel"],
+                  self.sp_world["acc"], self.sp_yaw, self.sp_yaw_rate)
+        for i, sev, text in ap.events:
+            if not self.muted[i]:
+                self.statustext(i, sev, text)
+        ap.events.clear()
+        nq = self.nq
+        if self.quads is not None:
+            sp = self._sp_q
+            sp.pos[:] = self.sp_world["pos"][:nq]
+            sp.vel[:] = self.sp_world["vel"][:nq]
+            sp.acc[:] = self.sp_world["acc"][:nq]
+            sp.yaw[:] = self.sp_yaw[:nq]
+            sp.yaw_rate[:] = self.sp_yaw_rate[:nq]
+            was = self.quads.armed.copy()
+            self.quads.armed = ap.armed[:nq]
+            if (was != self.quads.armed).any():
+                self.quads.reset_integrators(was != self.quads.armed)
+            wind = self.wind.sample(self.dt) if self.wind is not None else None
+            self.quads.step(self.dt, sp, wind_ned=wind)
+        if self.rovers is not None:
+            sp = self._sp_r
+            sp.pos[:] = self.sp_world["pos"][nq:]
+            sp.vel[:] = self.sp_world["vel"][nq:]
+            sp.acc[:] = self.sp_world["acc"][nq:]
+            sp.yaw[:] = self.sp_yaw[nq:]
+            sp.yaw_rate[:] = self.sp_yaw_rate[nq:]
+            self.rovers.armed = ap.armed[nq:]
+            self.rovers.step(self.dt, sp)
+        self.steps += 1
+        self.t = self.steps * self.dt
+
+    def _telemetry(self) -> None:
+        S = None
+        active = ~self.muted
+        for kind, st in self.streams.items():
+            ob = self.links[kind].outbox
+            for name in PRODUCERS:
+                rows = st.due_rows(name, self.t, active)
+                if rows.size == 0:
+                    continue
+                if S is None:
+                    S = self.snapshot()
+                ob.add(layout(name), rows, produce(name, S, rows))
+
+    def _flush(self) -> None:
+        for L in self.links.values():
+            L.flush(self.t, self.muted)
