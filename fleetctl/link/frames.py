@@ -16,6 +16,9 @@ Conventions
 - Geodetic <-> local uses PX4's own azimuthal-equidistant map projection
   (``PX4-Autopilot/src/lib/geo/geo.cpp``, ``MapProjection::project``/``reproject``, Earth radius
   6 371 000 m), so offsets agree with what the autopilot computes to the millimetre over a field.
+- Origins are applied as translations (what PX4 multi-vehicle setups do); the error against a
+  full geodetic round trip is below |origin_enu|·|p_local|/R, e.g. 2.7 mm for a vehicle 130 m
+  from its origin whose origin is 130 m from the reference.
 - 2-D missions (dim = 2) fly at a fixed altitude per vehicle: :func:`lift` appends z,
   :func:`flatten` drops it. 1-D missions use the east axis.
 
@@ -115,11 +118,14 @@ def origin_from_global_and_local(global_lat: float, global_lon: float, global_al
     """
     here = GeoPoint(global_lat, global_lon, global_alt)
     lat, lon, alt = ned_to_geo(here, -np.asarray(local_ned, dtype=float))
-    # one fixed-point refinement: project from the candidate origin and correct the residual
+    # fixed-point refinement: project from the candidate origin and move it by the residual
+    # (moving the origin by δ shifts the projected position by about -δ)
     cand = GeoPoint(float(lat), float(lon), float(alt))
-    resid = geo_to_ned(cand, global_lat, global_lon, global_alt) - np.asarray(local_ned, dtype=float)
-    lat, lon, alt = ned_to_geo(cand, -resid)
-    return GeoPoint(float(lat), float(lon), float(alt))
+    for _ in range(3):
+        resid = geo_to_ned(cand, global_lat, global_lon, global_alt) - np.asarray(local_ned, dtype=float)
+        lat, lon, alt = ned_to_geo(cand, resid)
+        cand = GeoPoint(float(lat), float(lon), float(alt))
+    return cand
 
 
 def origin_from_home(home: GeoPoint, home_local_ned) -> GeoPoint:
