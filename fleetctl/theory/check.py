@@ -481,4 +481,8 @@ def check_mission(mission, state: FleetState | None = None) -> CheckReport:
         return _check_proximity(mission, st, source)
     if law == "flocking":
         return _check_flocking(mission, st, source)
-    return _check_directed(mission, st, source)
+    try:
+        from fleetctl.theory.directed import check_directed  # Section 4.2 (issue 6)
+    except ImportError:  # not landed yet: connectivity only
+        return _check_directed(mission, st, source)
+    return check_directed(mission, st, source)
