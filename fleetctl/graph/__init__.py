@@ -9,6 +9,8 @@ from fleetctl.graph.neighbours import (
     laplacian,
     proximity_neighbours,
 )
+from fleetctl.graph.hysteresis import Topology, fixed_topology, initial_topology, update_topology
+from fleetctl.graph.spectra import gain_threshold, left_eigenvector, xi_eigenvalues, xi_matrix
 
 __all__ = [
     "Neighbours",
@@ -18,4 +20,12 @@ __all__ = [
     "is_strongly_connected",
     "laplacian",
     "proximity_neighbours",
+    "Topology",
+    "fixed_topology",
+    "initial_topology",
+    "update_topology",
+    "gain_threshold",
+    "left_eigenvector",
+    "xi_eigenvalues",
+    "xi_matrix",
 ]

@@ -118,12 +118,10 @@ def edge_weight(s, rho, r):
     ``s`` = ‖p_ij‖ [m], ``rho`` = ρ_i, ``r`` = r_i (of the *receiving* agent i).
     """
     s = np.asarray(s, dtype=float)
-    rho = np.broadcast_to(np.asarray(rho, dtype=float), s.shape)
-    r = np.broadcast_to(np.asarray(r, dtype=float), s.shape)
-    width = np.maximum(r - rho, _TINY)
-    x = np.clip((s - rho) / width, 0.0, 1.0)
-    a = np.where(s < rho, 1.0, np.where(s <= r, 0.5 * (1.0 + np.cos(np.pi * x)), 0.0))
-    da = np.where((s >= rho) & (s <= r), -0.5 * np.pi / width * np.sin(np.pi * x), 0.0)
+    width = np.maximum(np.asarray(r, dtype=float) - rho, _TINY)
+    x = np.clip((s - rho) / width, 0.0, 1.0)  # 0 below ρ_i, 1 beyond r_i
+    a = 0.5 * (1.0 + np.cos(np.pi * x))
+    da = (-0.5 * np.pi) * np.sin(np.pi * x) / width
     return a, da
 
 
@@ -349,12 +347,8 @@ class DirectedFlockingController:
         return self._topology(state.p)
 
     def update_topology(self, topo: DirectedTopology, state: FleetState) -> DirectedTopology:
-        new = self._topology(state.p)
-        if new.neighbours.edge_set() == topo.neighbours.edge_set() and new.strongly_connected == topo.strongly_connected:
-            # same edge set: keep the old object only if weights are equal too (they move with p)
-            if np.array_equal(new.neighbours.weight, topo.neighbours.weight):
-                return topo
-        return new
+        """D(p) at the new positions (weights move with p every step; no hysteresis memory)."""
+        return self._topology(state.p)
 
     def evaluate(self, state: FleetState, topo: DirectedTopology) -> DirectedEval:
         return evaluate(state.p, topo.neighbours, self.params)

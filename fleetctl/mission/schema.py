@@ -150,6 +150,7 @@ class Leader(_Strict):
     acceleration: LeaderAccel = AccelNone(kind="none")
     informed: list[int]
     gain: PerAgent = 1.0
+    feedforward: bool | None = None  # consensus laws: true = (3.24)/(3.49), false = (3.17)/(3.43); default: iff accelerating
 
 
 class Sphere(_Strict):
@@ -185,7 +186,7 @@ class Potential(_Strict):
             ``flocking`` (4.18) for flocking, ``directed`` for flocking-directed).
         desired_distance: d [m] (4.18); default r/2.
         psi_max: ψ̂, the APF's maximum value; default 100 (consensus) / 1 (flocking).
-        obstacle_distance: d_o [m], obstacle-APF range (4.33); default r/2.
+        obstacle_distance: r_o [m], obstacle-APF range (4.27), (4.33); default r (as the thesis).
         obstacle_psi_max: ψ̂_o; default psi_max.
     """
 

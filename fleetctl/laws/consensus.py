@@ -1,0 +1,211 @@
+"""Consensus laws of Chapter 3, vectorised over edge arrays.
+
+Shapes and conventions (all functions):
+    p, v: (N, n) positions [m] and velocities [m/s], mission frame (ENU).
+    src, dst: (E,) int64 edges, agent ``dst[k]`` receives from ``src[k]`` (j = src is in N_i for
+        i = dst). For agent i the per-edge differences are p_ij = p_i − p_j = p[dst] − p[src].
+    weight: (E,) edge weights a_ij > 0.
+    mass: (N,) m_i > 0 [kg]; agents follow (3.1) ṗ_i = v_i, m_i v̇_i = u_i.
+    h: (N,) leader gains h_i (> 0 for informed agents, 0 otherwise), or None (leaderless).
+    leader: :class:`fleetctl.state.LeaderState` (p_0, v_0, a_0 = v̇_0 = f(t, p_0, v_0)) or None.
+    offsets: (N, n) desired positions δ_i [m] (δ_ij = δ_i − δ_j, δ_i0 = δ_i, i.e. δ_0 = 0).
+    returns u: (N, n) inputs [N] (forces: acceleration = u_i / m_i).
+
+Every per-agent input is a sum of per-edge terms over the agent's in-neighbours plus, for
+informed agents, a leader term, so agent i's input depends only on its own state, its
+in-neighbours' states (and, for (3.24)-(3.26) / (3.47)-(3.49), their shared accelerations,
+Assumption 3.1) and the leader's.
+
+Accelerating-leader laws (3.24)-(3.26) and (3.49) are *implicit* in the inputs: agent i uses
+its neighbours' accelerations v̇_j = u_j/m_j, which are themselves being computed. Written out,
+u_i = (R_i + Σ_j a_ij v̇_j) / η_i with η_i = (h_i + Σ_j a_ij)/m_i, i.e. the accelerations solve
+the linear system L̂ v̇ = R with L̂ = L + H (3.28). Two evaluations are provided:
+
+* :func:`accel_law_shared`: the distributed form, with the accelerations the neighbours shared
+  (e.g. the ones applied at the previous control tick, as over MAVLink);
+* :func:`accel_law_exact`: the exact simultaneous solution v̇ = L̂⁻¹ R (sparse solve), which is
+  the closed loop (3.28)/(3.51) that Theorems 3.3 and 3.6 analyse. The Jacobi iteration of the
+  shared form converges to it when the leader roots a spanning tree.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from fleetctl.laws._edges import edge_sum, row_norm
+
+
+def _leader_diff(p, v, leader, offsets=None):
+    po = p if offsets is None else p - offsets
+    return po - np.asarray(leader.p, float)[None, :], v - np.asarray(leader.v, float)[None, :]
+
+
+# ---------------------------------------------------------------- Section 3.1: fixed digraphs
+
+
+def consensus_digraph(p, v, src, dst, weight, kappa1: float, kappa2: float, offsets=None, h=None, leader=None):
+    """Consensus on a fixed digraph: leaderless (3.3) or leader at constant velocity (3.16)-(3.17).
+
+    u_i = −κ1 Σ_j a_ij (p_ij − δ_ij) − κ2 Σ_j a_ij v_ij − h_i (κ1 (p_i0 − δ_i0) + κ2 v_i0).
+
+    The masses do not enter the force: the closed loop is m_i v̇_i = u_i (3.4), (3.18). Returns
+    (N, n) [N].
+    """
+    p = np.asarray(p, float)
+    v = np.asarray(v, float)
+    N = p.shape[0]
+    po = p if offsets is None else p - np.asarray(offsets, float)
+    w = np.asarray(weight, float)[:, None]
+    dp = po[dst] - po[src]
+    dv = v[dst] - v[src]
+    u = -kappa1 * edge_sum(dst, w * dp, N) - kappa2 * edge_sum(dst, w * dv, N)
+    if leader is not None and h is not None:
+        ep, ev = _leader_diff(po, v, leader)
+        u -= np.asarray(h, float)[:, None] * (kappa1 * ep + kappa2 * ev)
+    return u
+
+
+def consensus_digraph_accel_terms(p, v, src, dst, weight, mass, kappa1, kappa2, offsets, h, leader):
+    """Explicit part of (3.24)-(3.26): R (N, n) and η (N,) with u_i = (R_i + Σ a_ij v̇_j)/η_i.
+
+    R_i = −κ1 Σ a_ij (p_ij − δ_ij) − κ2 Σ a_ij v_ij − h_i (κ1 (p_i0 − δ_i0) + κ2 v_i0 − v̇_0),
+    η_i = (h_i + Σ_j a_ij) / m_i (3.25).
+    """
+    N = np.asarray(p).shape[0]
+    h = np.zeros(N) if h is None else np.asarray(h, float)
+    R = consensus_digraph(p, v, src, dst, weight, kappa1, kappa2, offsets, h, leader)
+    if leader is not None:
+        R = R + h[:, None] * np.asarray(leader.a, float)[None, :]
+    eta = (h + np.bincount(dst, weights=np.asarray(weight, float), minlength=N)) / np.asarray(mass, float)
+    return R, eta
+
+
+# ---------------------------------------------------------------- Section 3.2: proximity graphs
+
+
+def consensus_proximity(p, v, src, dst, weight, apf, h=None, leader=None, kappa1: float = 1.0, kappa2: float = 1.0):
+    """Consensus on a proximity graph with the bounded APF (3.31): leaderless (3.32), or a leader
+    at constant velocity (3.42)-(3.43):
+
+    u_i = −Σ_{j∈N_i} ∇_{p_i} ψ(‖p_ij‖) − Σ_{j∈N_i} a_ij v_ij − h_i (κ1 p_i0 + κ2 v_i0),
+    ∇_{p_i} ψ(‖p_ij‖) = φ(‖p_ij‖)/‖p_ij‖ · p_ij.
+
+    κ1 = κ2 = 1 is the thesis's (3.42); other values scale the two leader terms (the energy
+    (3.45) then carries κ1 h_i ‖p̃_i‖²). ``apf`` is a :class:`~fleetctl.laws.potentials.BoundedAPF`.
+    """
+    p = np.asarray(p, float)
+    v = np.asarray(v, float)
+    N = p.shape[0]
+    dp = p[dst] - p[src]
+    grad = apf.phi_over_s(row_norm(dp))[:, None] * dp
+    dv = v[dst] - v[src]
+    u = -edge_sum(dst, grad, N) - edge_sum(dst, np.asarray(weight, float)[:, None] * dv, N)
+    if leader is not None and h is not None:
+        ep, ev = _leader_diff(p, v, leader)
+        u -= np.asarray(h, float)[:, None] * (kappa1 * ep + kappa2 * ev)
+    return u
+
+
+def consensus_proximity_accel_terms(p, v, src, dst, weight, mass, apf, h, leader, kappa1=1.0, kappa2=1.0):
+    """Explicit part of (3.47)-(3.49): R (N, n), η (N,) with u_i = (R_i + Σ a_ij v̇_j)/η_i.
+
+    R_i = −Σ ∇_{p_i} ψ(‖p_ij‖) − Σ a_ij v_ij − h_i (κ1 p_i0 + κ2 v_i0 − v̇_0),
+    η_i = (h_i + Σ_{j∈N_i} a_ij)/m_i.
+    """
+    N = np.asarray(p).shape[0]
+    h = np.zeros(N) if h is None else np.asarray(h, float)
+    R = consensus_proximity(p, v, src, dst, weight, apf, h, leader, kappa1, kappa2)
+    if leader is not None:
+        R = R + h[:, None] * np.asarray(leader.a, float)[None, :]
+    eta = (h + np.bincount(dst, weights=np.asarray(weight, float), minlength=N)) / np.asarray(mass, float)
+    return R, eta
+
+
+# ---------------------------------------------------------------- the implicit laws
+
+
+def accel_law_shared(R, eta, src, dst, weight, a_shared):
+    """u_i = (R_i + Σ_j a_ij a_j) / η_i with the accelerations a_j (N, n) [m/s²] shared by the
+    neighbours (Assumption 3.1). An agent with η_i = 0 (no neighbour, not informed) gets u_i = 0."""
+    R = np.asarray(R, float)
+    N = R.shape[0]
+    a_shared = np.zeros_like(R) if a_shared is None else np.asarray(a_shared, float)
+    S = edge_sum(dst, np.asarray(weight, float)[:, None] * a_shared[src], N)
+    safe = np.where(eta > 0, eta, 1.0)
+    return np.where((eta > 0)[:, None], (R + S) / safe[:, None], 0.0)
+
+
+def accel_law_exact(R, eta, src, dst, weight, mass):
+    """Exact simultaneous solution of the implicit laws (3.24)-(3.26) / (3.49).
+
+    Solves L̂ v̇ = R with L̂ = diag(m ⊙ η) − A = L + H (sparse, (N, N)) and returns u = M v̇ (N, n).
+    L̂ is nonsingular iff the leader roots a directed spanning tree of the extended digraph
+    (Lemma 3.2); otherwise the least-squares (minimum-norm) solution is used.
+    """
+    R = np.asarray(R, float)
+    mass = np.asarray(mass, float)
+    N = R.shape[0]
+    diag = mass * eta
+    Lh = sp.csr_matrix((-np.asarray(weight, float), (dst, src)), shape=(N, N)) + sp.diags(diag)
+    ok = bool(np.all(diag > 0))
+    acc = None
+    if ok:
+        lu = None
+        try:
+            lu = spla.splu(Lh.tocsc())
+        except RuntimeError:  # exactly singular
+            lu = None
+        if lu is not None:
+            acc = lu.solve(R)
+            if not np.all(np.isfinite(acc)):
+                acc = None
+    if acc is None:
+        acc = np.linalg.lstsq(Lh.toarray(), R, rcond=None)[0]
+    return mass[:, None] * acc
+
+
+# ---------------------------------------------------------------- energies
+
+
+def energy_consensus_proximity(p, v, src, dst, mass, apf, h=None, leader=None, kappa1: float = 1.0) -> float:
+    """Collective energy of (3.32) (3.36) or of (3.43) (3.45).
+
+    Leaderless (3.36): V = ½ Σ_i (Σ_{j∈N_i} ψ(‖p_ij‖) + m_i ‖ṽ_i‖²), ṽ_i = v_i − v̄ with the
+    centre of mass v̄ = Σ m_i v_i / Σ m_i (3.33).
+    Leader (3.45): V = ½ Σ_i (Σ_{j∈N_i} ψ(‖p_ij‖) + κ1 h_i ‖p̃_i‖² + m_i ‖ṽ_i‖²),
+    p̃_i = p_i − p_0, ṽ_i = v_i − v_0 (3.44).
+    """
+    p = np.asarray(p, float)
+    v = np.asarray(v, float)
+    mass = np.asarray(mass, float)
+    pot = 0.5 * float(apf.psi(row_norm(p[dst] - p[src])).sum())
+    if leader is None or h is None:
+        vbar = (mass[:, None] * v).sum(0) / mass.sum()
+        dv = v - vbar
+        return pot + 0.5 * float((mass * np.einsum("ij,ij->i", dv, dv)).sum())
+    ep, ev = _leader_diff(p, v, leader)
+    h = np.asarray(h, float)
+    return pot + 0.5 * float((kappa1 * h * np.einsum("ij,ij->i", ep, ep)).sum()) + 0.5 * float(
+        (mass * np.einsum("ij,ij->i", ev, ev)).sum()
+    )
+
+
+def energy_consensus_proximity_accel(p, v, src, dst, weight, apf, h, leader, kappa1: float = 1.0) -> float:
+    """Collective energy of (3.49), (3.50) with its typo fixed (the ṽᵀL̂ṽ term counted once):
+
+    V = ½ Σ_i Σ_{j∈N_i} ψ(‖p_ij‖) + ½ κ1 Σ_i h_i ‖p̃_i‖² + ½ ṽᵀ (L̂ ⊗ I_n) ṽ,  L̂ = L(G) + H,
+
+    with p̃_i = p_i − p_0, ṽ_i = v_i − v_0. Along the closed loop (3.51)-(3.52) with a fixed graph,
+    V̇ = −ṽᵀ((L + κ2 H) ⊗ I_n) ṽ ≤ 0 (3.53). ṽᵀ(L⊗I)ṽ = Σ_edges a_ij ṽ_i·(ṽ_i − ṽ_j).
+    """
+    p = np.asarray(p, float)
+    v = np.asarray(v, float)
+    h = np.asarray(h, float)
+    pot = 0.5 * float(apf.psi(row_norm(p[dst] - p[src])).sum())
+    ep, ev = _leader_diff(p, v, leader)
+    w = np.asarray(weight, float)
+    quad = float((w * np.einsum("ij,ij->i", ev[dst], ev[dst] - ev[src])).sum())
+    quad += float((h * np.einsum("ij,ij->i", ev, ev)).sum())
+    return pot + 0.5 * kappa1 * float((h * np.einsum("ij,ij->i", ep, ep)).sum()) + 0.5 * quad
