@@ -2,7 +2,8 @@
 
 ``fleetctl run`` (and replay) call ``monitor.update(state, topo, u)`` every tick; it returns
 the breaches that *started* at this tick (a breach that persists is reported once, when it
-starts, and counted every tick while it lasts). ``monitor.summary()`` gives counts, first
+starts, and counted every tick while it lasts; every topology switch that loses edges is its
+own ``edge_lost`` event). ``monitor.summary()`` gives counts, first
 times and worst values for the run's record.
 
 What is watched (the guarantees of Theorems 3.4-3.6 and 4.1-4.4, and plain safety):
@@ -160,15 +161,16 @@ class Monitor:
 
     # -- internals
     def _flag(self, kind: str, bad: bool, t: float, value: float, bound: float, agents=(),
-              detail: str = "", worse=max) -> Breach | None:
+              detail: str = "", worse=max, event: bool = False) -> Breach | None:
         if not bad:
             self.active.discard(kind)
             return None
         self.counts[kind] += 1
         self.worst[kind] = value if self.worst[kind] is None else worse(self.worst[kind], value)
-        if kind in self.active:
+        if kind in self.active and not event:
             return None
-        self.active.add(kind)
+        if not event:
+            self.active.add(kind)
         if self.first_t[kind] is None:
             self.first_t[kind] = t
         b = Breach(kind, float(t), float(value), float(bound),
@@ -222,11 +224,10 @@ class Monitor:
                         dst, src = np.divmod(int(lost[0]), self.n)
                         b = self._flag("edge_lost", True, t, float(lost.size), 0.0, (src, dst),
                                        f"{lost.size} edge(s) lost, e.g. {src + 1} -> {dst + 1}"
-                                       + (f" ({init.size} of them initial)" if init.size else ""))
+                                       + (f" ({init.size} of them initial)" if init.size else ""),
+                                       event=True)
                         if b:
                             out.append(b)
-                    else:
-                        self._flag("edge_lost", False, t, 0, 0)
             if self.check_connectivity and (first or changed):
                 ok = is_strongly_connected(nb) if self.directed else is_connected(nb)
                 b = self._flag("connectivity", not ok, t, 0.0 if ok else 1.0, 0.0, (),
@@ -235,8 +236,6 @@ class Monitor:
                     out.append(b)
             self._keys = keys
             self._topo = topo
-        elif self.check_edges:
-            self._flag("edge_lost", False, t, 0, 0)
 
         # input bound
         if u is not None and self.input_bounds is not None:
