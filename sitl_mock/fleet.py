@@ -115,12 +115,24 @@ class MockConfig:
     def n(self) -> int:
         return int(self.n_quads) + int(self.n_rovers)
 
-    def api_port(self, i: int) -> int:
-        """Remote API port of vehicle i: api_base_port + i, skipping gcs_port."""
-        p = self.api_base_port + i
-        if self.api_base_port <= self.gcs_port <= p:
+    def api_ports(self) -> list[int]:
+        """Remote API ports of all vehicles: ``api_base_port + i``, skipping ``gcs_port`` and the
+        vehicles' own local port ranges (with PX4's defaults: 14540..14549 for vehicles 0-9,
+        then 14551.. for vehicles 10-38, as PX4 would, minus its shared 14549)."""
+        n = self.n
+        taken = {self.gcs_port}
+        taken.update(range(self.local_base_port, self.local_base_port + n))
+        taken.update(range(self.gcs_local_base_port, self.gcs_local_base_port + n))
+        out, p = [], self.api_base_port
+        while len(out) < n:
+            if p not in taken:
+                out.append(p)
             p += 1
-        return p
+        return out
+
+    def api_port(self, i: int) -> int:
+        """Remote API port of vehicle i (see :meth:`api_ports`)."""
+        return self.api_ports()[i]
 
     def sysid(self, i: int) -> int:
         return 1 + (i % _SYSID_WRAP)
@@ -190,7 +202,7 @@ class MockConfig:
             raise ConfigError("signing_key: must be 32 bytes")
         ports: dict[int, str] = {}
         n = self.n
-        groups = [("api_port", [self.api_port(i) for i in range(n)]),
+        groups = [("api_port", self.api_ports()),
                   ("local_base_port", [self.local_base_port + i for i in range(n)]),
                   ("gcs_local_base_port", [self.gcs_local_base_port + i for i in range(n)]),
                   ("gcs_port", [self.gcs_port])]
@@ -251,7 +263,7 @@ class MockFleet:
         key = cfg.signing_key
         self.links = {
             "api": LinkSet("api", self.sysid, [cfg.local_base_port + i for i in range(n)],
-                           [("127.0.0.1", cfg.api_port(i)) for i in range(n)], cfg.bind_host, key,
+                           [("127.0.0.1", p) for p in cfg.api_ports()], cfg.bind_host, key,
                            self.rng, link_id=0, unsigned_ok=_UNSIGNED_OK),
             "gcs": LinkSet("gcs", self.sysid, [cfg.gcs_local_base_port + i for i in range(n)],
                            [("127.0.0.1", cfg.gcs_port)] * n, cfg.bind_host, key,
