@@ -29,7 +29,6 @@ agent somehow knows γ and these gradients; no distributed algorithm is used her
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 from itertools import product
 
@@ -40,6 +39,23 @@ from scipy.sparse import csr_matrix
 
 class NotRootedError(ValueError):
     """The digraph has no directed spanning tree, so γ is not unique (L has a multiple zero)."""
+
+
+def _rooted(L: np.ndarray) -> bool:
+    """True when the digraph of L (edge j -> i where L[i, j] < 0) has a directed spanning tree,
+    i.e. exactly one strongly connected component receives nothing from outside it."""
+    from scipy.sparse.csgraph import connected_components
+
+    n = L.shape[0]
+    A = (L < 0) & ~np.eye(n, dtype=bool)  # A[i, j]: i receives from j
+    k, lab = connected_components(csr_matrix(A.T.astype(np.int8)), directed=True, connection="strong")
+    if k == 1:
+        return True
+    i, j = np.nonzero(A)
+    fed = np.zeros(k, dtype=bool)
+    cross = lab[i] != lab[j]
+    fed[lab[i][cross]] = True
+    return int((~fed).sum()) == 1
 
 
 def left_eigvec(L: np.ndarray) -> np.ndarray:
@@ -56,20 +72,22 @@ def left_eigvec(L: np.ndarray) -> np.ndarray:
     n = L.shape[0]
     if n == 1:
         return np.ones(1)
+    if not _rooted(L):
+        raise NotRootedError("the digraph has no directed spanning tree (zero is a multiple eigenvalue of L)")
     B = np.zeros((n + 1, n + 1))
     B[:n, :n] = L.T
     B[:n, n] = 1.0
     B[n, :n] = 1.0
     rhs = np.zeros(n + 1)
     rhs[n] = 1.0
-    with np.errstate(all="ignore"), warnings.catch_warnings():
-        warnings.simplefilter("error", sla.LinAlgWarning)
-        try:
-            x = sla.solve(B, rhs, check_finite=False)
-        except (sla.LinAlgError, sla.LinAlgWarning, ValueError):
-            x = np.full(n + 1, np.nan)
+    try:
+        x = np.linalg.solve(B, rhs)
+    except np.linalg.LinAlgError:
+        x = np.full(n + 1, np.nan)
     scale = max(1.0, float(np.abs(L).max()))
-    if not np.all(np.isfinite(x)) or np.abs(L.T @ x[:n]).max() > 1e-9 * scale or abs(x[:n].sum() - 1) > 1e-9:
+    # a (nearly) singular bordered matrix shows as a non-finite, non-stochastic or inexact γ
+    if (not np.all(np.isfinite(x)) or x[:n].min() < -1e-8 or x[:n].max() > 1 + 1e-8
+            or np.abs(L.T @ x[:n]).max() > 1e-9 * scale or abs(x[:n].sum() - 1) > 1e-9):
         raise NotRootedError("Laplacian has a multiple zero eigenvalue (no directed spanning tree)")
     g = x[:n]
     g = np.where(np.abs(g) < 1e-14, 0.0, g)
@@ -107,11 +125,12 @@ class WeightedDigraph:
     unit: np.ndarray
 
     def laplacian(self) -> np.ndarray:
-        """(N, N) L = D - A (2.8) of the weighted digraph."""
+        """(N, N) L = D - A (2.8) of the weighted digraph (edges are distinct pairs)."""
         n = self.n_agents
-        A = np.zeros((n, n))
-        np.add.at(A, (self.dst, self.src), self.a)
-        return np.diag(A.sum(axis=1)) - A
+        L = np.zeros((n, n))
+        L[self.dst, self.src] = -self.a
+        L[np.arange(n), np.arange(n)] = np.bincount(self.dst, weights=self.a, minlength=n)
+        return L
 
 
 def gamma_jacobian(g: WeightedDigraph, gamma: np.ndarray | None = None,
@@ -136,9 +155,14 @@ def gamma_jacobian(g: WeightedDigraph, gamma: np.ndarray | None = None,
     H = (-(gamma[k] * g.da))[:, None] * (G[k, :] - G[l, :])
     Hu = H[:, :, None] * g.unit[:, None, :]  # (E, N, n)
     E = k.shape[0]
-    S = csr_matrix((np.concatenate([np.ones(E), -np.ones(E)]),
-                    (np.concatenate([k, l]), np.concatenate([np.arange(E), np.arange(E)]))),
-                   shape=(n, E))
+    ar = np.arange(E)
+    if n * E <= 4_000_000:  # dense signed incidence (N, E): +1 at the receiver, -1 at the sender
+        S = np.zeros((n, E))
+        S[k, ar] = 1.0
+        S[l, ar] -= 1.0
+    else:
+        S = csr_matrix((np.concatenate([np.ones(E), -np.ones(E)]),
+                        (np.concatenate([k, l]), np.concatenate([ar, ar]))), shape=(n, E))
     J = (S @ Hu.reshape(E, n * dim)).reshape(n, n, dim)
     return gamma, J
 
