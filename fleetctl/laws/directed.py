@@ -319,11 +319,18 @@ class DirectedFlockingController:
 
     law = LAW
 
-    def __init__(self, params: DirectedParams, mass: np.ndarray | None = None):
+    variant = "(4.53)"
+    needs_accelerations = False
+
+    def __init__(self, params: DirectedParams, mass: np.ndarray | None = None, mission=None):
         self.params = params
         n = params.radius.shape[0]
+        self.n_agents = n
+        self.radius = params.radius
+        self.mission = mission
+        self.dim = int(mission.model.dim) if mission is not None else None
         self.mass = np.ones(n) if mass is None else np.asarray(mass, dtype=float)
-        self.input_bounds = None
+        self.input_bounds = None if mission is None or mission.input_bound is None else np.asarray(mission.input_bound, float)
         self.last_degraded = False
 
     @classmethod
@@ -333,7 +340,10 @@ class DirectedFlockingController:
                                file=mission.source, field="leader")
         if mission.obstacles:
             raise MissionError(f"law {LAW} has no obstacle terms", file=mission.source, field="obstacles")
-        return cls(params_from_mission(mission), np.asarray(mission.mass, dtype=float))
+        if mission.model.offsets is not None:
+            raise MissionError(f"offsets δ_i are used by law consensus-digraph only, not {LAW}",
+                               file=mission.source, field="offsets")
+        return cls(params_from_mission(mission), np.asarray(mission.mass, dtype=float), mission)
 
     def _topology(self, p: np.ndarray) -> DirectedTopology:
         nb = proximity_neighbours(p, self.params.radius)
@@ -372,3 +382,18 @@ class DirectedFlockingController:
         logs = np.zeros(nb.n_agents)
         np.add.at(logs, nb.dst, np.log(np.maximum(d, 1e-300)))
         return np.log1p(np.exp(np.minimum(logs, 700.0)))
+
+
+def build_directed_controller(mission, *, accel_mode: str = "exact") -> DirectedFlockingController:
+    """Builder registered in :data:`fleetctl.laws.controller.CONTROLLER_BUILDERS` (``accel_mode``
+    is irrelevant: (4.53) does not use neighbours' accelerations)."""
+    return DirectedFlockingController.from_mission(mission)
+
+
+def _register() -> None:
+    from fleetctl.laws.controller import CONTROLLER_BUILDERS
+
+    CONTROLLER_BUILDERS[LAW] = build_directed_controller
+
+
+_register()

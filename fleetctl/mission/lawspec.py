@@ -26,9 +26,10 @@ LAW_GAINS: dict[str, dict[str, float | None]] = {
     "flocking": {"velocity_gain": 1.0, "tanh_scale": 1.0, "leader_position_gain": 0.25,
                  "leader_position_scale": 1.0, "leader_velocity_gain": 0.25,
                  "obstacle_gain": 1.0, "degree_bound": None},
-    # (4.53): gain c and velocity term
-    "flocking-directed": {"c": 1.0, "velocity_gain": 1.0, "tanh_scale": 1.0},
+    # (4.53): velocity-consensus gain c; APF connectivity barrier κ (ψ = ... + κ ln μ_ij);
+    # weights (4.39) start decaying at ρ_i = rho_ratio · r_i (must be < 1). docs/directed.md.
+    "flocking-directed": {"c": 1.0, "connectivity_gain": 1.0, "rho_ratio": 0.6},
 }
 
 LAWS_NEED_FIXED_GRAPH = {"consensus-digraph"}
-LAWS_WITH_HYSTERESIS = {"consensus-proximity", "flocking", "flocking-directed"}
+LAWS_WITH_HYSTERESIS = {"consensus-proximity", "flocking"}  # flocking-directed: none (Sec. 4.2.2)
