@@ -19,7 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-EARTH_R = 6378137.0
+from fleetctl.link import frames
+
 #: type_mask: ignore position (1|2|4), yaw (1024) and yaw rate (2048): velocity + accel FF
 SP_MASK_VEL_ACC = 7 | 1024 | 2048
 PX4_MODE = {"POSCTL": (3, 0), "OFFBOARD": (6, 0), "LAND": (4, 6)}
@@ -81,6 +82,7 @@ def write_synthetic_tlog(path, n_vehicles: int = 3, duration: float = 30.0, *, s
     for k, (per, kind, i) in enumerate(streams):
         heapq.heappush(heap, (float(rng.uniform(0, per)), k))
     lat0, lon0, alt0 = home
+    ref = frames.GeoPoint(lat0, lon0, alt0)
     h = 1e-3
     n = 0
     with open(path, "wb") as f:
@@ -115,8 +117,8 @@ def write_synthetic_tlog(path, n_vehicles: int = 3, duration: float = 30.0, *, s
                 msg = mavs[i].local_position_ned_encode(tb, loc[1], loc[0], -loc[2], v[1], v[0], -v[2])
                 mav = mavs[i]
             elif kind == "gpos":
-                lat = lat0 + math.degrees(p[1] / EARTH_R)
-                lon = lon0 + math.degrees(p[0] / (EARTH_R * math.cos(math.radians(lat0))))
+                lat, lon, _alt = frames.ned_to_geo(ref, frames.enu_to_ned(p))
+                lat, lon = float(lat), float(lon)
                 msg = mavs[i].global_position_int_encode(tb, int(round(lat * 1e7)), int(round(lon * 1e7)),
                                                          int((alt0 + p[2]) * 1000), int(p[2] * 1000),
                                                          int(v[1] * 100), int(v[0] * 100), int(-v[2] * 100), 0)

@@ -1,0 +1,308 @@
+"""``fleetctl replay``: reconstruct a flight from its logs, summarise it, draw it, re-check it.
+
+:func:`replay` accepts
+
+- a ``.tlog`` (ours, QGroundControl's, MAVProxy's; any number of vehicles); a ``record.jsonl``
+  next to it is used automatically (exact origins, mission, exact re-evaluation);
+- a run directory holding ``flight.tlog`` and/or ``record.jsonl``;
+- a ``record.jsonl`` alone;
+- a PX4 ``.ulg`` (pyulog).
+
+It streams the log (bounded memory: see :mod:`fleetctl.logs.accumulate`), writes
+``OUT/summary.json`` and the figures, and optionally re-evaluates the law
+(:mod:`fleetctl.logs.reevaluate`) and writes an animation. Positions are in the mission frame
+(ENU, metres) with vehicles' local origins from the record header, else from the tlog's
+GPS_GLOBAL_ORIGIN / HOME_POSITION / GLOBAL_POSITION_INT (``fleetctl.link.frames``), else from the
+mission's ``flight.origins``, else zero. Times in outputs are seconds from the log's first sample.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from fleetctl.errors import ReplayError
+from fleetctl.logs.accumulate import FleetAccumulator
+
+ULOG_MAGIC = b"ULog\x01\x12\x35"
+
+
+@dataclass
+class Inputs:
+    """Resolved input files: kind in {"tlog", "ulog", "record"} is the telemetry source."""
+
+    kind: str
+    path: Path
+    tlog: Path | None = None
+    record: Path | None = None
+    ulog: Path | None = None
+
+
+def resolve_inputs(path) -> Inputs:
+    """Find what to read from a file or run directory (see module docstring)."""
+    p = Path(path)
+    if not p.exists():
+        raise ReplayError(f"{p}: no such file or directory")
+    if p.is_dir():
+        tl, rec = p / "flight.tlog", p / "record.jsonl"
+        tlogs = [tl] if tl.exists() else sorted(p.glob("*.tlog"))
+        if tlogs:
+            return Inputs("tlog", p, tlog=tlogs[0], record=rec if rec.exists() else None)
+        if rec.exists():
+            return Inputs("record", p, record=rec)
+        ulgs = sorted(p.glob("*.ulg"))
+        if ulgs:
+            return Inputs("ulog", p, ulog=ulgs[0])
+        raise ReplayError(f"{p}: directory holds no flight.tlog, record.jsonl or .ulg")
+    with open(p, "rb") as f:
+        head = f.read(16)
+    if p.suffix == ".ulg" or head.startswith(ULOG_MAGIC):
+        return Inputs("ulog", p, ulog=p)
+    if p.suffix == ".jsonl" or head.lstrip().startswith(b"{"):
+        return Inputs("record", p, record=p)
+    rec = p.parent / "record.jsonl"
+    return Inputs("tlog", p, tlog=p, record=rec if rec.exists() else None)
+
+
+@dataclass
+class ReplayResult:
+    """Everything :func:`replay` found. ``acc`` holds the tracks and tick series."""
+
+    summary: dict
+    acc: FleetAccumulator
+    inputs: Inputs
+    t0: float
+    sysids: list[int]
+    out: Path | None = None
+    files: list[str] = field(default_factory=list)
+
+
+def _mission_from_header(header: dict):
+    from fleetctl.mission.loader import mission_from_dict
+
+    m = header.get("mission")
+    if not isinstance(m, dict):
+        return None
+    try:
+        return mission_from_dict(m, source=str(header.get("mission_path") or "record.jsonl:mission"))
+    except Exception:
+        return None
+
+
+def _fleet_params(mission, n: int, radius):
+    """(radius, mass, input_bound, dim) from the mission when it matches the fleet size."""
+    mass = bounds = None
+    dim = 3
+    r = None if radius is None else float(radius)
+    if mission is not None:
+        dim = int(mission.model.dim)
+        if mission.n_agents == n:
+            mass = np.asarray(mission.mass, float)
+            bounds = None if mission.input_bound is None else np.asarray(mission.input_bound, float)
+            if r is None:
+                rr = np.asarray(mission.radius, float)
+                r = float(rr[0]) if np.allclose(rr, rr[0]) else rr
+        elif r is None:
+            rr = np.asarray(mission.radius, float)
+            r = float(rr.min())
+    return r, mass, bounds, dim
+
+
+def replay(path, *, out=None, mission=None, radius: float | None = None, tick_dt: float | None = None,
+           animate: bool = False, reevaluate: bool = False, figures: bool = True, cap: int = 20000,
+           chunk_bytes: int = 4 << 20, animate_format: str = "gif", log=None) -> ReplayResult:
+    """Replay a log (see module docstring) and return a :class:`ReplayResult`.
+
+    Args:
+        path: .tlog / .ulg / record.jsonl / run directory.
+        out: output directory for summary.json and figures (None: nothing written).
+        mission: a :class:`~fleetctl.mission.Mission` (default: the record's, if any). Gives
+            the radii, masses, input bounds and dimension of the fleet metrics and the law of
+            ``reevaluate``.
+        radius: sensing radius r [m] for connectivity (overrides the mission's).
+        tick_dt: fleet time-base step [s] (default: 1 / mission rate, else 0.1 s).
+        animate: also write ``fleet.gif`` (or mp4) of the fleet with its graph edges.
+        reevaluate: run the mission's law on the logged states (needs a mission).
+        figures: write the PNG figures.
+    Raises:
+        ReplayError (exit 2) when nothing usable was found.
+    """
+    wall0 = time.perf_counter()
+    inp = resolve_inputs(path)
+    note = log or (lambda s: None)
+    header = None
+    if inp.record is not None:
+        from fleetctl.logs.record_reader import read_header
+
+        try:
+            header = read_header(inp.record)
+        except ReplayError as e:
+            if inp.kind == "record":
+                raise
+            note(f"ignoring {inp.record}: {e}")
+    if mission is None and header is not None:
+        mission = _mission_from_header(header)
+    if reevaluate and mission is None:
+        raise ReplayError(f"{inp.path}: --reevaluate needs a mission (--mission FILE, or a record.jsonl with one)")
+    if tick_dt is None:
+        rate = None
+        if header is not None and header.get("rate_hz"):
+            rate = float(header["rate_hz"])
+        elif mission is not None:
+            rate = float(mission.model.flight.rate_hz)
+        tick_dt = 1.0 / rate if rate else 0.1
+    summary: dict = {"source": {"path": str(inp.path), "kind": inp.kind,
+                                "tlog": str(inp.tlog) if inp.tlog else None,
+                                "record": str(inp.record) if inp.record else None,
+                                "ulog": str(inp.ulog) if inp.ulog else None},
+                     "mission": None if mission is None else mission.model.name}
+    reev = None
+
+    if inp.kind == "tlog":
+        from fleetctl.logs.tlog_source import origins_enu, scan_tlog, tlog_telemetry
+
+        scan = scan_tlog(inp.tlog, chunk_bytes=chunk_bytes)
+        if not scan.vehicles:
+            raise ReplayError(f"{inp.tlog}: nothing usable: no vehicle found ({scan.stats.line()})")
+        sysids = list(scan.vehicles)
+        fallback, src = {}, {}
+        if header is not None:
+            hv = header["vehicles"]
+            order = [int(v.get("sysid", k + 1)) for k, v in enumerate(hv)]
+            if len(set(order)) == len(order) and set(order) <= set(sysids) | set(order):
+                sysids = order + [s for s in sysids if s not in order]
+                for v in hv:
+                    if v.get("origin_enu") is not None:
+                        fallback[int(v["sysid"])] = np.asarray(v["origin_enu"], float)
+                        src[int(v["sysid"])] = "record_header"
+        elif mission is not None and mission.model.flight.origins:
+            for k, o in enumerate(mission.model.flight.origins[: len(sysids)]):
+                fallback[sysids[k]] = np.pad(np.asarray(o, float), (0, 3 - len(o)))
+        org = origins_enu(scan, fallback=fallback)
+        if src:  # the record's origins are what run used: prefer them
+            org.update(fallback)
+        origin_info = {str(s): {"origin_enu": np.asarray(org[s]).round(4).tolist(),
+                                "source": src.get(s) or scan.origin_source.get(s) or ("mission" if s in fallback else "none")}
+                       for s in sysids}
+        r, mass, bounds, dim = _fleet_params(mission, len(sysids), radius)
+        t0 = scan.t_first
+        acc = FleetAccumulator(sysids, tick_dt=tick_dt, radius=r, mass=mass, input_bound=bounds, dim=dim,
+                               cap=cap, t0=t0)
+        if reevaluate and header is None:
+            from fleetctl.logs.reevaluate import TlogReevaluator
+
+            reev = TlogReevaluator(mission, sysids, tick_dt=tick_dt)
+        stats = None
+        from fleetctl.logs.tlog_reader import TlogReader
+
+        reader = TlogReader(inp.tlog, chunk_bytes=chunk_bytes)
+        for tel, _batch in tlog_telemetry(inp.tlog, scan, org, reader=reader):
+            acc.add(tel)
+            if reev is not None:
+                reev.add(tel)
+        stats = reader.stats
+        summary["skipped"] = {**stats.to_dict(), "line": stats.line()}
+        summary["origins"] = origin_info
+        summary["gcs_sysids"] = scan.gcs
+        sysid_of = None
+    elif inp.kind == "record":
+        from fleetctl.logs.record_reader import RecordSource
+
+        rs = RecordSource(inp.record)
+        chunks = rs.chunks()
+        first = next(chunks, None)
+        header = rs.header
+        N = len(header["vehicles"])
+        sysids = [int(v.get("sysid", k + 1)) for k, v in enumerate(header["vehicles"])]
+        r, mass, bounds, dim = _fleet_params(mission, N, radius)
+        if mission is None:
+            dim = 3
+        t0 = float(first.pos["t"][0]) if first is not None and first.pos.size else 0.0
+        acc = FleetAccumulator(list(range(N)), tick_dt=tick_dt, radius=r, mass=mass, input_bound=bounds,
+                               dim=dim, cap=cap, t0=t0)
+        for tel in ([first] if first is not None else []):
+            acc.add(tel)
+        for tel in chunks:
+            acc.add(tel)
+        summary["skipped"] = {"record": rs.stats.to_dict(),
+                              "line": f"kept {rs.stats.ticks} ticks; skipped {rs.stats.bad_lines} lines, {rs.stats.bad_bytes} bytes"}
+        summary["events"] = rs.events[:100]
+        summary["exit"] = rs.stats.ended
+        sysid_of = lambda k: sysids[k]  # noqa: E731
+    else:
+        from fleetctl.logs.ulog import read_ulog
+
+        tel, info = read_ulog(inp.ulog)
+        sysids = [info.sysid]
+        r, mass, bounds, dim = _fleet_params(mission, 1, radius)
+        t0 = min([a["t"][0] for a in (tel.pos, tel.mode, tel.att, tel.sp) if a.size], default=0.0)
+        acc = FleetAccumulator(sysids, tick_dt=tick_dt, radius=r, mass=mass, input_bound=bounds, dim=dim,
+                               cap=cap, t0=t0)
+        acc.add(tel)
+        summary["ulog"] = info.to_dict()
+        summary["skipped"] = {"file_corruption": info.file_corruption, "dropouts": info.dropouts,
+                              "missing_topics": info.missing,
+                              "line": ("file corruption detected by pyulog; " if info.file_corruption else "")
+                              + f"{info.dropouts} dropouts ({info.dropout_ms} ms)"
+                              + (f"; missing topics: {', '.join(info.missing)}" if info.missing else "")}
+        sysid_of = None
+
+    usable = any(tr.samples or tr.n_mode_msgs or tr.att.n for tr in acc.tracks.values())
+    if not usable:
+        raise ReplayError(f"{inp.path}: nothing usable found ({summary['skipped']['line']})")
+
+    vehicles = acc.vehicle_summaries(sysid_of, t0=t0)
+    t_last = max((tr.t_last for tr in acc.tracks.values() if tr.samples), default=t0)
+    summary.update({"t0": t0, "duration_s": float(t_last - t0), "n_vehicles": len(vehicles),
+                    "vehicles": vehicles})
+    if len(vehicles) >= 2:
+        summary.update(acc.fleet_summary())
+    if reevaluate:
+        from fleetctl.logs import reevaluate as rv
+
+        if header is not None and inp.record is not None:
+            summary["reevaluation"] = rv.reevaluate_record(inp.record, mission)
+        elif reev is not None:
+            summary["reevaluation"] = reev.result()
+        else:
+            raise ReplayError(f"{inp.path}: --reevaluate works on tlogs and mission records, not on {inp.kind}")
+    res = ReplayResult(summary, acc, inp, t0, sysids)
+    if out is not None:
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        res.out = out
+        if figures:
+            from fleetctl.logs import figures as fig
+
+            res.files += fig.write_figures(res, out)
+        if animate:
+            from fleetctl.logs import figures as fig
+
+            res.files.append(fig.write_animation(res, out, fmt=animate_format))
+        summary["files"] = list(res.files)
+        summary["wall_s"] = time.perf_counter() - wall0
+        with open(out / "summary.json", "w", encoding="utf-8") as f:
+            json.dump(_clean(summary), f, indent=2, allow_nan=False)
+    summary["wall_s"] = time.perf_counter() - wall0
+    return res
+
+
+def _clean(x):
+    if isinstance(x, dict):
+        return {str(k): _clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _clean(x.tolist())
+    if isinstance(x, (np.floating, float)):
+        return float(x) if math.isfinite(x) else None
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, np.bool_):
+        return bool(x)
+    return x

@@ -1,0 +1,200 @@
+"""tlog -> :class:`~fleetctl.logs.telemetry.Telemetry`, in two streaming passes.
+
+Pass 1 (:func:`scan_tlog`) finds the vehicles (systems whose HEARTBEAT names a real autopilot,
+or that send LOCAL_POSITION_NED) and each one's local-frame origin (GPS_GLOBAL_ORIGIN, else
+HOME_POSITION, else the median over the first 50 pairs of GLOBAL_POSITION_INT and the
+LOCAL_POSITION_NED nearest in time), with ``fleetctl.link.frames`` (the project's only
+ENU/NED/geodetic code). The mission frame's reference point is the origin of the lowest sysid
+unless given. Pass 2 (:func:`tlog_telemetry`) converts every chunk to the mission frame.
+
+Memory is bounded by the reader's chunk size plus O(vehicles).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Iterator
+
+import numpy as np
+
+from fleetctl.link import frames
+from fleetctl.logs.telemetry import (ATT, MAV_AUTOPILOT_INVALID, MAV_MODE_FLAG_SAFETY_ARMED, MAV_TYPE_GCS,
+                                     MODE, POS, SP, Telemetry, px4_mode_name)
+from fleetctl.logs.tlog_reader import Batch, SkipStats, TlogReader
+
+SCAN_MESSAGES = ("HEARTBEAT", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "HOME_POSITION", "GPS_GLOBAL_ORIGIN")
+N_PAIRS = 50
+
+# SET_POSITION_TARGET_LOCAL_NED type_mask ignore bits
+_IGN_P, _IGN_V, _IGN_A = 1 | 2 | 4, 8 | 16 | 32, 64 | 128 | 256
+MAV_FRAME_LOCAL_NED = 1
+
+
+@dataclass
+class TlogScan:
+    """Result of pass 1.
+
+    Attributes:
+        vehicles: sorted sysids of the vehicles.
+        origins: sysid -> GeoPoint of the vehicle's local origin (only those found).
+        origin_source: sysid -> "gps_global_origin" | "home_position" | "global_local_pairs".
+        autopilot: sysid -> MAV_AUTOPILOT of its heartbeat (PX4 = 12).
+        t_first, t_last: first and last record time [s since 1970].
+        n_records: records framed.
+        stats: the reader's skip statistics.
+    """
+
+    vehicles: list[int]
+    origins: dict
+    origin_source: dict
+    autopilot: dict
+    t_first: float
+    t_last: float
+    n_records: int
+    stats: SkipStats
+    gcs: list[int] = field(default_factory=list)
+
+
+def scan_tlog(path, chunk_bytes: int = 4 << 20) -> TlogScan:
+    """Pass 1 over a tlog (see module docstring)."""
+    reader = TlogReader(path, SCAN_MESSAGES, chunk_bytes=chunk_bytes)
+    autopilot: dict[int, int] = {}
+    gcs: set[int] = set()
+    lpos_sys: set[int] = set()
+    gpo: dict[int, frames.GeoPoint] = {}
+    home: dict[int, frames.GeoPoint] = {}
+    pairs: dict[int, list[frames.GeoPoint]] = {}
+    t_first, t_last, n = np.inf, -np.inf, 0
+    for b in reader.batches():
+        n += len(b)
+        t_first = min(t_first, b.ts_us[0] * 1e-6)
+        t_last = max(t_last, b.ts_us[-1] * 1e-6)
+        m = b.messages
+        hb = m.get("HEARTBEAT")
+        if hb is not None:
+            for s, ap, ty in zip(hb["sysid"].tolist(), hb["autopilot"].tolist(), hb["type"].tolist()):
+                if ap != MAV_AUTOPILOT_INVALID and ty != MAV_TYPE_GCS:
+                    autopilot.setdefault(s, ap)
+                elif ty == MAV_TYPE_GCS:
+                    gcs.add(s)
+        lp = m.get("LOCAL_POSITION_NED")
+        if lp is not None:
+            lpos_sys.update(np.unique(lp["sysid"]).tolist())
+        g = m.get("GPS_GLOBAL_ORIGIN")
+        if g is not None:
+            for r in g:
+                gpo.setdefault(int(r["sysid"]), frames.GeoPoint.from_e7(int(r["latitude"]), int(r["longitude"]), int(r["altitude"])))
+        h = m.get("HOME_POSITION")
+        if h is not None:
+            for r in h:
+                s = int(r["sysid"])
+                if s not in home:
+                    hp = frames.GeoPoint.from_e7(int(r["latitude"]), int(r["longitude"]), int(r["altitude"]))
+                    home[s] = frames.origin_from_home(hp, [float(r["x"]), float(r["y"]), float(r["z"])])
+        gp = m.get("GLOBAL_POSITION_INT")
+        if gp is not None and lp is not None:
+            for s in np.unique(gp["sysid"]).tolist():
+                if len(pairs.setdefault(s, [])) >= N_PAIRS:
+                    continue
+                gs = gp[gp["sysid"] == s]
+                ls = lp[lp["sysid"] == s]
+                if ls.size == 0:
+                    continue
+                tb = ls["time_boot_ms"].astype(np.int64)
+                for r in gs[: N_PAIRS - len(pairs[s])]:
+                    k = int(np.argmin(np.abs(tb - int(r["time_boot_ms"]))))
+                    dt = (int(r["time_boot_ms"]) - int(tb[k])) * 1e-3
+                    if abs(dt) > 0.1:
+                        continue
+                    L = ls[k]
+                    local = np.array([L["x"] + L["vx"] * dt, L["y"] + L["vy"] * dt, L["z"] + L["vz"] * dt], float)
+                    pairs[s].append(frames.origin_from_global_and_local(r["lat"] * 1e-7, r["lon"] * 1e-7,
+                                                                       r["alt"] * 1e-3, local))
+    vehicles = sorted((set(autopilot) | lpos_sys) - gcs)
+    origins, source = {}, {}
+    for s in vehicles:
+        if s in gpo:
+            origins[s], source[s] = gpo[s], "gps_global_origin"
+        elif s in home:
+            origins[s], source[s] = home[s], "home_position"
+        elif pairs.get(s):
+            P = np.array([[o.lat, o.lon, o.alt] for o in pairs[s]])
+            med = np.median(P, axis=0)
+            origins[s], source[s] = frames.GeoPoint(*map(float, med)), "global_local_pairs"
+    return TlogScan(vehicles, origins, source, autopilot, float(t_first), float(t_last), n, reader.stats,
+                    sorted(gcs))
+
+
+def origins_enu(scan: TlogScan, ref: frames.GeoPoint | None = None, fallback: dict | None = None) -> dict:
+    """sysid -> origin (3,) [m; mission ENU]. Vehicles without a geodetic origin use
+    ``fallback[sysid]`` (e.g. the mission's ``flight.origins``) or zero."""
+    fallback = fallback or {}
+    if ref is None and scan.origins:
+        ref = scan.origins[min(scan.origins)]
+    out = {}
+    for s in scan.vehicles:
+        if s in scan.origins and ref is not None:
+            out[s] = frames.origin_enu_from_geo(ref, scan.origins[s])
+        else:
+            out[s] = np.asarray(fallback.get(s, np.zeros(3)), float)
+    return out
+
+
+def batch_to_telemetry(b: Batch, origin: dict, autopilot: dict, vehicles: set) -> Telemetry:
+    """Convert one decoded :class:`Batch` to mission-frame :class:`Telemetry`."""
+    tel = Telemetry()
+    m = b.messages
+    lp = m.get("LOCAL_POSITION_NED")
+    if lp is not None and lp.size:
+        keep = np.isin(lp["sysid"], list(vehicles))
+        lp = lp[keep]
+        pos = np.empty(lp.size, POS)
+        pos["t"] = lp["t"]
+        pos["vid"] = lp["sysid"]
+        ned = np.stack([lp["x"], lp["y"], lp["z"]], axis=1).astype(float)
+        vned = np.stack([lp["vx"], lp["vy"], lp["vz"]], axis=1).astype(float)
+        org = np.array([origin.get(int(s), np.zeros(3)) for s in lp["sysid"]]).reshape(-1, 3)
+        pos["p"] = frames.local_to_mission(ned, org)
+        pos["v"] = frames.ned_to_enu(vned)
+        tel.pos = pos
+    at = m.get("ATTITUDE")
+    if at is not None and at.size:
+        at = at[np.isin(at["sysid"], list(vehicles))]
+        a = np.empty(at.size, ATT)
+        a["t"], a["vid"] = at["t"], at["sysid"]
+        a["rpy"] = np.stack([at["roll"], at["pitch"], at["yaw"]], axis=1)
+        tel.att = a
+    hb = m.get("HEARTBEAT")
+    if hb is not None and hb.size:
+        hb = hb[np.isin(hb["sysid"], list(vehicles)) & (hb["type"] != MAV_TYPE_GCS)]
+        md = np.empty(hb.size, MODE)
+        md["t"], md["vid"] = hb["t"], hb["sysid"]
+        md["mode"] = [px4_mode_name(cm, autopilot.get(int(s), ap)) for cm, s, ap in
+                      zip(hb["custom_mode"].tolist(), hb["sysid"].tolist(), hb["autopilot"].tolist())]
+        md["armed"] = (hb["base_mode"] & MAV_MODE_FLAG_SAFETY_ARMED) != 0
+        tel.mode = md
+    sp = m.get("SET_POSITION_TARGET_LOCAL_NED")
+    if sp is not None and sp.size:
+        sp = sp[np.isin(sp["target_system"], list(vehicles)) & (sp["coordinate_frame"] == MAV_FRAME_LOCAL_NED)]
+        out = np.empty(sp.size, SP)
+        out["t"], out["vid"] = sp["t"], sp["target_system"]
+        mask = sp["type_mask"].astype(np.int64)
+        org = np.array([origin.get(int(s), np.zeros(3)) for s in sp["target_system"]]).reshape(-1, 3)
+        P = frames.local_to_mission(np.stack([sp["x"], sp["y"], sp["z"]], 1).astype(float), org)
+        V = frames.ned_to_enu(np.stack([sp["vx"], sp["vy"], sp["vz"]], 1).astype(float))
+        A = frames.ned_to_enu(np.stack([sp["afx"], sp["afy"], sp["afz"]], 1).astype(float))
+        P[(mask & _IGN_P) == _IGN_P] = np.nan
+        V[(mask & _IGN_V) == _IGN_V] = np.nan
+        A[((mask & _IGN_A) == _IGN_A) | ((mask & 512) != 0)] = np.nan
+        out["p"], out["v"], out["a"] = P, V, A
+        tel.sp = out
+    return tel
+
+
+def tlog_telemetry(path, scan: TlogScan, origin: dict, chunk_bytes: int = 4 << 20,
+                   reader: TlogReader | None = None) -> Iterator[tuple[Telemetry, Batch]]:
+    """Pass 2: yield (mission-frame Telemetry, raw Batch) per chunk."""
+    reader = reader or TlogReader(path, chunk_bytes=chunk_bytes)
+    vehicles = set(scan.vehicles)
+    for b in reader.batches():
+        yield batch_to_telemetry(b, origin, scan.autopilot, vehicles), b
