@@ -244,3 +244,25 @@ def test_given_state_overrides_mission_state():
     r = check_mission(m, far)
     assert r.state_source == "given"
     assert not r.condition("connected").holds
+
+
+def test_feedforward_off_with_accelerating_leader_is_not_covered():
+    # Example 3.3: law (3.17) with a leader on a circle -> Theorem 3.2 does not apply
+    lead = {"position": [0, 1], "velocity": [-1, 0], "acceleration": {"kind": "turn", "angular_rate": 1.0},
+            "informed": [1], "gain": 1.0, "feedforward": False}
+    r = check_mission(digraph_mission(k1=1.0, k2=1.0, leader=lead))
+    assert r.theorem == "3.2" and not r.all_hold
+    assert not r.condition("constant-velocity leader").holds
+
+
+def test_report_energy_matches_the_law_energy():
+    """V(x(t0)) in the (3.37) row is the controller's own energy (3.36)."""
+    from fleetctl.laws import build_controller
+
+    pos = [[0, 0], [2, 0], [4, 0], [2, 2]]
+    vel = [[0.1, 0], [0, 0.1], [0, 0], [0.05, 0.05]]
+    m = proximity_mission(n=4, psi_max=1000.0, initial={"position": pos, "velocity": vel})
+    ctrl = build_controller(m)
+    s0 = FleetState(t=0.0, p=np.asarray(pos, float), v=np.asarray(vel, float))
+    E = ctrl.energy(s0, ctrl.init_topology(s0), None)
+    assert check_mission(m).condition("(3.37)").value == pytest.approx(E, rel=1e-12)

@@ -37,7 +37,6 @@ import numpy as np
 from fleetctl.graph import is_connected, is_strongly_connected, proximity_neighbours
 from fleetctl.state import FleetState
 from fleetctl.theory import spectra
-from fleetctl.theory.params import FlockingModel, ProximityModel, flocking_model, proximity_model
 from fleetctl.theory.report import CheckReport, Condition
 
 
@@ -150,7 +149,10 @@ def _check_digraph(mission, state, source) -> CheckReport:
             f"= {_fmt(thr)} over the non-zero eigenvalues λ of Ξ = M⁻¹L. Necessary and "
             "sufficient (Theorem 3.1)."))
     else:
-        h, _, _, accelerating = leader
+        h = _leader_info(mission)[0]
+        # which law runs: (3.24)-(3.26) with acceleration feed-forward, else (3.17)
+        # (``leader.feedforward`` may override the automatic choice, cf. Example 3.3)
+        accelerating = _controller(mission).variant == "(3.24)-(3.26)"
         Xi = spectra.xi_matrix(A, mission.mass, h)
         eigs = np.linalg.eigvals(Xi)
         rooted = spectra.leader_rooted_spanning_tree(A, h)
@@ -163,6 +165,9 @@ def _check_digraph(mission, state, source) -> CheckReport:
             theorem, variant = "3.2", "(3.17) constant-velocity leader"
             thr = spectra.gain_threshold(eigs, include_zero=True)
             conds.append(replace(tree_row, theorem=theorem))
+            lrow = _leader_row(theorem, mission)
+            if not lrow.holds:
+                conds.append(lrow)
             holds = bool(ratio > thr) and rooted
             conds.append(Condition(
                 "gain condition (3.23)", theorem, ratio, thr, bool(ratio > thr),
@@ -190,80 +195,90 @@ def _check_digraph(mission, state, source) -> CheckReport:
 
 
 # ----------------------------------------------------------------------------------------
+# the law's own controller (same APFs, ε, gains and energies as sim / run)
+
+_CTRL_CACHE: dict[int, tuple] = {}
+
+
+def _controller(mission):
+    """``build_controller(mission)``, cached per mission object (resampling calls the check
+    once per draw)."""
+    hit = _CTRL_CACHE.get(id(mission))
+    if hit is not None and hit[0] is mission:
+        return hit[1]
+    from fleetctl.laws import build_controller
+
+    ctrl = build_controller(mission)
+    if len(_CTRL_CACHE) > 32:
+        _CTRL_CACHE.clear()
+    _CTRL_CACHE[id(mission)] = (mission, ctrl)
+    return ctrl
+
+
+def _leader_row(theorem: str, mission) -> Condition:
+    """Row 'constant-velocity leader' (Theorems 3.2, 3.5, 4.2, 4.4 assume f ≡ 0)."""
+    kind = mission.model.leader.acceleration.kind
+    return Condition(
+        "constant-velocity leader f ≡ 0", theorem, kind, "none", kind == "none",
+        "The theorem covers a leader at constant velocity only; Example 3.3 shows the law "
+        "without acceleration feed-forward does not track an accelerating one." if kind != "none"
+        else "Leader acceleration kind is 'none'.")
+
+
+# ----------------------------------------------------------------------------------------
 # Theorems 3.4-3.6: proximity graph consensus
 
 
 def _check_proximity(mission, state, source) -> CheckReport:
-    P: ProximityModel = proximity_model(mission)
+    ctrl = _controller(mission)
     n = mission.n_agents
-    leader = _leader_info(mission)
+    r, eps, psi_hat = float(ctrl.apf.r), float(ctrl.epsilon), float(ctrl.apf.psi_max)
+    theorem = {"(3.32)": "3.4", "(3.42)-(3.43)": "3.5", "(3.47)-(3.49)": "3.6"}[ctrl.variant]
+    variant = ctrl.variant + {"3.4": " leaderless", "3.5": " constant-velocity leader",
+                              "3.6": " accelerating leader"}[theorem]
     conds: list[Condition] = []
     notes: list[str] = []
-    if leader is None:
-        theorem, variant = "3.4", "(3.32) leaderless"
-    elif not leader[3]:
-        theorem, variant = "3.5", "(3.43) constant-velocity leader"
-    else:
-        theorem, variant = "3.6", "(3.49) accelerating leader"
-    if P.directed:
-        conds.append(Condition(
-            "common sensing radius r (bidirectional graph)", theorem, False, None, False,
-            f"radii differ (min {P.r:g} m); Section 3.2 assumes one r for every agent, the "
-            "check below uses the smallest."))
-    nb = proximity_neighbours(state.p, P.r)
+    if theorem == "3.5":
+        row = _leader_row(theorem, mission)
+        if not row.holds:
+            conds.append(row)
+    topo = ctrl.init_topology(state)
+    nb = topo.neighbours
     connected = is_connected(nb)
     conds.append(Condition(
         "initial proximity graph connected", theorem, bool(connected), None, bool(connected),
-        f"G(p(t0)) with r = {P.r:g} m has {nb.n_edges // 2} edges.", source=source))
+        f"G(p(t0)) with r = {r:g} m has {nb.n_edges // 2} edges.", source=source))
     pairs = _undirected_pairs(nb)
     s = np.linalg.norm(state.p[pairs[:, 0]] - state.p[pairs[:, 1]], axis=1)
-    pot0 = float(P.psi(s).sum())
-    psi_add = float(P.psi(P.r - P.eps))
+    pot0 = float(ctrl.apf.psi(s).sum())
+    V0 = float(ctrl.energy(state, topo, ctrl.leader(state.t)))
+    rest = V0 - pot0  # kinetic (and leader) part of the law's energy at t0
+    psi_add = float(ctrl.apf.psi(r - eps))
     max_pairs = n * (n - 1) // 2
     q = max_pairs - pairs.shape[0]
-    m = mission.mass
-    if leader is None:
-        vbar = (m[:, None] * state.v).sum(0) / m.sum()  # COM velocity (3.33)
-        vt = state.v - vbar
-        rest = 0.5 * float((m * (vt**2).sum(1)).sum())
-        energy_eq = "(3.36)"
-    else:
-        h, p0, v0, _ = leader
-        pt = state.p - p0
-        vt = state.v - v0
-        if theorem == "3.5":
-            rest = 0.5 * float((h * (pt**2).sum(1) + m * (vt**2).sum(1)).sum())
-            energy_eq = "(3.45)"
-        else:
-            # (3.50): 1/2 Σ h_i |p̃_i|² + 1/2 ṽᵀ (L̂ ⊗ I_n) ṽ with L̂ = L(G(p(t0))) + H
-            from fleetctl.graph import laplacian
-
-            Lh = P.velocity_weight * laplacian(nb) + np.diag(h)
-            rest = 0.5 * float((h * (pt**2).sum(1)).sum()) + 0.5 * float(np.einsum("ik,ij,jk->", vt, Lh, vt))
-            energy_eq = "(3.50)"
-    V0 = pot0 + rest
+    energy_eq = {"3.4": "(3.36)", "3.5": "(3.45)", "3.6": "(3.50)"}[theorem]
     Vbar = max_pairs * psi_add + rest
     conds.append(Condition(
         "V(x(t0)) ≤ V̄(x(t0)) (3.37)", theorem, V0, Vbar, bool(V0 <= Vbar),
         f"V(x(t0)) {energy_eq} = {V0:.4g}: {pairs.shape[0]} initial edges contribute "
         f"{pot0:.4g}; V̄ counts ψ(r − ε) = {psi_add:.4g} for all N(N−1)/2 = {max_pairs} pairs. "
         "Fails when initial edges are longer than r − ε.", source=source))
-    empty = max_pairs * psi_add >= P.psi_hat
+    empty = max_pairs * psi_add >= psi_hat
     conds.append(Condition(
-        "x(t0) ∈ Ω: V̄(x(t0)) < ψ̂ (3.38)", theorem, Vbar, P.psi_hat, bool(Vbar < P.psi_hat),
+        "x(t0) ∈ Ω: V̄(x(t0)) < ψ̂ (3.38)", theorem, Vbar, psi_hat, bool(Vbar < psi_hat),
         (f"V̄ = N(N−1)/2·ψ(r−ε) + {rest:.4g} with N(N−1)/2·ψ(r−ε) = {max_pairs * psi_add:.4g}"
-         + (f" ≥ ψ̂ = {P.psi_hat:g}: Ω is empty for this mission whatever the initial state "
-            f"(N = {n}, r = {P.r:g}, ε = {P.eps:g})." if empty else f" against ψ̂ = {P.psi_hat:g}.")),
+         + (f" ≥ ψ̂ = {psi_hat:g}: Ω is empty for this mission whatever the initial state "
+            f"(N = {n}, r = {r:g}, ε = {eps:g})." if empty else f", against ψ̂ = {psi_hat:g}.")),
         source=source))
     refined = V0 + q * psi_add
     conds.append(Condition(
         "refined energy bound V(x(t0)) + q·ψ(r−ε) < ψ̂ (proof of Thm " + theorem + ")", theorem,
-        refined, P.psi_hat, bool(refined < P.psi_hat),
-        f"Sharper sufficient bound used by the proof: only the q = {q} pairs that are not yet "
+        refined, psi_hat, bool(refined < psi_hat),
+        f"Sharper sufficient bound the proof supports: only the q = {q} pairs that are not yet "
         "edges can still be added, each adding at most ψ(r − ε).", required=False, source=source))
     if empty:
         notes.append(f"Theorem {theorem}'s set Ω (3.38) is empty for these parameters: even with "
-                     f"zero velocities V̄ = {max_pairs * psi_add:.4g} ≥ ψ̂ = {P.psi_hat:g}.")
+                     f"zero velocities V̄ ≥ N(N−1)/2·ψ(r−ε) = {max_pairs * psi_add:.4g} ≥ ψ̂ = {psi_hat:g}.")
     if theorem == "3.6":
         notes.append("Assumption 3.1: agents share their accelerations with neighbours.")
     return CheckReport(
@@ -275,166 +290,136 @@ def _check_proximity(mission, state, source) -> CheckReport:
 # Theorems 4.1-4.4: flocking on bidirectional proximity graphs
 
 
-def _virtual_agents(p: np.ndarray, F: FlockingModel):
-    """Distances (N, M) from each agent to its obstacle-induced virtual agent (Lemma 4.3)
-    and whether the agent is outside every obstacle (N,)."""
-    n = p.shape[0]
-    dist = np.full((n, len(F.obstacles)), np.inf)
-    outside = np.ones(n, bool)
-    for k, ob in enumerate(F.obstacles):
-        if ob[0] == "sphere":
-            _, y, rad = ob
-            c = np.linalg.norm(p - y, axis=1)
-            dist[:, k] = c - rad  # |p_i - p̌_ik| with p̌ = μ p + (1 − μ) y, μ = rad/|p − y|
-            outside &= c > rad
-        else:
-            _, y, a = ob
-            sd = (p - y) @ a  # signed distance into free space
-            dist[:, k] = np.abs(sd)
-            outside &= sd > 0
-    return dist, outside
-
-
 def _check_flocking(mission, state, source) -> CheckReport:
-    F: FlockingModel = flocking_model(mission)
+    from fleetctl.laws.obstacles import virtual_agents
+
+    ctrl = _controller(mission)
+    prm = ctrl.fparams
+    des = ctrl.design
     n = mission.n_agents
+    r, d, eps, psi_hat = float(prm.apf.r), float(prm.apf.d), float(ctrl.epsilon), float(prm.apf.psi_max)
     has_leader = mission.model.leader is not None
-    has_obs = len(F.obstacles) > 0
+    m_ob = len(prm.spheres) + len(prm.walls)
+    has_obs = m_ob > 0 and prm.obstacle_apf is not None
     theorem = {(False, False): "4.1", (True, False): "4.2", (False, True): "4.3", (True, True): "4.4"}[
         (has_leader, has_obs)]
-    variant = {"4.1": "(4.4) leaderless", "4.2": "(4.22) leader-followers",
-               "4.3": "(4.28)+(4.4) leaderless with obstacles",
-               "4.4": "(4.28)+(4.22) leader-followers with obstacles"}[theorem]
+    variant = ctrl.variant + {"4.1": " leaderless", "4.2": " leader-followers",
+                              "4.3": " leaderless with obstacles",
+                              "4.4": " leader-followers with obstacles"}[theorem]
     input_eq = {"4.1": "(4.15)", "4.2": "(4.26)", "4.3": "(4.32)", "4.4": "(4.35)"}[theorem]
     conds: list[Condition] = []
     notes: list[str] = []
-    if F.directed:
-        conds.append(Condition(
-            "common sensing radius r (bidirectional graph)", theorem, False, None, False,
-            f"radii differ; Section 4.1 needs one r (min {F.r:g} m used below); use law "
-            "flocking-directed for per-agent radii."))
-    if not np.allclose(mission.mass, 1.0):
-        conds.append(Condition(
-            "unit masses, model (4.1)", theorem, float(np.max(np.abs(mission.mass - 1))), 0.0, False,
-            "Chapter 4 uses v̇_i = u_i; the energy argument does not cover m_i ≠ 1."))
-    # --- structural conditions, by construction of the law
-    wk = F.omega[:, None] * F.kappa
-    asym = float(np.max(np.abs(wk - wk.T))) / float(np.max(np.abs(wk))) if n > 1 else 0.0
+    kappa, omega = np.asarray(prm.kappa, float), np.asarray(prm.omega, float)
+    wk = omega * kappa  # ω_i κ_ij, with κ_ij = κ_i for every j
+    asym = float((wk.max() - wk.min()) / wk.max()) if n > 1 else 0.0
     conds.append(Condition(
         "detail balance ω_i κ_ij = ω_j κ_ji (4.11)", theorem, asym, 1e-9, bool(asym <= 1e-9),
-        f"max relative asymmetry of ω_i κ_ij over all pairs; the law takes ψ_ij = κ_ij ψ and "
-        f"ϑ_ij = κ_ij ϑ (4.10) with {F.kappa_rule}."))
-    # --- leader
-    xi_nu = F.xi_hat + F.nu_hat
+        "max relative asymmetry of ω_i κ_ij over all pairs; the law takes ψ_ij = κ_ij ψ and "
+        "ϑ_ij = κ_ij ϑ (4.10) with κ_ij = κ_i = b_i/((K + M)(φ̂ + ϑ̂)), ω_i = 1/κ_i "
+        "(fleetctl.laws.flocking.design_gains)."))
+    u_hat = np.asarray(ctrl.input_bounds, float)
+    lead_b = np.asarray(des["leader_bound"], float)  # h_i (ξ̂ + ν̂)
     if has_leader:
-        L = mission.model.leader
-        acc = L.acceleration.kind
+        conds.append(_leader_row(theorem, mission))
+        inf = ctrl.h > 0
+        hr = float(np.max(lead_b[inf] / u_hat[inf]))
         conds.append(Condition(
-            "constant-velocity leader f ≡ 0", theorem, acc, "none", acc == "none",
-            "Theorems 4.2/4.4 assume a leader at constant velocity; an accelerating leader "
-            "is not covered." if acc != "none" else "Leader acceleration kind is 'none'."))
-        inf = np.asarray(L.informed) - 1
-        if F.u_hat is not None:
-            hr = float(np.max(F.h[inf] * xi_nu[inf] / F.u_hat[inf]))
-            conds.append(Condition(
-                "h_i ∈ (0, û_i/(ξ̂_i0 + ν̂_i0)) for informed agents", theorem, hr, 1.0,
-                bool(hr < 1.0 and np.all(F.h[inf] > 0)),
-                f"max over informed i of h_i (ξ̂ + ν̂)/û_i with ξ̂ = {_fmt(float(F.xi_hat.max()))}, "
-                f"ν̂ = {_fmt(float(F.nu_hat.max()))}."))
-    # --- input condition, worst case over every state (all N − 1 neighbours, all obstacles)
-    if F.u_hat is not None:
-        lhs = (F.kappa.sum(axis=1) - np.diag(F.kappa)) + F.kappa_ob * len(F.obstacles)
-        budget = (F.u_hat - F.h * xi_nu) / (F.phi_hat + F.theta_hat)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ratio = np.where(budget > 0, lhs / budget, np.inf)
-        worst = float(np.max(ratio))
-        i = int(np.argmax(ratio))
-        conds.append(Condition(
-            f"input condition {input_eq}", theorem, worst, 1.0, bool(worst <= 1.0 + 1e-12),
-            f"max over agents of Σ_j κ_ij{' + Σ_k κ_ik^ob' if has_obs else ''} with every other "
-            f"agent{' and every obstacle' if has_obs else ''} a neighbour, divided by "
-            f"(û_i{' − h_i(ξ̂+ν̂)' if has_leader else ''})/(φ̂ + ϑ̂); φ̂ = {F.phi_hat:.4g}, "
-            f"ϑ̂ = {F.theta_hat:.4g}; worst agent {i + 1}. ≤ 1 means ‖u_i‖ ≤ û_i in every state."))
-    else:
-        notes.append("No input bounds: the input condition is vacuous.")
-    # --- state-dependent
-    nb = proximity_neighbours(state.p, F.r)
+            "h_i ∈ (0, û_i/(ξ̂_i0 + ν̂_i0)) for informed agents", theorem, hr, 1.0,
+            bool(hr < 1.0 and np.all(ctrl.h[inf] > 0)),
+            f"max over informed i of h_i (ξ̂ + ν̂)/û_i with ξ̂ = {prm.xi_gain * np.sqrt(ctrl.dim):.4g}, "
+            f"ν̂ = {prm.nu_gain * np.sqrt(ctrl.dim):.4g} (c·√n of the tanh terms)."))
+    # input condition in the worst case over every state: all N − 1 agents and all M obstacles near
+    ph, th = float(des["phi_hat"]), float(des["theta_hat"])
+    ph_o, th_o = float(des["phi_hat_ob"]), float(des["theta_hat_ob"])
+    kob = np.asarray(prm.kappa_ob, float) if has_obs else np.zeros(n)
+    worst_u = (n - 1) * kappa * (ph + th) + m_ob * kob * (ph_o + th_o) + lead_b
+    ratio = worst_u / u_hat
+    worst = float(ratio.max())
+    i = int(np.argmax(ratio))
+    K = int(des["degree_bound"])
+    conds.append(Condition(
+        f"input condition {input_eq}", theorem, worst, 1.0, bool(worst <= 1.0 + 1e-9),
+        f"max over agents of the input bound (4.5)/(4.23) with every other agent a neighbour"
+        f"{' and every obstacle near' if has_obs else ''}, over û_i: "
+        f"(N−1)κ_i(φ̂+ϑ̂){' + Mκ^ob_i(φ̂_o+ϑ̂_o)' if has_obs else ''}"
+        f"{' + h_i(ξ̂+ν̂)' if has_leader else ''} ≤ û_i; φ̂ = {ph:.4g}, ϑ̂ = {th:.4g}; worst agent "
+        f"{i + 1}. ≤ 1 means ‖u_i‖ ≤ û_i in every state"
+        + (f" (gains.degree_bound K = {K} < N − 1: it then holds only while every agent has ≤ {K} "
+           "neighbours)." if K < n - 1 else ".")))
+    # state-dependent rows
+    topo = ctrl.init_topology(state)
+    nb = topo.neighbours
     connected = is_connected(nb)
     conds.append(Condition(
         "initial proximity graph connected", theorem, bool(connected), None, bool(connected),
-        f"G(p(t0)) with r = {F.r:g} m has {nb.n_edges // 2} edges.", source=source))
+        f"G(p(t0)) with r = {r:g} m has {nb.n_edges // 2} edges.", source=source))
+    if K < n - 1:
+        deg = int(np.bincount(nb.dst, minlength=n).max()) if nb.n_edges else 0
+        conds.append(Condition(
+            "initial degrees ≤ gains.degree_bound", theorem, deg, K, bool(deg <= K),
+            "the input condition is designed for at most K neighbours per agent.", source=source))
     pairs = _undirected_pairs(nb)
     i_, j_ = pairs[:, 0], pairs[:, 1]
-    s = np.linalg.norm(state.p[i_] - state.p[j_], axis=1)
-    psi_s = F.psi(s)
-    # 1/2 Σ_i ω_i Σ_{j∈N_i} κ_ij ψ = Σ_{pairs} (ω_i κ_ij + ω_j κ_ji)/2 ψ
-    pot = float((0.5 * (wk[i_, j_] + wk[j_, i_]) * psi_s).sum())
-    if has_leader:
-        p0, v0 = F.leader_p0, F.leader_v0
-        vt = state.v - v0
-        lead = 0.5 * float((F.omega * F.h * F.xi_integral(state.p - p0)).sum())
-    else:
-        vbar = (F.omega[:, None] * state.v).sum(0) / F.omega.sum()  # WCOM velocity (4.6)
-        vt = state.v - vbar
-        lead = 0.0
-    kin = 0.5 * float((F.omega * (vt**2).sum(1)).sum())
-    V0 = pot + kin + lead
-    # pairs that may still become edges
+    V0 = float(ctrl.energy(state, topo, ctrl.leader(state.t)))  # (4.9)/(4.25)/(4.29) of the law
+    ob_pot = 0.0
+    if has_obs:
+        va = virtual_agents(state.p, state.v, prm.spheres, prm.walls, prm.obstacle_apf.r)
+        if va.size:
+            ob_pot = float((omega[va.agent] * kob[va.agent] * prm.obstacle_apf.psi(va.s)).sum())
+        inside = bool(va.size and np.any(va.s <= 0))
+        conds.append(Condition(
+            "agents start outside the obstacles", theorem, not inside, None, not inside,
+            "signed distance to every obstacle surface > 0 (Lemma 4.3).", source=source))
+    Vinit = V0 - ob_pot
     full = np.ones((n, n), bool)
     np.fill_diagonal(full, False)
     full[i_, j_] = False
     full[j_, i_] = False
     mi, mj = np.nonzero(np.triu(full, 1))
-    psi_add = float(F.psi(F.r - F.eps))
-    add = 0.5 * (wk[mi, mj] + wk[mj, mi]) * psi_add
-    Vbar = V0 + float(add.sum())
+    psi_add = float(prm.apf.psi(r - eps))
+    add = 0.5 * (wk[mi] + wk[mj]) * psi_add
+    Vbar = Vinit + float(add.sum())
     iu, ju = np.triu_indices(n, 1)
-    Vhat = float(np.min(0.5 * (wk[iu, ju] + wk[ju, iu]) * F.psi_hat)) if n > 1 else float("inf")
+    Vhat = float(np.min(0.5 * (wk[iu] + wk[ju]) * psi_hat)) if n > 1 else float("inf")
     q = int(mi.size)
     why = ""
-    if q >= 2 and add.size and float(np.sort(add)[:2].sum()) >= Vhat:
-        why = (f" With ε = {F.eps:g}, ψ(r − ε) = {psi_add / F.psi_hat:.3g}·ψ̂, so any two of the "
+    if q >= 2 and float(np.sort(add)[:2].sum()) >= Vhat:
+        why = (f" With ε = {eps:g}, ψ(r − ε) = {psi_add / psi_hat:.3g}·ψ̂, so any two of the "
                f"q = {q} possible new edges already exceed V̂: (4.14) cannot hold for this mission "
                "whatever the initial velocities. Choosing ε = r − d (ψ(r − ε) = 0) removes this term.")
     elif q >= 1 and psi_add > 0:
-        why = f" Each of the q = {q} possible new edges adds ψ_ij(r − ε) = {psi_add:.4g}·κ_ij."
+        why = f" Each of the q = {q} possible new edges adds up to {psi_add:.4g}·ω_iκ_ij."
     energy_eq = "(4.25)" if has_leader else "(4.9)"
     if not has_obs:
         conds.append(Condition(
             "energy bound V̄ < V̂ (4.14)", theorem, Vbar, Vhat, bool(Vbar < Vhat),
-            f"V̄ (4.13) = V(t0) {energy_eq} {V0:.4g} (potential {pot:.4g}, kinetic {kin:.4g}"
-            + (f", leader {lead:.4g}" if has_leader else "") + f") + {float(add.sum()):.4g} for "
-            f"the q = {q} pairs that may still become edges; V̂ = min (ω_iψ̂_ij + ω_jψ̂_ji)/2." + why,
-            source=source))
+            f"V̄ (4.13) = V(t0) {energy_eq} = {Vinit:.4g} plus {float(add.sum()):.4g} for the q = {q} "
+            f"pairs that may still become edges (ψ(r − ε) each); V̂ = min (ω_iψ̂_ij + ω_jψ̂_ji)/2 "
+            f"= {Vhat:.4g}." + why, source=source))
     else:
-        dist, outside = _virtual_agents(state.p, F)
-        conds.append(Condition(
-            "agents start outside the obstacles", theorem, bool(outside.all()), None,
-            bool(outside.all()), "", source=source))
-        near = dist <= F.obstacle_range
-        ob_pot = float((F.omega[:, None] * F.kappa_ob[:, None] * np.where(
-            near, F.psi_ob(np.minimum(dist, F.obstacle_range)), 0.0)).sum())
-        Q0 = V0 + ob_pot
-        ob_max = F.omega * F.kappa_ob * F.psi_ob_hat
-        Qbar = Vbar + float(ob_max.sum()) * len(F.obstacles)
+        ob_max = omega * kob * float(prm.obstacle_apf.psi_max)
+        Qbar = Vbar + float(ob_max.sum()) * m_ob
         bound = min(Vhat, float(ob_max.min()))
-        m_ob = len(F.obstacles)
         conds.append(Condition(
             "energy bound Q̄ < min{V̂_ij, ψ̂_ik^ob} (Thm " + theorem + ")", theorem, Qbar, bound,
             bool(Qbar < bound),
-            f"Q̄ = V̄ + Σ_i ω_i Σ_k ψ̄_ik^ob as stated: it counts the maximum obstacle potential "
-            f"of all N·M = {n * m_ob} agent-obstacle pairs, so with N·M ≥ 2 it can never be below "
-            f"min ω_i ψ̂_ik^ob. V̄ = {Vbar:.4g}; obstacle term {Qbar - Vbar:.4g}." + why,
-            source=source))
-        Qref = Q0 + float(add.sum())
+            f"Q̄ = V̄ + Σ_i ω_i Σ_k ψ̄_ik^ob as stated counts the maximum obstacle potential of all "
+            f"N·M = {n * m_ob} agent-obstacle pairs, each at least min ω_i ψ̂_ik^ob, so it can never "
+            f"hold. V̄ = {Vbar:.4g}; obstacle term {Qbar - Vbar:.4g}." + why, source=source))
+        Qref = V0 + float(add.sum())
         conds.append(Condition(
             "refined energy bound Q(t0) + new-edge potentials < min{V̂, ω_iψ̂^ob} (proof of Lemma 4.4)",
             theorem, Qref, bound, bool(Qref < bound),
-            f"Q(t0) (4.29) = {Q0:.4g} (obstacle potential {ob_pot:.4g}) plus the possible new "
-            "edges; obstacle potentials vanish at the detection range, so obstacle switches add "
-            "no energy and only this bound is needed by the proof.", required=False, source=source))
-    notes.append(f"APF (4.18): r = {F.r:g}, d = {F.d:g}, ψ̂ = {F.psi_hat:g}, ε = {F.eps:g}; "
-                 f"ψ(r − ε)/ψ̂ = {psi_add / F.psi_hat:.3g}.")
+            f"Q(t0) (4.29) = {V0:.4g} (obstacle potential {ob_pot:.4g}) plus the possible new "
+            "edges: obstacle potentials vanish at the detection range, so obstacle switches add "
+            "no energy and the proof needs only this bound.", required=False, source=source))
+        L0 = ctrl.leader(state.t)
+        if has_leader and L0 is not None and float(np.linalg.norm(L0.v)) > 0:
+            notes.append("Theorem 4.4 with a moving leader: near obstacles the energy (4.29) can rise "
+                         "(Lemma 4.4 treats the virtual agents as if they moved with the leader frame; "
+                         "see fleetctl.laws.flocking), so its guarantees are not established here.")
+    notes.append(f"APF (4.18): r = {r:g}, d = {d:g}, ψ̂ = {psi_hat:g}, ε = {eps:g}; "
+                 f"ψ(r − ε)/ψ̂ = {psi_add / psi_hat:.3g}.")
     return CheckReport(
         mission=mission.model.name, law=mission.model.law, theorem=theorem, variant=variant,
         conditions=conds, state_source=source, notes=notes)
