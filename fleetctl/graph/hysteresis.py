@@ -29,6 +29,14 @@ from scipy.spatial import cKDTree
 
 from fleetctl.graph.neighbours import Neighbours
 
+try:  # compiled kernels (numba); the numpy path below is the reference and the fallback
+    from fleetctl.graph import _kernels as _K
+
+    if not _K.HAVE_NUMBA:
+        _K = None
+except Exception:  # pragma: no cover
+    _K = None
+
 
 @dataclass(frozen=True, eq=False)
 class Topology:
@@ -44,6 +52,7 @@ class Topology:
         p_ref: (N, n) positions at which the candidate list was built [m].
         skin: candidate-list margin [m].
         fixed: True for a fixed digraph (Section 3.1): updates never change it.
+        common: True for a common sensing radius (undirected graph, see ``n_pairs``).
     """
 
     neighbours: Neighbours
@@ -56,6 +65,15 @@ class Topology:
     p_ref: np.ndarray | None = None
     skin: float = 0.0
     fixed: bool = False
+    common: bool = False
+
+    @property
+    def n_pairs(self) -> int | None:
+        """For a common radius the edge list is [one direction of each pair, then the reverses]:
+        the number of pairs P (edges k < P and k + P are reverses). None otherwise."""
+        if not self.common:
+            return None
+        return self.neighbours.n_edges // 2
 
     @property
     def n_edges(self) -> int:
@@ -119,7 +137,7 @@ def initial_topology(p: np.ndarray, radius, epsilon: float, skin: float | None =
         on_ab = d < r[b]
         on_ba = d < r[a]
     nb = _neighbours(n, a, b, on_ab, on_ba)
-    return Topology(nb, r, float(epsilon), a, b, on_ab, on_ba, p.copy(), skin)
+    return Topology(nb, r, float(epsilon), a, b, on_ab, on_ba, p.copy(), skin, common=_common(r))
 
 
 def _rebuild(topo: Topology, p: np.ndarray):
@@ -156,30 +174,45 @@ def update_topology(topo: Topology, p: np.ndarray) -> Topology:
     n = p.shape[0]
     rebuilt = False
     a, b, on_ab, on_ba = topo.cand_a, topo.cand_b, topo.on_ab, topo.on_ba
-    disp = p - topo.p_ref
-    if n and float(np.einsum("ij,ij->i", disp, disp).max()) > (0.5 * topo.skin) ** 2:
+    fast = _K is not None and p.flags.c_contiguous and p.dtype == np.float64
+    # A pair's distance changes by at most ‖Δp_i − c‖ + ‖Δp_j − c‖ for any common shift c, so
+    # the candidate list stays exact while every agent moved less than skin/2 relative to the
+    # mean displacement c (a flock translating together needs no rebuild).
+    if fast:
+        far = n and _K.max_sq_displacement(p, topo.p_ref) > (0.5 * topo.skin) ** 2
+    else:
+        disp = p - topo.p_ref
+        disp = disp - disp.mean(axis=0)
+        far = n and float(np.einsum("ij,ij->i", disp, disp).max()) > (0.5 * topo.skin) ** 2
+    if far:
         a, b, on_ab, on_ba = _rebuild(topo, p)
         rebuilt = True
-    d = _dist(p, a, b)
     r, eps = topo.radius, topo.epsilon
-    if _common(r):
+    if topo.common:
         rr = float(r[0]) if r.size else 0.0
-        new_ab = np.where(on_ab, d < rr, d < rr - eps)
+        if fast:
+            new_ab = np.empty(a.shape[0], dtype=bool)
+            changed = _K.hysteresis_common_kernel(p, a, b, on_ab, rr, eps, new_ab) > 0
+        else:
+            d = _dist(p, a, b)
+            new_ab = np.where(on_ab, d < rr, d < rr - eps)
+            changed = not np.array_equal(new_ab, on_ab)
         new_ba = new_ab
     else:
+        d = _dist(p, a, b)
         rb, ra = r[b], r[a]
         new_ab = np.where(on_ab, d < rb, d < rb - eps)
         new_ba = np.where(on_ba, d < ra, d < ra - eps)
-    changed = not (np.array_equal(new_ab, on_ab) and (new_ba is new_ab or np.array_equal(new_ba, on_ba)))
+        changed = not (np.array_equal(new_ab, on_ab) and np.array_equal(new_ba, on_ba))
     if not rebuilt and not changed:
         return topo
     if rebuilt:
         nb = _neighbours(n, a, b, new_ab, new_ba)
         if nb.n_edges == topo.neighbours.n_edges and _same_edges(nb, topo.neighbours):
             nb = topo.neighbours  # same edge set: keep the object (cheap change detection)
-        return Topology(nb, r, eps, a, b, new_ab, new_ba, p.copy(), topo.skin)
+        return Topology(nb, r, eps, a, b, new_ab, new_ba, p.copy(), topo.skin, common=topo.common)
     nb = _neighbours(n, a, b, new_ab, new_ba)
-    return Topology(nb, r, eps, a, b, new_ab, new_ba, topo.p_ref, topo.skin)
+    return Topology(nb, r, eps, a, b, new_ab, new_ba, topo.p_ref, topo.skin, common=topo.common)
 
 
 def _same_edges(x: Neighbours, y: Neighbours) -> bool:

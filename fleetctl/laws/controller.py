@@ -45,6 +45,7 @@ from fleetctl.errors import MissionError
 from fleetctl.graph.hysteresis import Topology, fixed_topology, initial_topology, update_topology
 from fleetctl.graph.neighbours import Neighbours
 from fleetctl.laws import consensus as C
+from fleetctl.laws import _kernels as _K
 from fleetctl.laws import flocking as F
 from fleetctl.laws.leader import leader_from_mission
 from fleetctl.laws.potentials import BoundedAPF, FlockingAPF, ObstacleAPF
@@ -143,6 +144,8 @@ class Controller:
         self.mass = np.asarray(mission.mass, float)
         self.radius = np.asarray(mission.radius, float)
         self.accel_mode = accel_mode
+        #: evaluate the flocking per-edge sum with the compiled kernel (tested equal to numpy)
+        self.use_kernels = bool(_K.HAVE_NUMBA)
         self.h = leader_gains(mission)
         self._leader = leader_from_mission(mission)
         self.informed = self.h > 0
@@ -275,7 +278,7 @@ class Controller:
     def inputs(self, state: FleetState, topo: Topology, leader: LeaderState | None = None) -> np.ndarray:
         """Inputs u (N, n) [N] of the mission's law at ``state`` over ``topo`` (pure)."""
         nb = topo.neighbours
-        p, v = state.p, state.v
+        p, v = np.asarray(state.p), np.asarray(state.v)
         if self._leader is not None and leader is None:
             leader = self.leader(state.t)
         if self.law == "consensus-digraph":
@@ -293,7 +296,12 @@ class Controller:
             R, eta = C.consensus_proximity_accel_terms(p, v, nb.src, nb.dst, w, self.mass, self.apf, self.h, leader,
                                                        self.k1, self.k2)
             return self._implicit(R, eta, nb, state, w)
-        return F.flocking_inputs(p, v, nb.src, nb.dst, self.fparams, leader)
+        S = None
+        if self.use_kernels and p.flags.c_contiguous and v.flags.c_contiguous and p.dtype == np.float64 \
+                and v.dtype == np.float64:
+            S = _K.flocking_pair_sum_fast(p, v, nb.src, nb.dst, getattr(topo, "n_pairs", None), self.apf,
+                                          self.fparams.vel_gain, self.fparams.vel_scale)
+        return F.flocking_inputs(p, v, nb.src, nb.dst, self.fparams, leader, pair_sum=S)
 
     def _implicit(self, R, eta, nb, state, w=None):
         w = nb.weight if w is None else w

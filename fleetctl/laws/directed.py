@@ -212,8 +212,10 @@ class DirectedEval:
     degraded: bool
 
 
-def evaluate(p: np.ndarray, nb: Neighbours, params: DirectedParams) -> DirectedEval:
-    """γ, its Jacobian, μ_ij, ψ_ij, φ_ij, ϕ_ij and ∇_{p_i}μ_ij (4.49) on every edge with a_ij > 0."""
+def evaluate(p: np.ndarray, nb: Neighbours, params: DirectedParams, jacobian: bool = True) -> DirectedEval:
+    """γ, its Jacobian, μ_ij, ψ_ij, φ_ij, ϕ_ij and ∇_{p_i}μ_ij (4.49) on every edge with a_ij > 0.
+
+    ``jacobian=False`` skips ∇γ (J, grad_mu are None): enough for the energy (4.57)."""
     g = _positive(weighted_digraph(p, nb, params))
     n = g.n_agents
     i, j = g.dst, g.src
@@ -231,11 +233,13 @@ def evaluate(p: np.ndarray, nb: Neighbours, params: DirectedParams) -> DirectedE
         psi, phi, _ = apf(g.dist, 2.0, params.radius[i], params)
         psi = psi - params.kappa * np.log(2.0)
         return DirectedEval(g, gam, None, None, psi, phi, None, None, True)
+    mu, dmu_i, dmu_j = connectivity_measure(gamma[i], gamma[j])
+    psi, phi, varphi = apf(g.dist, mu, params.radius[i], params)
+    if not jacobian:
+        return DirectedEval(g, gamma, None, mu, psi, phi, varphi, None, False)
     L = g.laplacian()
     G = group_inverse(L, gamma)
     gamma, J = gamma_jacobian(g, gamma, G)
-    mu, dmu_i, dmu_j = connectivity_measure(gamma[i], gamma[j])
-    psi, phi, varphi = apf(g.dist, mu, params.radius[i], params)
     grad_mu = dmu_i[:, None] * J[i, i] + dmu_j[:, None] * J[i, j]
     return DirectedEval(g, gamma, J, mu, psi, phi, varphi, grad_mu, False)
 
@@ -272,7 +276,7 @@ def directed_energy(p: np.ndarray, v: np.ndarray, nb: Neighbours, params: Direct
     """Collective energy V(p, v) (4.57) [m²/s²]: ½ ΣΣ ψ_ij + ½ Σ γ_i ‖δ_i‖². ``inf`` when D(p) is
     not strongly connected (μ = ∞)."""
     if ev is None:
-        ev = evaluate(p, nb, params)
+        ev = evaluate(p, nb, params, jacobian=False)
     if ev.degraded and nb.n_agents > 1:
         return float("inf")
     delta = disagreement(v, ev.gamma)
