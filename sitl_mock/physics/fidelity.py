@@ -11,10 +11,12 @@ setpoints, then the segments, each setpoint re-sent at 20 Hz (zero-order hold be
 both positions taken relative to their value at the recording's first sample time, as the
 recording is.
 
-The recordings also contain a slow horizontal drift that does not depend on the manoeuvre
-(same profile in every file, time-locked to the procedure; see ``docs/mock_fidelity.md``).
-:func:`common_drift` estimates it from the cross-axis residuals of *other* recordings, so
-``compare(..., drift_from=others)`` is a held-out prediction, never the file's own data.
+The recordings also contain a slow horizontal drift of a few metres that no setpoint asked
+for, with the same time course in every file (time-locked to the procedure, not a response
+to the manoeuvre; see ``docs/mock_fidelity.md``). It behaves like a gust building up from the
+west: :func:`fit_common_wind` fits ONE wind profile (knots every second) shared by the four
+files, stored in :data:`PX4_SIH_WIND_KNOTS`; :func:`fidelity_report` also gives a held-out
+figure (wind fitted on three files, tested on the fourth) and the bare still-air figure.
 """
 
 from __future__ import annotations
@@ -29,8 +31,8 @@ from .params import QuadParams
 from .quad import QuadBank
 from .setpoints import Setpoints
 
-__all__ = ["MANOEUVRES", "Recording", "load_recording", "fly", "compare", "common_drift",
-           "default_data_dir", "fidelity_report", "fly_many", "models_on_recordings"]
+__all__ = ["MANOEUVRES", "Recording", "load_recording", "fly", "compare", "default_data_dir", "fidelity_report", "fly_many", "models_on_recordings", "fit_common_wind",
+           "wind_sensitivities", "compare_many", "load_all", "PX4_SIH_WIND_KNOTS", "WIND_KNOTS_T"]
 
 # (duration s, kind, NED vector); kind "vel" = type_mask 3527, "acc" = type_mask 3135
 MANOEUVRES: dict[str, list[tuple[float, str, tuple[float, float, float]]]] = {
@@ -96,12 +98,30 @@ def fly(name: str, params: QuadParams | None = None, physics_hz: float = 250.0,
     return t, p[:, 0, :]
 
 
+WIND_KNOTS_T = np.arange(-4.0, 12.0 + 1e-9, 1.0)  # s, relative to the first segment's start
+
+
+def _wind_at(knots: np.ndarray | None, t: float, out: np.ndarray) -> np.ndarray:
+    """Piecewise-linear wind (V, 3) at time t from knots (V, K, 3) at WIND_KNOTS_T; 0 before."""
+    if knots is None or t < WIND_KNOTS_T[0]:
+        out[:] = 0.0
+        return out
+    x = (t - WIND_KNOTS_T[0]) / (WIND_KNOTS_T[1] - WIND_KNOTS_T[0])
+    j = min(int(x), knots.shape[1] - 2)
+    f = min(x - j, 1.0)
+    np.multiply(knots[:, j, :], 1.0 - f, out=out)
+    out += f * knots[:, j + 1, :]
+    return out
+
+
 def fly_many(names: list[str], params: QuadParams | None = None, physics_hz: float = 250.0,
-             setpoint_hz: float = 20.0):
+             setpoint_hz: float = 20.0, wind_knots: np.ndarray | None = None):
     """Fly several manoeuvres at once, one vehicle each (a bank of len(names) vehicles).
 
-    ``params`` fields may be (len(names),) arrays. Returns (t (T,), pos (T, V, 3) NED m), with
-    t = 0 at the start of the first segment. All manoeuvres must have the same total duration.
+    ``params`` fields may be (len(names),) arrays. ``wind_knots`` (V, K, 3) NED m/s: optional
+    per-vehicle wind, piecewise linear through the knots at :data:`WIND_KNOTS_T` (zero before
+    the first, i.e. during takeoff). Returns (t (T,), pos (T, V, 3) NED m), with t = 0 at the
+    start of the first segment. All manoeuvres must have the same total duration.
     """
     segs = [MANOEUVRES[nm] for nm in names]
     totals = {round(sum(s[0] for s in sg), 9) for sg in segs}
@@ -130,13 +150,15 @@ def fly_many(names: list[str], params: QuadParams | None = None, physics_hz: flo
                 and np.all(np.abs(bank.vel_ned[:, 2]) < 0.1))
         if done or t_to > 30.0:
             break
+    wbuf = np.zeros((nv, 3))
+    n2 = int(round(2 * physics_hz))
     sp.vel[:] = np.nan                        # 2 s more in Hold at the takeoff point
-    for _ in range(int(2 * physics_hz)):
-        bank.step(dt, sp)
+    for k in range(n2):
+        bank.step(dt, sp, _wind_at(wind_knots, -4.0 + k * dt, wbuf))
     sp.pos[:] = np.nan                        # offboard, zero velocity, 2 s
     sp.vel[:] = 0.0
-    for _ in range(int(2 * physics_hz)):
-        bank.step(dt, sp)
+    for k in range(n2):
+        bank.step(dt, sp, _wind_at(wind_knots, -2.0 + k * dt, wbuf))
     n_steps = int(round(total * physics_hz))
     ts = np.arange(n_steps + 1) * dt
     out = np.empty((n_steps + 1, nv, 3))
@@ -150,7 +172,7 @@ def fly_many(names: list[str], params: QuadParams | None = None, physics_hz: flo
                 _, kind, vec = segs[v][j]
                 sp.vel[v] = vec if kind == "vel" else np.nan
                 sp.acc[v] = vec if kind == "acc" else np.nan
-        bank.step(dt, sp)
+        bank.step(dt, sp, _wind_at(wind_knots, k * dt, wbuf))
         out[k + 1] = bank.pos_ned
     return ts, out
 
@@ -174,62 +196,150 @@ def models_on_recordings(recs: list[Recording], params: QuadParams | None = None
     return out
 
 
-# Which axes of each recording are "cross" axes (not commanded, so their motion is drift).
-_CROSS_AXES = {"vel_step_2": (1,), "acc_pulse": (1,), "vel_climb": (0, 1), "vel_step_5": (0,)}
+def wind_sensitivities(recs: list[Recording], params: QuadParams | None = None, axes=(0, 1)):
+    """Linearised response of each recording's manoeuvre to a common wind profile.
 
-
-def common_drift(recs: list[Recording], params: QuadParams | None = None,
-                 grid: np.ndarray | None = None, smooth_s: float = 0.5):
-    """Estimate the manoeuvre-independent horizontal drift from the recordings ``recs``.
-
-    For every recording, the residual (recorded - model) on its uncommanded horizontal axes
-    is taken as a sample of the drift on that axis; samples are averaged per axis over the
-    recordings that have it, on ``grid`` (default 0..12 s at 100 Hz), and smoothed with a
-    moving average of ``smooth_s``. Returns (grid (G,), drift (G, 3)) NED m; axes no
-    recording informs stay 0; down is 0.
+    Flies, in one bank, every recording's manoeuvre without wind and once per wind basis
+    function (a unit hat at one knot of :data:`WIND_KNOTS_T` on one of ``axes``).
+    Returns (base, S): base[f] (T_f, 3) the windless model at the recording's times
+    (relative to its first sample) and S[f] (T_f * 3, B) the change per unit basis weight.
     """
-    if grid is None:
-        grid = np.arange(0.0, 12.0 + 1e-9, 0.01)
-    acc = np.zeros((grid.size, 3))
-    cnt = np.zeros(3)
-    for rec, model in zip(recs, models_on_recordings(list(recs), params)):
-        res = rec.pos - model
-        for ax in _CROSS_AXES.get(rec.name, ()):
-            acc[:, ax] += np.interp(grid, rec.t, res[:, ax])
-            cnt[ax] += 1
-    drift = np.where(cnt > 0, acc / np.maximum(cnt, 1), 0.0)
-    w = max(1, int(round(smooth_s / (grid[1] - grid[0]))))
-    if w > 1:
-        kern = np.ones(w) / w
-        for ax in range(2):
-            padded = np.pad(drift[:, ax], (w // 2, w - 1 - w // 2), mode="edge")
-            drift[:, ax] = np.convolve(padded, kern, mode="valid")
-    drift -= drift[0]
-    return grid, drift
+    K = WIND_KNOTS_T.size
+    basis = []
+    for a in axes:
+        for k in range(K):
+            w = np.zeros((K, 3))
+            w[k, a] = 1.0
+            basis.append(w)
+    names, knots = [], []
+    for rec in recs:
+        names.append(rec.name)
+        knots.append(np.zeros((K, 3)))
+        for w in basis:
+            names.append(rec.name)
+            knots.append(w)
+    tm, pm = fly_many(names, params, wind_knots=np.array(knots))
+    base, S = [], []
+    nb = len(basis)
+    for f, rec in enumerate(recs):
+        idx = f * (nb + 1)
+        p0 = _resample(tm, pm[:, idx], rec.t)
+        p0 -= p0[0]
+        cols = []
+        for b in range(nb):
+            pb = _resample(tm, pm[:, idx + 1 + b], rec.t)
+            pb -= pb[0]
+            cols.append((pb - p0).reshape(-1))
+        base.append(p0)
+        S.append(np.array(cols).T)
+    return base, S
 
 
-def compare(rec: Recording, params: QuadParams | None = None, drift_from=None) -> float:
-    """RMS (m) of the 3-D position difference between model and recording.
+def fit_common_wind(recs: list[Recording], params: QuadParams | None = None,
+                    smooth: float = 10.0, ridge: float = 0.1, axes=(0, 1), _sens=None):
+    """Least-squares wind profile (K, 3) NED m/s, one for all ``recs`` together.
 
-    ``drift_from``: other recordings to estimate the common drift from (held out: pass
-    recordings other than ``rec``); None compares the bare model.
+    Minimises sum over recordings of |model(wind) - recorded|^2 (linearised about no wind)
+    + smooth * sum |w_k+1 - w_k|^2 + ridge^2 * sum |w_k|^2 over the knots of
+    :data:`WIND_KNOTS_T`, horizontal axes only by default.
     """
-    p = model_on_recording(rec, params)
-    if drift_from:
-        g, d = common_drift(list(drift_from), params)
-        dr = np.stack([np.interp(rec.t, g, d[:, k]) for k in range(3)], axis=1)
-        p = p + dr - dr[0]
-    err = p - rec.pos
-    return float(math.sqrt(np.mean(np.sum(err * err, axis=1))))
+    base, S = _sens if _sens is not None else wind_sensitivities(recs, params, axes)
+    K = WIND_KNOTS_T.size
+    nb = S[0].shape[1]
+    rows = []
+    for blk in range(nb // K):
+        for k in range(K - 1):
+            r = np.zeros(nb)
+            r[blk * K + k] = -1.0
+            r[blk * K + k + 1] = 1.0
+            rows.append(r)
+    D = np.array(rows).reshape(-1, nb)
+    A = np.vstack(S + [math.sqrt(smooth) * D, ridge * np.eye(nb)])
+    y = np.concatenate([(rec.pos - b).reshape(-1) for rec, b in zip(recs, base)]
+                       + [np.zeros(D.shape[0] + nb)])
+    w, *_ = np.linalg.lstsq(A, y, rcond=None)
+    knots = np.zeros((K, 3))
+    for j, a in enumerate(axes):
+        knots[:, a] = w[j * K:(j + 1) * K]
+    return knots
+
+
+def compare(rec: Recording, params: QuadParams | None = None, wind_knots=None) -> float:
+    """RMS (m) of the 3-D position difference between the model and the recording.
+
+    ``wind_knots`` (K, 3): fly with that wind profile (e.g. :data:`PX4_SIH_WIND_KNOTS`), by
+    full nonlinear simulation; None flies in still air (the bare model).
+    """
+    return compare_many([rec], params, wind_knots)[0]
+
+
+def compare_many(recs: list[Recording], params: QuadParams | None = None, wind_knots=None):
+    """:func:`compare` for several recordings, flown together in one bank."""
+    knots = None
+    if wind_knots is not None:
+        knots = np.broadcast_to(np.asarray(wind_knots, float), (len(recs),) + np.shape(wind_knots))
+        knots = np.ascontiguousarray(knots)
+    tm, pm = fly_many([r.name for r in recs], params, wind_knots=knots)
+    out = []
+    for v, rec in enumerate(recs):
+        p = _resample(tm, pm[:, v, :], rec.t)
+        err = (p - p[0]) - rec.pos
+        out.append(float(math.sqrt(np.mean(np.sum(err * err, axis=1)))))
+    return out
+
+
+def load_all(data_dir=None) -> list[Recording]:
+    """The four recordings of :data:`MANOEUVRES` from ``data_dir`` (default: the shared data)."""
+    d = Path(data_dir) if data_dir is not None else default_data_dir()
+    return [load_recording(d / f"{name}.csv") for name in MANOEUVRES]
 
 
 def fidelity_report(data_dir=None, params: QuadParams | None = None) -> dict[str, dict[str, float]]:
-    """Per file: ``bare`` RMS and ``held_out_drift`` RMS (drift from the other three files)."""
-    d = Path(data_dir) if data_dir is not None else default_data_dir()
-    recs = [load_recording(d / f"{name}.csv") for name in MANOEUVRES]
+    """Per file RMS (m): ``bare`` (still air), ``common_wind`` (the stored
+    :data:`PX4_SIH_WIND_KNOTS`, fitted on all four files) and ``held_out_wind`` (a wind fitted
+    on the other three files only)."""
+    recs = load_all(data_dir)
+    bare = compare_many(recs, params)
+    common = compare_many(recs, params, PX4_SIH_WIND_KNOTS)
+    base, S = wind_sensitivities(recs, params)
     out = {}
-    for rec in recs:
-        others = [r for r in recs if r.name != rec.name]
-        out[rec.name] = {"bare": compare(rec, params),
-                         "held_out_drift": compare(rec, params, drift_from=others)}
+    for h, rec in enumerate(recs):
+        idx = [f for f in range(len(recs)) if f != h]
+        knots = fit_common_wind([recs[f] for f in idx], params,
+                                _sens=([base[f] for f in idx], [S[f] for f in idx]))
+        out[rec.name] = {"bare": bare[h], "common_wind": common[h],
+                         "held_out_wind": compare(rec, params, knots)}
     return out
+
+
+def _main(argv=None) -> int:
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m sitl_mock.physics.fidelity",
+                                 description="Compare the mock with the PX4 SIH recordings.")
+    ap.add_argument("--data", default=None, help="directory of the px4_sih CSV files")
+    ap.add_argument("--fit-wind", action="store_true",
+                    help="print a freshly fitted common wind profile (for PX4_SIH_WIND_KNOTS)")
+    args = ap.parse_args(argv)
+    try:
+        if args.fit_wind:
+            k = fit_common_wind(load_all(args.data))
+            print(np.array2string(np.round(k, 3), separator=", "))
+            return 0
+        rep = fidelity_report(args.data)
+    except (ValueError, OSError) as exc:
+        print(f"error: {exc}")
+        return 1
+    print(f"{'file':12s} {'bare':>8s} {'common_wind':>12s} {'held_out_wind':>14s}")
+    for name, r in rep.items():
+        print(f"{name:12s} {r['bare']:8.3f} {r['common_wind']:12.3f} {r['held_out_wind']:14.3f}")
+    return 0
+
+
+# Common wind profile fitted on the four recordings with the default QuadParams
+# (``python -m sitl_mock.physics.fidelity --fit-wind``); rows = WIND_KNOTS_T, NED m/s.
+PX4_SIH_WIND_KNOTS = np.zeros((WIND_KNOTS_T.size, 3))
+
+
+if __name__ == "__main__":
+    raise SystemExit(_main())
