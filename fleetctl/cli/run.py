@@ -1,0 +1,87 @@
+"""``fleetctl run MISSION``: fly a mission over MAVLink (or on the bundled mock). See docs/run.md."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from fleetctl.cli.common import console, err_console, handle_errors
+from fleetctl.errors import UsageError
+
+
+def _origin(text: str | None):
+    if text is None:
+        return None
+    try:
+        vals = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        vals = ()
+    if len(vals) != 3 or not (-90 < vals[0] < 90 and -180 <= vals[1] <= 180):
+        raise UsageError(f"--origin {text}: expected LAT,LON,ALT (degrees, degrees, metres AMSL)")
+    return vals
+
+
+def run_command(mission_path: Path, connect: list[str], out: Path | None, speed: float, clock: str,
+                force: bool, duration: float | None, wait: float, signing_key: Path | None,
+                origin: str | None, live: str, formup: str, mock_args: list[str]) -> int:
+    """Library entry of the command; returns the exit code (0 success, 3 aborted, 130 interrupted)."""
+    from fleetctl.mission import load_mission
+    from fleetctl.runtime.flight import RunOptions, run_mission
+
+    if not speed > 0:
+        raise UsageError(f"--speed must be > 0, got {speed:g}")
+    if clock not in ("auto", "wall", "vehicle"):
+        raise UsageError(f"--clock must be auto, wall or vehicle, got {clock}")
+    if live not in ("auto", "rich", "plain", "off"):
+        raise UsageError(f"--live must be auto, rich, plain or off, got {live}")
+    if formup not in ("auto", "skip"):
+        raise UsageError(f"--formup must be auto or skip, got {formup}")
+    if duration is not None and not duration > 0:
+        raise UsageError(f"--duration must be > 0, got {duration:g}")
+    if signing_key is not None and not signing_key.is_file():
+        raise UsageError(f"--signing-key {signing_key}: no such file")
+    mission = load_mission(mission_path)
+    opts = RunOptions(connect=list(connect), out=str(out) if out else None, speed=speed, clock=clock,
+                      force=force, duration=duration, wait_s=wait,
+                      signing_key=str(signing_key) if signing_key else None, origin=_origin(origin),
+                      live=live, formup=formup, mock_args=list(mock_args))
+    res = run_mission(mission, opts)
+    s = res.summary
+    line = (f"{res.exit}: {s.get('steps', 0)} ticks, min separation "
+            f"{_fmt(s.get('min_pair_distance'))} m, edges lost {s.get('edges_lost')}, "
+            f"p99 tick {_fmt((s.get('loop') or {}).get('tick_latency_ms_p99'))} ms; logs in {res.out_dir}")
+    if res.exit == "success":
+        console.print(line, markup=False, highlight=False)
+    else:
+        err_console.print(line + (f" ({res.message})" if res.message else ""), markup=False, highlight=False)
+    return res.exit_code
+
+
+def _fmt(x) -> str:
+    return "-" if x is None else f"{x:.3g}"
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("run")
+    @handle_errors
+    def run(
+        mission: Path = typer.Argument(..., help="Mission YAML."),
+        connect: list[str] = typer.Option([], "--connect", "-c", help="Link to vehicles (repeatable): udpin://HOST:PORT, udpout://HOST:PORT, tcp://HOST:PORT, serial://DEV:BAUD, px4-sitl:N. Default: start the bundled mock with the mission's fleet."),
+        out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output directory (flight.tlog, record.jsonl, summary.json). Default runs/<timestamp>."),
+        speed: float = typer.Option(1.0, "--speed", help="Simulation speed of the bundled mock (sim s per wall s)."),
+        clock: str = typer.Option("auto", "--clock", help="Loop clock: auto (vehicle time on the mock), wall, vehicle."),
+        force: bool = typer.Option(False, "--force", help="Fly even if the theorem conditions fail."),
+        duration: Optional[float] = typer.Option(None, "--duration", help="Override the mission duration [s]."),
+        wait: float = typer.Option(20.0, "--wait", help="Seconds to wait for all vehicles."),
+        signing_key: Optional[Path] = typer.Option(None, "--signing-key", help="MAVLink 2 signing key file (64 hex chars or 32 bytes)."),
+        origin: Optional[str] = typer.Option(None, "--origin", help="LAT,LON,ALT of the mission frame origin (default: the mock's home, or vehicle 1's origin)."),
+        live: str = typer.Option("auto", "--live", help="Live view: auto, rich, plain, off."),
+        formup: str = typer.Option("auto", "--formup", help="auto: fly to the mission's initial positions first; skip: start where the vehicles are."),
+        mock_arg: list[str] = typer.Option([], "--mock-arg", help="Extra argument for the bundled mock (repeatable), e.g. --mock-arg=--loss --mock-arg=0.2."),
+    ) -> None:
+        """Fly a mission over MAVLink: the distributed law as the outer loop, with safety, a live view and logs."""
+        code = run_command(mission, connect, out, speed, clock, force, duration, wait, signing_key, origin,
+                           live, formup, mock_arg)
+        raise typer.Exit(code)

@@ -1,0 +1,132 @@
+"""Start the bundled PX4 stand-in (``python -m sitl_mock``) as a subprocess for ``fleetctl run``.
+
+fleetctl never imports ``sitl_mock``: it is run as a separate process and reached over UDP, as
+a PX4 SITL would be. Ports: PX4's layout (API 14540+i, GCS 14550, locals 14580+i / 18570+i)
+when all of it is free, otherwise a free range found by binding (so runs and tests can go in
+parallel). Sockets bind 127.0.0.1.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass
+
+from fleetctl.errors import LinkError
+
+DEFAULT_HOME = (47.397742, 8.545594, 488.0)
+
+
+def _free(ports) -> bool:
+    socks = []
+    try:
+        for p in ports:
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            socks.append(s)
+            s.bind(("127.0.0.1", p))
+        return True
+    except OSError:
+        return False
+    finally:
+        for s in socks:
+            s.close()
+
+
+def choose_ports(n: int) -> dict:
+    """Port layout for n vehicles: {api_base, local_base, gcs, gcs_local_base}, all free now."""
+    px4 = {"api_base": 14540, "local_base": 14580, "gcs": 14550, "gcs_local_base": 18570}
+    if n <= 10 and _free(list(range(14540, 14540 + n)) + list(range(14580, 14580 + n))
+                         + [14550] + list(range(18570, 18570 + n))):
+        return px4
+    for _ in range(300):
+        base = random.randrange(20000, 60000 - 4 * (n + 2))
+        lay = {"api_base": base, "gcs": base + n + 1, "local_base": base + n + 2, "gcs_local_base": base + 2 * n + 2}
+        if _free(range(base, base + 3 * n + 2)):
+            return lay
+    raise LinkError("no free UDP port range for the mock")
+
+
+@dataclass
+class MockProcess:
+    """A running ``python -m sitl_mock``. ``urls`` are the udpin links to its vehicles."""
+
+    proc: subprocess.Popen
+    urls: list
+    home: tuple
+    speed: float
+    lines: deque
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def stop(self, timeout: float = 5.0) -> None:
+        if self.proc.poll() is not None:
+            return
+        try:
+            self.proc.send_signal(signal.SIGINT)
+            self.proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait(2)
+
+
+def start_mock(n: int, spawn_enu, *, speed: float = 1.0, home=DEFAULT_HOME, params: dict | None = None,
+               extra_args=(), signing_key_file: str | None = None, timeout: float = 30.0,
+               rovers: int = 0) -> MockProcess:
+    """Start the mock with ``n`` quads (+ ``rovers``) spawned at ``spawn_enu`` ((n, 3) ENU m from
+    ``home``), wait until every vehicle's sockets are bound, return the handle."""
+    lay = choose_ports(n + rovers)
+    spawn = ";".join(",".join(f"{float(c):.4f}" for c in row) for row in spawn_enu)
+    cmd = [sys.executable, "-m", "sitl_mock", "--vehicles", str(n), "--rovers", str(rovers),
+           "--spawn", spawn, "--speed", repr(float(speed)),
+           "--api-base-port", str(lay["api_base"]), "--local-base-port", str(lay["local_base"]),
+           "--gcs-port", str(lay["gcs"]), "--gcs-local-base-port", str(lay["gcs_local_base"]),
+           "--bind", "127.0.0.1", "--home", ",".join(repr(float(x)) for x in home)]
+    for k, v in (params or {}).items():
+        cmd += ["--param", f"{k}={v}"]
+    if signing_key_file:
+        cmd += ["--signing-key", signing_key_file]
+    cmd += list(extra_args)
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    try:
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
+                                start_new_session=True)
+    except OSError as e:
+        raise LinkError(f"cannot start the mock ({cmd[0]} -m sitl_mock): {e.strerror}") from None
+    lines: deque = deque(maxlen=200)
+    bound = []
+    ready = threading.Event()
+
+    def reader():
+        for line in proc.stdout:
+            line = line.rstrip("\n")
+            lines.append(line)
+            if line.startswith("vehicle "):
+                bound.append(line)
+                if len(bound) >= n + rovers:
+                    ready.set()
+        ready.set()
+
+    threading.Thread(target=reader, daemon=True).start()
+    ready.wait(timeout)
+    if proc.poll() is not None or len(bound) < n + rovers:
+        last = next((l for l in reversed(lines) if l.strip()), "no output")
+        try:
+            proc.kill()
+        except OSError:  # pragma: no cover
+            pass
+        raise LinkError(f"the mock did not start ({len(bound)}/{n + rovers} vehicles bound): {last}")
+    api = []
+    for i in range(n + rovers):
+        p = lay["api_base"] + i
+        if lay["api_base"] <= lay["gcs"] <= p:
+            p += 1
+        api.append(f"udpin://127.0.0.1:{p}")
+    return MockProcess(proc, api, tuple(home), float(speed), lines)

@@ -1,0 +1,133 @@
+"""Safety pieces of ``fleetctl run``: geofence, watchdog, policies, and removing lost vehicles.
+
+- :func:`geofence_outside`: which vehicles are outside the mission's box or cylinder.
+- :class:`Watchdog`: per-vehicle telemetry age on the run clock; a vehicle whose heartbeat or
+  position is older than ``lost_timeout_s`` is lost (reported once, when it happens).
+- :func:`subset_mission`: the mission restricted to the vehicles still alive (per-agent lists,
+  fixed-graph edges, leader's informed agents, offsets renumbered), so a lost vehicle is removed
+  from the graph and the same law runs on the others.
+
+Policies (``flight.on_lost`` / ``flight.on_breach``): ``continue`` (log only), ``hold-all``
+(every vehicle to Hold for ``hold_s``, then the end sequence: Land / Return), ``land-all``
+(Hold then Land at once). Both non-continue policies end the run with exit "aborted".
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fleetctl.errors import MissionError
+
+
+def geofence_outside(geofence, p3: np.ndarray, dim: int) -> np.ndarray:
+    """Indices of vehicles outside ``geofence`` (mission ENU, p3 (N, 3) [m]); empty if none.
+
+    A ``box`` has one [lo, hi] pair per mission dimension (2-D boxes bound east/north only,
+    3-D boxes also up). A cylinder is vertical: ``cylinder_center`` (east, north[, ...]),
+    ``cylinder_radius`` [m]; ``z_max`` bounds altitude for both shapes.
+    """
+    if geofence is None:
+        return np.zeros(0, dtype=int)
+    out = np.zeros(p3.shape[0], dtype=bool)
+    if geofence.box is not None:
+        b = np.asarray(geofence.box, float)
+        k = min(b.shape[0], 3)
+        out |= np.any((p3[:, :k] < b[:k, 0]) | (p3[:, :k] > b[:k, 1]), axis=1)
+    if geofence.cylinder_radius is not None:
+        c = np.asarray(geofence.cylinder_center or [0.0, 0.0], float)[:2]
+        if c.size < 2:
+            c = np.array([c[0], 0.0])
+        out |= np.linalg.norm(p3[:, :2] - c, axis=1) > geofence.cylinder_radius
+    if geofence.z_max is not None:
+        out |= p3[:, 2] > geofence.z_max
+    return np.nonzero(out)[0]
+
+
+class Watchdog:
+    """Telemetry-age watchdog. ``update(now, hb_t, pos_t)`` -> indices newly lost.
+
+    Args:
+        n: number of vehicles.
+        lost_timeout_s: age [s, run clock] of the newest heartbeat *or* position after which a
+            vehicle is lost.
+    """
+
+    def __init__(self, n: int, lost_timeout_s: float):
+        self.timeout = float(lost_timeout_s)
+        self.alive = np.ones(n, dtype=bool)
+        self.lost_t = np.full(n, np.nan)
+        self.max_age = np.zeros(n)
+
+    def ages(self, now: float, hb_t: np.ndarray, pos_t: np.ndarray) -> np.ndarray:
+        """Telemetry age (N,) [s]: time since the older of the last heartbeat and position."""
+        return now - np.minimum(hb_t, pos_t)
+
+    def update(self, now: float, hb_t: np.ndarray, pos_t: np.ndarray) -> np.ndarray:
+        age = self.ages(now, hb_t, pos_t)
+        live = self.alive
+        self.max_age[live] = np.maximum(self.max_age[live], np.where(np.isfinite(age[live]), age[live], 0))
+        new = np.nonzero(live & (age > self.timeout))[0]
+        if new.size:
+            self.alive[new] = False
+            self.lost_t[new] = now
+        return new
+
+
+def _sub(lst, keep):
+    return [lst[i] for i in keep] if isinstance(lst, list) else lst
+
+
+def subset_mission(mission, keep: np.ndarray):
+    """The mission with only agents ``keep`` (0-based, increasing), renumbered 1..len(keep).
+
+    Raises MissionError when what is left cannot fly the law (e.g. no informed agent left, or a
+    fixed graph reduced to nothing), with the reason.
+    """
+    from fleetctl.mission import mission_from_dict
+
+    keep = [int(i) for i in keep]
+    new_id = {old + 1: k + 1 for k, old in enumerate(keep)}
+    d = mission.model.model_dump(mode="python", exclude_none=True)
+    a = d["agents"]
+    a["count"] = len(keep)
+    for key in ("mass", "input_bound", "sensing_radius", "kind"):
+        if key in a:
+            a[key] = _sub(a[key], keep)
+    ini = a.get("initial", {})
+    for key in ("position", "velocity"):
+        if isinstance(ini.get(key), list):
+            ini[key] = _sub(ini[key], keep)
+    ini["resample_until_valid"] = False
+    if d.get("graph") and d["graph"].get("edges"):
+        edges, weights = [], []
+        w = d["graph"].get("weights")
+        for k, (j, i) in enumerate(d["graph"]["edges"]):
+            if j in new_id and i in new_id:
+                edges.append([new_id[j], new_id[i]])
+                if w is not None:
+                    weights.append(w[k])
+        if not edges and len(keep) > 1:
+            raise MissionError("no edge of the fixed graph is left between the remaining vehicles", field="graph.edges")
+        d["graph"]["edges"] = edges
+        if w is not None:
+            d["graph"]["weights"] = weights
+    if d.get("offsets"):
+        d["offsets"] = _sub(d["offsets"], keep)
+    if d.get("leader"):
+        L = d["leader"]
+        g = L.get("gain", 1.0)
+        informed, gains = [], []
+        for k, aid in enumerate(L["informed"]):
+            if aid in new_id:
+                informed.append(new_id[aid])
+                if isinstance(g, list):
+                    gains.append(g[k])
+        if not informed:
+            raise MissionError("no vehicle that sees the leader is left", field="leader.informed")
+        L["informed"] = informed
+        if isinstance(g, list):
+            L["gain"] = gains
+    fl = d.get("flight", {})
+    if fl.get("origins"):
+        fl["origins"] = _sub(fl["origins"], keep)
+    return mission_from_dict(d, source=mission.source)
