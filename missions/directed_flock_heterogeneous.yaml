@@ -17,7 +17,7 @@ agents:
     velocity: {box: [[-1.0, 1.0], [-1.0, 1.0]]}
     resample_until_valid: ["strongly connected", "distinct", "separation"]
 gains:
-  c: 1.0
+  c: 3.0
   connectivity_gain: 1.0
   rho_ratio: 0.6
 potential:

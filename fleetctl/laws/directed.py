@@ -54,6 +54,17 @@ from fleetctl.graph.neighbours import Neighbours, is_strongly_connected, proximi
 from fleetctl.state import FleetState, LeaderState
 
 LAW = "flocking-directed"
+
+
+def _strong(L: np.ndarray) -> bool:
+    """Strong connectivity of the digraph with off-diagonal pattern L[i, j] < 0 (j -> i)."""
+    n = L.shape[0]
+    C = ((L < 0).T | np.eye(n, dtype=bool)).astype(float)
+    steps = 1
+    while steps < n:
+        C = np.minimum(C @ C, 1.0)
+        steps *= 2
+    return bool((C > 0).all())
 _TINY = 1e-12
 
 
@@ -354,7 +365,13 @@ class DirectedFlockingController:
         g = weighted_digraph(p, nb, self.params)
         nb = Neighbours(nb.n_agents, nb.src, nb.dst, g.a)
         keep = g.a > 0
-        sc = is_strongly_connected(Neighbours(nb.n_agents, nb.src[keep], nb.dst[keep], g.a[keep]))
+        n = nb.n_agents
+        if n <= 96:  # transitive closure: cheaper than scipy's csgraph for small fleets
+            L = np.zeros((n, n))
+            L[nb.dst[keep], nb.src[keep]] = -1.0
+            sc = n == 1 or _strong(L)
+        else:
+            sc = is_strongly_connected(Neighbours(n, nb.src[keep], nb.dst[keep], g.a[keep]))
         return DirectedTopology(nb, sc)
 
     def init_topology(self, state: FleetState) -> DirectedTopology:
