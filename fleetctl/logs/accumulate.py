@@ -220,7 +220,7 @@ class FleetAccumulator:
             k = np.searchsorted(tt, ticks + eps, side="right") - 1
             ok = (k >= 0) & (ticks - tt[np.maximum(k, 0)] <= self.stale_s) & np.isfinite(pp[np.maximum(k, 0)]).all(1)
             kk = np.maximum(k, 0)
-            age = (ticks - tt[kk])[:, None]
+            age = np.where(ok, ticks - tt[kk], 0.0)[:, None]
             vk = vv[kk]
             # each vehicle is sampled at its own instants: carry its last sample to the tick
             # with its own velocity (first-order hold), so fleet metrics are not aliased

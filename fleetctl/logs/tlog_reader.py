@@ -137,8 +137,9 @@ def _frame(buf, final, last_ts, crc_extra, known, out_ts, out_off, out_len, out_
     cap = out_ts.shape[0]
     while pos < n and nrec < cap:
         if pos + 9 > n:
-            if final:
-                counters[0] += n - pos
+            if final:  # a record cut inside its timestamp or magic byte
+                counters[4] += 1
+                counters[5] += n - pos
                 pos = n
             break
         magic = buf[pos + 8]
@@ -154,11 +155,17 @@ def _frame(buf, final, last_ts, crc_extra, known, out_ts, out_off, out_len, out_
         else:
             hdr = 10
         if pos + 8 + hdr > n:
-            if final:
+            if not final:
+                break
+            if (last_ts >= 0 and abs(ts - last_ts) <= 3600000000) or (
+                    last_ts < 0 and ts >= 978307200000000 and ts <= 4102444800000000):
                 counters[4] += 1
                 counters[5] += n - pos
                 pos = n
-            break
+                break
+            counters[0] += 1
+            pos += 1
+            continue
         plen = np.int64(buf[pos + 9])
         if magic == 0xFE:
             sysid = buf[pos + 11]

@@ -26,7 +26,6 @@ SCAN_MESSAGES = ("HEARTBEAT", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "HOME
 N_PAIRS = 50
 
 # SET_POSITION_TARGET_LOCAL_NED type_mask ignore bits
-_IGN_P, _IGN_V, _IGN_A = 1 | 2 | 4, 8 | 16 | 32, 64 | 128 | 256
 MAV_FRAME_LOCAL_NED = 1
 
 
@@ -183,9 +182,11 @@ def batch_to_telemetry(b: Batch, origin: dict, autopilot: dict, vehicles: set) -
         P = frames.local_to_mission(np.stack([sp["x"], sp["y"], sp["z"]], 1).astype(float), org)
         V = frames.ned_to_enu(np.stack([sp["vx"], sp["vy"], sp["vz"]], 1).astype(float))
         A = frames.ned_to_enu(np.stack([sp["afx"], sp["afy"], sp["afz"]], 1).astype(float))
-        P[(mask & _IGN_P) == _IGN_P] = np.nan
-        V[(mask & _IGN_V) == _IGN_V] = np.nan
-        A[((mask & _IGN_A) == _IGN_A) | ((mask & 512) != 0)] = np.nan
+        # ignore bits are per NED axis (x north, y east, z down) -> ENU columns (1, 0, 2)
+        for arr, bits in ((P, (1, 2, 4)), (V, (8, 16, 32)), (A, (64, 128, 256))):
+            for ned_axis, enu_col in ((0, 1), (1, 0), (2, 2)):
+                arr[(mask & bits[ned_axis]) != 0, enu_col] = np.nan
+        A[(mask & 512) != 0] = np.nan  # force setpoints are not accelerations
         out["p"], out["v"], out["a"] = P, V, A
         tel.sp = out
     return tel
