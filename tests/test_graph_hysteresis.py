@@ -1,0 +1,79 @@
+"""The hysteresis process (Definition 3.2) against an all-pairs reference, along random walks
+that exercise additions, removals, the r − ε / r band and candidate-list rebuilds."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fleetctl.graph import Neighbours, fixed_topology, initial_topology, update_topology
+from fleetctl.graph import hysteresis as H
+from fleetctl.graph.hysteresis import hysteresis_reference
+
+
+def _edges(topo):
+    return topo.neighbours.edge_set()
+
+
+@pytest.mark.parametrize("per_agent", [False, True])
+@pytest.mark.parametrize("compiled", [True, False])
+def test_random_walk_matches_reference(per_agent, compiled, monkeypatch):
+    if not compiled:
+        monkeypatch.setattr(H, "_K", None)
+    rng = np.random.default_rng(11 + per_agent)
+    for case in range(5):
+        N, n = int(rng.integers(2, 14)), int(rng.integers(1, 4))
+        r = rng.uniform(0.8, 2.0, N) if per_agent else float(rng.uniform(0.8, 2.0))
+        eps = 0.3 * float(np.min(r))
+        p = rng.uniform(0, 2.5 * (N ** (1 / n)), (N, n))
+        topo = initial_topology(p, r, eps, skin=float(rng.uniform(0.05, 0.5)))
+        ref = hysteresis_reference(None, p, r, eps)
+        assert _edges(topo) == ref
+        drift = rng.normal(size=n) * 0.05
+        for step in range(70):
+            p = p + drift + rng.normal(size=(N, n)) * 0.06
+            new = update_topology(topo, p)
+            ref = hysteresis_reference(ref, p, r, eps)
+            assert _edges(new) == ref, (case, step)
+            if _edges(new) == _edges(topo):
+                assert new.neighbours is topo.neighbours or new.neighbours.edge_set() == topo.neighbours.edge_set()
+            topo = new
+        if not per_agent:
+            assert topo.neighbours.is_symmetric()
+            P = topo.n_pairs
+            # layout used by the antisymmetric kernel: edge k and k + P are reverses
+            assert np.array_equal(topo.neighbours.src[:P], topo.neighbours.dst[P:])
+            assert np.array_equal(topo.neighbours.dst[:P], topo.neighbours.src[P:])
+
+
+def test_band_rules_exactly():
+    r, eps = 1.0, 0.2
+    p = np.array([[0.0, 0.0], [0.9, 0.0]])  # inside r, outside r - eps: initial edge (‖p‖ < r)
+    t = initial_topology(p, r, eps)
+    assert _edges(t) == {(0, 1), (1, 0)}
+    t = update_topology(t, np.array([[0.0, 0.0], [0.99, 0.0]]))  # still < r: kept
+    assert t.n_edges == 2
+    t = update_topology(t, np.array([[0.0, 0.0], [1.0, 0.0]]))  # ‖p‖ >= r: removed
+    assert t.n_edges == 0
+    t = update_topology(t, np.array([[0.0, 0.0], [0.85, 0.0]]))  # in the band: not re-added
+    assert t.n_edges == 0
+    t = update_topology(t, np.array([[0.0, 0.0], [0.79, 0.0]]))  # < r - eps: added
+    assert t.n_edges == 2
+    same = update_topology(t, np.array([[0.0, 0.0], [0.795, 0.0]]))
+    assert same is t  # unchanged -> the same object
+
+
+def test_translation_never_rebuilds_and_fixed_topology_is_inert():
+    rng = np.random.default_rng(3)
+    p = rng.uniform(0, 5, (30, 2))
+    t = initial_topology(p, 1.0, 0.1, skin=0.1)
+    t2 = update_topology(t, p + np.array([100.0, -40.0]))  # pure translation: same graph
+    assert t2 is t
+    nb = Neighbours.from_pairs(3, [0, 1], [1, 2])
+    ft = fixed_topology(nb)
+    assert update_topology(ft, rng.normal(size=(3, 2)) * 100) is ft
+
+
+def test_bad_epsilon_is_rejected():
+    with pytest.raises(ValueError):
+        initial_topology(np.zeros((2, 2)), 1.0, 1.0)
