@@ -279,9 +279,9 @@ class MockFleet:
         self.dead_from = np.full(n, np.inf)
         self.muted = np.zeros(n, dtype=bool)
         self._sig_reported = np.zeros(n, dtype=bool)
-        self.sp_world = {k: np.full((n, 3), np.nan) for k in ("pos", "vel", "acc")}
-        self.sp_yaw = np.full(n, np.nan)
-        self.sp_yaw_rate = np.full(n, np.nan)
+        self._vehicle_faults = False
+        self._ap_dt = 1.0 / cfg.net_hz
+        self._next_ap = 0.0
         self._lock = threading.RLock()
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
@@ -307,8 +307,16 @@ class MockFleet:
         for i in range(nq):
             for name, (fld, scale) in px4.PHYSICS_PARAM.items():
                 getattr(qp, fld)[i] = self.ap.params[i][name] * scale
-        self._sp_q = Setpoints.empty(nq) if nq else None
-        self._sp_r = Setpoints.empty(nr) if nr else None
+        # the banks' setpoints are views into the fleet-wide (n, ...) arrays the commander writes
+        n = nq + nr
+        self.sp_world = {k: np.full((n, 3), np.nan) for k in ("pos", "vel", "acc")}
+        self.sp_yaw = np.full(n, np.nan)
+        self.sp_yaw_rate = np.full(n, np.nan)
+        w = self.sp_world
+        self._sp_q = (Setpoints(w["pos"][:nq], w["vel"][:nq], w["acc"][:nq], self.sp_yaw[:nq],
+                                self.sp_yaw_rate[:nq]) if nq else None)
+        self._sp_r = (Setpoints(w["pos"][nq:], w["vel"][nq:], w["acc"][nq:], self.sp_yaw[nq:],
+                                self.sp_yaw_rate[nq:]) if nr else None)
         self.wind = (Wind(nq, mean_ned=cfg.wind_ned, sigma_m_s=cfg.gust_m_s, seed=cfg.seed + 2)
                      if nq and (cfg.gust_m_s > 0 or any(cfg.wind_ned)) else None)
         self.noise = None
@@ -326,7 +334,10 @@ class MockFleet:
         return self._field("pos_ned")
 
     def yaw(self) -> np.ndarray:
-        return self._field("euler")[:, 2]
+        """(n,) heading (rad, 0 = north, clockwise) from the attitude quaternions."""
+        q = self._field("quat")
+        w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+        return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
     def landed(self) -> np.ndarray:
         return self._field("landed")
@@ -471,6 +482,7 @@ class MockFleet:
                 self.silent_until[vehicle] = float(silent_from) + (math.inf if silent_for is None else float(silent_for))
             if dies_at is not None:
                 self.dead_from[vehicle] = float(dies_at)
+            self._vehicle_faults = bool(np.isfinite(self.silent_from).any() or np.isfinite(self.dead_from).any())
 
     def truth(self, i: int) -> dict:
         """Ground truth of vehicle i for tests: world NED position/velocity (m, m/s), local NED
@@ -497,6 +509,7 @@ class MockFleet:
             for c in ("rx_datagrams", "rx_messages", "rx_bad", "rx_bad_signature", "rx_fault_dropped",
                       "tx_datagrams", "tx_fault_dropped", "tx_errors"):
                 out[f"{k}.{c}"] = int(getattr(L, c).sum())
+            out[f"{k}.tx_datagrams"] += int(L.tx_total)
             out[f"{k}.tx_packets"] = int(L.outbox.packets)
         out["rejected_setpoints"] = int(self.ap.rejected_setpoints.sum())
         return out
@@ -569,43 +582,39 @@ class MockFleet:
             self.handler.handle(L, i, m)
 
     def _step(self) -> None:
+        """One physics step; the commander runs at ``net_hz`` (and at once after a command or
+        setpoint), as PX4's commander / flight tasks run slower than the physics."""
         t = self.t
-        # vehicle faults
-        self.muted = ((t >= self.silent_from) & (t < self.silent_until)) | (t >= self.dead_from)
-        newly_dead = np.nonzero((t >= self.dead_from) & ~self.ap.dead)[0]
-        for i in newly_dead:
-            self.ap.kill(int(i))
         ap = self.ap
-        pos_w = self.world_pos()
-        ap.update(t, pos_w, self.yaw(), self.landed(), self.sp_world["pos"], self.sp_world["vel"],
-                  self.sp_world["acc"], self.sp_yaw, self.sp_yaw_rate)
-        for i, sev, text in ap.events:
-            if not self.muted[i]:
-                self.statustext(i, sev, text)
-        ap.events.clear()
-        nq = self.nq
+        if self._vehicle_faults:
+            self.muted = ((t >= self.silent_from) & (t < self.silent_until)) | (t >= self.dead_from)
+            for i in np.flatnonzero((t >= self.dead_from) & ~ap.dead):
+                ap.kill(int(i))
+                ap.dirty = True
+        if ap.dirty or t + 1e-9 >= self._next_ap:
+            ap.dirty = False
+            if t + 1e-9 >= self._next_ap:
+                self._next_ap = max(self._next_ap + self._ap_dt, t)
+            ap.update(t, self.world_pos(), self.yaw(), self.landed(), self.sp_world["pos"],
+                      self.sp_world["vel"], self.sp_world["acc"], self.sp_yaw, self.sp_yaw_rate)
+            if ap.events:
+                for i, sev, text in ap.events:
+                    if not self.muted[i]:
+                        self.statustext(i, sev, text)
+                ap.events.clear()
+            nq = self.nq
+            if self.quads is not None:
+                changed = self.quads.armed != ap.armed[:nq]
+                if changed.any():
+                    self.quads.armed = ap.armed[:nq]
+                    self.quads.reset_integrators(changed)
+            if self.rovers is not None:
+                self.rovers.armed = ap.armed[nq:]
         if self.quads is not None:
-            sp = self._sp_q
-            sp.pos[:] = self.sp_world["pos"][:nq]
-            sp.vel[:] = self.sp_world["vel"][:nq]
-            sp.acc[:] = self.sp_world["acc"][:nq]
-            sp.yaw[:] = self.sp_yaw[:nq]
-            sp.yaw_rate[:] = self.sp_yaw_rate[:nq]
-            was = self.quads.armed.copy()
-            self.quads.armed = ap.armed[:nq]
-            if (was != self.quads.armed).any():
-                self.quads.reset_integrators(was != self.quads.armed)
             wind = self.wind.sample(self.dt) if self.wind is not None else None
-            self.quads.step(self.dt, sp, wind_ned=wind)
+            self.quads.step(self.dt, self._sp_q, wind_ned=wind)
         if self.rovers is not None:
-            sp = self._sp_r
-            sp.pos[:] = self.sp_world["pos"][nq:]
-            sp.vel[:] = self.sp_world["vel"][nq:]
-            sp.acc[:] = self.sp_world["acc"][nq:]
-            sp.yaw[:] = self.sp_yaw[nq:]
-            sp.yaw_rate[:] = self.sp_yaw_rate[nq:]
-            self.rovers.armed = ap.armed[nq:]
-            self.rovers.step(self.dt, sp)
+            self.rovers.step(self.dt, self._sp_r)
         self.steps += 1
         self.t = self.steps * self.dt
 

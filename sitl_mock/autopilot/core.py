@@ -75,6 +75,7 @@ class Autopilot:
         self.took_off = np.zeros(n, dtype=bool)
         self.rtl_phase = np.zeros(n, dtype=np.int64)
         self.events: list[tuple[int, int, str]] = []
+        self.dirty = True  # a command changed something: the owner should call update() now
         self._refresh_param_arrays()
 
     # ------------------------------------------------------------------ parameters
@@ -123,6 +124,7 @@ class Autopilot:
             self.rtl_phase[i] = 0
             self.hold_ned[i] = pos_ned[i]
             self.hold_yaw[i] = yaw
+        self.dirty = True
         if self.mode[i] != mode:
             self._event(i, f"{px4.MODE_NAMES[mode].capitalize()} mode")
         self.mode[i] = mode
@@ -162,6 +164,7 @@ class Autopilot:
                     self._event(i, "Arming denied: no offboard setpoints", 3)
                     return px4.DENIED
             self.armed[i] = True
+            self.dirty = True
             self.armed_t[i] = t
             self.took_off[i] = False
             self.touchdown_t[i] = np.nan
@@ -180,6 +183,7 @@ class Autopilot:
 
     def _disarm(self, i: int, why: str) -> None:
         self.armed[i] = False
+        self.dirty = True
         self._event(i, why)
 
     def takeoff(self, i: int, alt_amsl: float, home_alt: float, t: float, pos_ned, yaw) -> int:
@@ -219,13 +223,14 @@ class Autopilot:
         self.off_yaw_rate[i] = yaw_rate
         self.off_type_mask[i] = type_mask
         self.off_last_t[i] = t
-        self.setpoints_received[i] += 1
+        self.setpoints_received[i] += 1  # applied at the next commander tick (<= 1/net_hz)
         return True
 
     def kill(self, i: int) -> None:
         """The vehicle dies: motors off, no further commands."""
         self.dead[i] = True
         self.armed[i] = False
+        self.dirty = True
 
     # ------------------------------------------------------------------ per step
     def update(self, t: float, pos_ned: np.ndarray, yaw: np.ndarray, landed: np.ndarray,

@@ -85,6 +85,9 @@ class LinkSet:
         self.rx_datagrams, self.rx_messages, self.rx_bad, self.rx_bad_signature = z(), z(), z(), z()
         self.rx_fault_dropped, self.tx_datagrams, self.tx_fault_dropped, self.tx_errors = z(), z(), z(), z()
         self.heard = np.zeros(self.n, dtype=bool)
+        self._sendto = [None] * self.n
+        self._mv = [memoryview(self.outbox.buf[r]) for r in range(self.n)]
+        self.tx_total = 0  # datagrams sent by the fast path (tx_datagrams counts the slow path)
         self._tx_queue: list = []
         self._rx_queue: list = []
         self._count = itertools.count()
@@ -105,6 +108,7 @@ class LinkSet:
                                          f"{self.bind_host}:{port}: {exc.strerror}") from None
             s.setblocking(False)
             self.socks[i] = s
+            self._sendto[i] = s.sendto
             selector.register(s, selectors.EVENT_READ, (self, i))
 
     def close(self, selector: selectors.BaseSelector | None = None) -> None:
@@ -118,6 +122,7 @@ class LinkSet:
                     pass
             s.close()
             self.socks[i] = None
+            self._sendto[i] = None
 
     def set_fault(self, i: int, **kw) -> None:
         f = self.faults[i]
@@ -233,14 +238,30 @@ class LinkSet:
         """Send every vehicle's pending datagram (``muted`` (n,) bool: silent/dead, discarded)."""
         self.t = t
         ob = self.outbox
-        rows = np.nonzero(ob.fill)[0]
+        fill = ob.fill
+        rows = np.flatnonzero(fill)
         if rows.size:
             m = muted[rows]
             if m.any():
-                ob.fill[rows[m]] = 0
+                fill[rows[m]] = 0
                 rows = rows[~m]
-            for r in rows.tolist():
-                self._flush_one(r, t)
+            f = self.faulty[rows]
+            if f.any():
+                for r in rows[f].tolist():
+                    self._flush_one(r, t)
+                rows = rows[~f]
+            # fast path: one sendto per vehicle with pending bytes, no per-row numpy indexing
+            sendto, mv, peers = self._sendto, self._mv, self.peers
+            lens = fill[rows].tolist()
+            fill[rows] = 0
+            sent = 0
+            for r, n_bytes in zip(rows.tolist(), lens):
+                try:
+                    sendto[r](mv[r][:n_bytes], peers[r])
+                    sent += 1
+                except OSError:
+                    self.tx_errors[r] += 1
+            self.tx_total += sent
         q = self._tx_queue
         while q and q[0][0] <= t:
             _, _, i, data = heapq.heappop(q)

@@ -360,6 +360,9 @@ def produce(name: str, S: Snapshot, rows: np.ndarray) -> np.ndarray:
     return PRODUCERS[name](S, rows)
 
 
+_EMPTY = np.zeros(0, dtype=np.int64)
+
+
 class Streams:
     """Per-vehicle stream schedule of one link kind.
 
@@ -375,6 +378,7 @@ class Streams:
             hz = rates.get(name, 0.0)
             self.interval[name] = np.full(n, 1.0 / hz if hz > 0 else np.inf)
             self.due[name] = np.full(n, t0)
+        self.next_any = {name: t0 for name in PRODUCERS}
 
     def set_interval(self, i: int, name: str, interval_us: float, t: float) -> None:
         """SET_MESSAGE_INTERVAL semantics: -1 off, 0 default rate, else the interval (µs)."""
@@ -387,6 +391,7 @@ class Streams:
             iv = max(interval_us * 1e-6, 1e-3)
         self.interval[name][i] = iv
         self.due[name][i] = t
+        self.next_any[name] = min(self.next_any[name], t)
 
     def interval_us(self, i: int, name: str) -> int:
         iv = self.interval[name][i]
@@ -394,13 +399,16 @@ class Streams:
 
     def due_rows(self, name: str, t: float, active: np.ndarray) -> np.ndarray:
         """Rows due at ``t`` among ``active`` (bool (n,)); advances their due times."""
+        if self.next_any[name] > t + 1e-9:
+            return _EMPTY
         due = self.due[name]
-        hit = (due <= t + 1e-9) & active
-        rows = np.nonzero(hit)[0]
+        rows = np.flatnonzero(due <= t + 1e-9)
         if rows.size:
             iv = self.interval[name][rows]
             nd = due[rows] + iv
             late = nd <= t  # fell behind (or rate above the loop rate): re-phase
             nd[late] = t + iv[late]
             due[rows] = nd
+            rows = rows[active[rows]]  # muted vehicles keep their schedule but send nothing
+        self.next_any[name] = float(due.min())
         return rows

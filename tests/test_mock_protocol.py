@@ -1,0 +1,173 @@
+"""PX4 protocol facts of the mock, checked over real UDP with a pymavlink ground station.
+
+Addressing and HEARTBEAT encoding, COMMAND_ACK for everything (UNSUPPORTED otherwise),
+REQUEST_MESSAGE / SET_MESSAGE_INTERVAL, the PARAM protocol, local vs global frames, the
+simulated clock at --speed K.
+"""
+
+import math
+import socket
+import time
+
+import numpy as np
+import pytest
+
+from sitl_mock import MockConfig, MockFleet
+from sitl_mock.testing import GroundStation
+
+HOLD_CUSTOM = (4 << 16) | (3 << 24)
+
+
+@pytest.fixture
+def fleet2():
+    cfg = MockConfig(n_quads=2, spawn_enu=[(0, 0, 0), (10, 0, 0)], speed=2.0).with_free_ports()
+    with MockFleet(cfg) as f:
+        yield f
+
+
+def test_addressing_heartbeat_and_gcs_link(fleet2):
+    cfg = fleet2.cfg
+    for i in range(2):
+        with GroundStation(cfg.api_port(i), target=1 + i) as gs:
+            hb = gs.wait_heartbeat()
+            assert hb is not None
+            assert hb.get_srcSystem() == 1 + i and hb.get_srcComponent() == 1
+            assert hb.type == 2 and hb.autopilot == 12  # quadrotor, PX4
+            assert hb.base_mode & 1 and not hb.base_mode & 128  # custom mode on, disarmed
+            assert hb.custom_mode == HOLD_CUSTOM and hb.system_status == 3
+            # the vehicle sends from its PX4 local port
+            m = gs.recv("ATTITUDE")
+            assert m is not None
+            assert {a[1] for a in gs.conn.clients} == {cfg.local_base_port + i}
+    # GCS link: every vehicle sends to the one GCS port from gcs_local_base_port + i
+    with GroundStation(cfg.gcs_port, target=2) as gcs:
+        hb = gcs.wait_heartbeat()
+        assert hb is not None
+        assert {a[1] for a in gcs.conn.clients} <= {cfg.gcs_local_base_port, cfg.gcs_local_base_port + 1}
+        assert cfg.gcs_local_base_port + 1 in {a[1] for a in gcs.conn.clients}
+
+
+def test_every_command_is_acked_and_requests_work(fleet2):
+    cfg = fleet2.cfg
+    with GroundStation(cfg.api_port(0)) as gs:
+        assert gs.wait_heartbeat()
+        ack = gs.command(31000)  # not a command PX4 or the mock implements
+        assert ack is not None and ack.result == 3  # UNSUPPORTED, never silence
+        assert ack.target_system == 245 and ack.target_component == 190
+        ack = gs.command(512, 148)  # REQUEST_MESSAGE AUTOPILOT_VERSION
+        assert ack.result == 0
+        av = gs.recv("AUTOPILOT_VERSION")
+        assert av is not None and av.capabilities & 8192 and av.capabilities & 8  # MAVLINK2, COMMAND_INT
+        assert gs.command(512, 242).result == 0
+        home = gs.recv("HOME_POSITION")
+        assert home is not None and abs(home.latitude * 1e-7 - cfg.home[0]) < 1e-6
+        # SET_MESSAGE_INTERVAL: LOCAL_POSITION_NED 30 Hz -> 5 Hz (200000 us) on this link
+        assert gs.command(511, 32, 200000).result == 0
+        gs.recv("LOCAL_POSITION_NED")
+        t0, count = None, 0
+        while True:
+            m = gs.recv("LOCAL_POSITION_NED")
+            if t0 is None:
+                t0 = m.time_boot_ms
+                continue
+            count += 1
+            if m.time_boot_ms - t0 >= 2000:
+                break
+        rate = count / ((m.time_boot_ms - t0) / 1000.0)
+        assert 4.0 <= rate <= 6.0
+        assert gs.command(511, 32, -1).result == 0  # off
+        assert gs.command(511, 99999, 1000).result != 0  # unknown message: refused, but acked
+        # a command for another system is not ours: no ack
+        gs.mav.command_long_send(77, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+        assert gs.recv("COMMAND_ACK", timeout=1.0) is None
+        # SET_MODE maps to DO_SET_MODE and is acknowledged as 176
+        gs.mav.set_mode_send(1, 1, (4 << 16) | (3 << 24))
+        ack = gs.recv("COMMAND_ACK", cond=lambda m: m.command == 176)
+        assert ack is not None and ack.result == 0
+
+
+def test_param_protocol(fleet2):
+    cfg = fleet2.cfg
+    with GroundStation(cfg.api_port(1), target=2) as gs:
+        assert gs.wait_heartbeat()
+        gs.mav.param_request_list_send(2, 1)
+        seen = {}
+        while True:
+            m = gs.recv("PARAM_VALUE", timeout=3)
+            if m is None:
+                break
+            seen[m.param_id] = m
+            if len(seen) == m.param_count:
+                break
+        for name in ("COM_OF_LOSS_T", "COM_OBL_RC_ACT", "MIS_TAKEOFF_ALT", "MPC_XY_VEL_MAX",
+                     "MPC_Z_VEL_MAX_UP", "MPC_ACC_HOR_MAX", "MPC_TILTMAX_AIR", "MAV_SYS_ID"):
+            assert name in seen
+        # INT32 travels bytewise (PX4): MAV_SYS_ID of vehicle 1 is 2
+        raw = np.float32(seen["MAV_SYS_ID"].param_value).tobytes()
+        assert seen["MAV_SYS_ID"].param_type == 6 and int.from_bytes(raw, "little", signed=True) == 2
+        gs.mav.param_set_send(2, 1, b"MPC_XY_VEL_MAX", 3.5, 9)
+        m = gs.recv("PARAM_VALUE", cond=lambda m: m.param_id == "MPC_XY_VEL_MAX")
+        assert m is not None and abs(m.param_value - 3.5) < 1e-6
+        assert abs(fleet2.quads.params.xy_vel_max[1] - 3.5) < 1e-9  # reaches the physics
+        assert abs(fleet2.quads.params.xy_vel_max[0] - 12.0) < 1e-9  # other vehicle untouched
+        gs.mav.param_request_read_send(2, 1, b"MIS_TAKEOFF_ALT", -1)
+        m = gs.recv("PARAM_VALUE", cond=lambda m: m.param_id == "MIS_TAKEOFF_ALT")
+        assert m is not None and abs(m.param_value - 2.5) < 1e-6
+
+
+def test_local_frames_are_per_vehicle_and_global_is_common(fleet2):
+    cfg = fleet2.cfg
+    lp, gp = {}, {}
+    for i in range(2):
+        with GroundStation(cfg.api_port(i), target=1 + i) as gs:
+            lp[i] = gs.recv("LOCAL_POSITION_NED")
+            gp[i] = gs.recv("GLOBAL_POSITION_INT")
+            origin = gs.recv("HOME_POSITION", timeout=5)
+            assert origin is not None
+    for i in range(2):  # each local frame starts at the vehicle's own origin
+        assert math.hypot(lp[i].x, lp[i].y) < 0.05
+    # ...while the global frame puts vehicle 1 ten metres east of vehicle 0
+    dlon = (gp[1].lon - gp[0].lon) * 1e-7
+    east = math.radians(dlon) * 6371000.0 * math.cos(math.radians(cfg.home[0]))
+    assert abs(east - 10.0) < 0.05 and abs(gp[1].lat - gp[0].lat) < 5
+
+
+def test_speed_k_runs_vehicle_clock_k_times_faster():
+    cfg = MockConfig(n_quads=1, speed=4.0).with_free_ports()
+    with MockFleet(cfg) as f:
+        with GroundStation(cfg.api_port(0)) as gs:
+            a = gs.recv("ATTITUDE", timeout=5)
+            w0 = time.monotonic()
+            while time.monotonic() - w0 < 1.5:
+                b = gs.recv("ATTITUDE", timeout=5)
+            w1 = time.monotonic()
+        ratio = (b.time_boot_ms - a.time_boot_ms) / 1000.0 / (w1 - w0)
+        # paced to at most K x wall time; faster than real time even on a loaded 2-core machine
+        assert 1.3 < ratio < 4.6
+        assert f.sim_time >= b.time_boot_ms / 1000.0  # timestamps are on the sim clock
+
+
+def test_config_rejects_bad_values_with_the_field_name():
+    from sitl_mock import ConfigError
+    for kw, field in ((dict(n_quads=-1), "n_quads"), (dict(loss=2.0), "loss"),
+                      (dict(params={"NOPE": 1}), "params.NOPE"), (dict(speed=0), "speed"),
+                      (dict(n_quads=2, spawn_enu=[(0, 0, 0)]), "spawn_enu"),
+                      (dict(home=(100, 0, 0)), "home")):
+        with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
+            MockFleet(MockConfig(**kw))
+
+
+def test_taken_port_is_reported_and_nothing_left_bound():
+    cfg = MockConfig(n_quads=2).with_free_ports()
+    blocker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    blocker.bind(("127.0.0.1", cfg.gcs_local_base_port + 1))
+    try:
+        f = MockFleet(cfg)
+        with pytest.raises(OSError, match=str(cfg.gcs_local_base_port + 1)):
+            f.start()
+        # the API sockets opened before the failure were released
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.bind(("127.0.0.1", cfg.local_base_port))
+        s.close()
+    finally:
+        blocker.close()
