@@ -21,6 +21,7 @@ figure (wind fitted on three files, tested on the fourth) and the bare still-air
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -312,6 +313,53 @@ def fidelity_report(data_dir=None, params: QuadParams | None = None) -> dict[str
     return out
 
 
+FIT_FIELDS = ("drag_lin", "xy_vel_p", "xy_vel_i", "xy_vel_d", "att_kappa2", "z_vel_p", "z_vel_i")
+# search box: PX4's documented parameter ranges (MPC_*_ACC), SIH_KDV 0.5..1.5, kappa2 5..60
+FIT_LO = (0.5, 1.2, 0.0, 0.1, 5.0, 2.0, 0.2)
+FIT_HI = (1.5, 5.0, 3.0, 2.0, 60.0, 15.0, 3.0)
+
+
+def fit_params(recs: list[Recording] | None = None, start: QuadParams | None = None,
+               maxfev: int = 100, log=None):
+    """Fit :data:`FIT_FIELDS` to the recordings (scipy Nelder-Mead in log space).
+
+    For each candidate the common wind is solved by linear least squares (variable
+    projection, :func:`fit_common_wind`); the cost is sum(RMS_f^2) + 4 max(RMS_f)^2 over the
+    files, using the linearised wind response. Returns (QuadParams, per-file RMS). About 5 s
+    per evaluation on one core: minutes, not for tests.
+    """
+    from scipy.optimize import minimize
+
+    recs = recs if recs is not None else load_all()
+    start = start if start is not None else QuadParams()
+    x0 = np.array([getattr(start, f) for f in FIT_FIELDS], float)
+    lo, hi = np.array(FIT_LO), np.array(FIT_HI)
+
+    def make(z):
+        x = np.clip(x0 * np.exp(z), lo, hi)
+        return dataclasses.replace(start, **dict(zip(FIT_FIELDS, map(float, x))))
+
+    def rms_of(P):
+        base, S = wind_sensitivities(recs, P)
+        k = fit_common_wind(recs, P, _sens=(base, S))
+        w = np.concatenate([k[:, 0], k[:, 1]])
+        return [float(np.sqrt(np.mean(np.sum((b + (s @ w).reshape(-1, 3) - r.pos) ** 2, 1))))
+                for r, b, s in zip(recs, base, S)]
+
+    def cost(z):
+        r = rms_of(make(z))
+        c = sum(v * v for v in r) + 4 * max(r) ** 2
+        if log:
+            log(f"{c:.4f} {np.round(r, 3)}")
+        return c
+
+    nz = len(FIT_FIELDS)
+    res = minimize(cost, np.zeros(nz), method="Nelder-Mead",
+                   options=dict(maxfev=maxfev, initial_simplex=np.vstack([np.zeros(nz), 0.3 * np.eye(nz)])))
+    best = make(res.x)
+    return best, rms_of(best)
+
+
 def _main(argv=None) -> int:
     import argparse
 
@@ -320,8 +368,14 @@ def _main(argv=None) -> int:
     ap.add_argument("--data", default=None, help="directory of the px4_sih CSV files")
     ap.add_argument("--fit-wind", action="store_true",
                     help="print a freshly fitted common wind profile (for PX4_SIH_WIND_KNOTS)")
+    ap.add_argument("--fit-params", type=int, metavar="MAXFEV", default=0,
+                    help="fit FIT_FIELDS with scipy (MAXFEV evaluations) and print them")
     args = ap.parse_args(argv)
     try:
+        if args.fit_params:
+            best, rms = fit_params(load_all(args.data), maxfev=args.fit_params, log=print)
+            print({f: round(getattr(best, f), 3) for f in FIT_FIELDS}, np.round(rms, 3))
+            return 0
         if args.fit_wind:
             k = fit_common_wind(load_all(args.data))
             print(np.array2string(np.round(k, 3), separator=", "))
@@ -338,7 +392,13 @@ def _main(argv=None) -> int:
 
 # Common wind profile fitted on the four recordings with the default QuadParams
 # (``python -m sitl_mock.physics.fidelity --fit-wind``); rows = WIND_KNOTS_T, NED m/s.
-PX4_SIH_WIND_KNOTS = np.zeros((WIND_KNOTS_T.size, 3))
+PX4_SIH_WIND_KNOTS = np.array([
+    [-0.790, -0.181, 0.0], [-0.751, -0.152, 0.0], [-0.634, -0.064, 0.0], [-0.442, 0.079, 0.0],
+    [-0.174, 0.253, 0.0], [0.006, 0.320, 0.0], [0.048, 0.238, 0.0], [-0.012, 0.146, 0.0],
+    [-0.045, 0.222, 0.0], [0.081, 0.346, 0.0], [0.354, 0.643, 0.0], [0.505, 1.044, 0.0],
+    [0.516, 1.454, 0.0], [0.502, 1.811, 0.0], [0.491, 1.934, 0.0], [0.495, 1.906, 0.0],
+    [0.498, 1.892, 0.0],
+])
 
 
 if __name__ == "__main__":

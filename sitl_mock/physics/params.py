@@ -58,15 +58,19 @@ class _ParamsBase:
         names = self._kernel_fields
         if out is None or out.shape != (len(names), n):
             out = np.empty((len(names), n), dtype=np.float64)
-        for k, name in enumerate(names):
-            val = getattr(self, name)
-            try:
-                out[k, :] = val
-            except (ValueError, TypeError) as exc:
-                raise ParamError(
-                    f"{type(self).__name__}.{name}: expected a number or ({n},) array, got {val!r}"
-                ) from exc
-        if not np.all(np.isfinite(out)):
+        vals = [getattr(self, name) for name in names]
+        if all(type(v) is float or type(v) is int for v in vals):
+            # fast path (all scalars): one broadcast assignment
+            out[:] = np.array(vals, dtype=np.float64)[:, None]
+        else:
+            for k, name in enumerate(names):
+                try:
+                    out[k, :] = vals[k]
+                except (ValueError, TypeError) as exc:
+                    raise ParamError(
+                        f"{type(self).__name__}.{name}: expected a number or ({n},) array, "
+                        f"got {vals[k]!r}") from exc
+        if not np.isfinite(out).all():
             bad = [names[k] for k in range(len(names)) if not np.all(np.isfinite(out[k]))]
             raise ParamError(f"{type(self).__name__}.{bad[0]}: value must be finite")
         return out
@@ -85,14 +89,15 @@ class QuadParams(_ParamsBase):
     - ``torque_max_xy_nm``, ``torque_max_z_nm`` torque limits |tau| per body axis (N m).
     - ``motor_tau_s`` [SIH_T_TAU] first-order lag of the thrust and torques (s).
     - ``drag_lin`` [SIH_KDV] linear drag force per airspeed, F = -drag_lin (v - wind)
-      (N/(m/s)); fitted.
+      (N/(m/s)); SIH default 1.0, which the fit confirmed.
     - ``drag_ang`` [SIH_KDW] angular drag torque per body rate (N m/(rad/s)).
 
     Attitude loop (thesis 2.23) generalised to SO(3) with a quaternion error:
     ``alpha_d = kappa1 * e_att - kappa2 * (omega - omega_d)``, with
     ``kappa1 = kappa2**2 / 4`` (critically damped error dynamics 2.24).
 
-    - ``att_kappa2`` damping gain kappa2 (1/s); fitted.
+    - ``att_kappa2`` damping gain kappa2 (1/s); fitted (gives the inner-loop response
+      time documented in docs/mock_fidelity.md).
     - ``rate_max_xy`` [MC_ROLLRATE_MAX, MC_PITCHRATE_MAX] body roll/pitch rate limit (rad/s).
     - ``rate_max_z`` [MC_YAWRATE_MAX] yaw rate limit (rad/s).
 
@@ -100,8 +105,9 @@ class QuadParams(_ParamsBase):
 
     - ``xy_p`` [MPC_XY_P] horizontal position gain (1/s); ``z_p`` [MPC_Z_P].
     - ``xy_vel_p``, ``xy_vel_i``, ``xy_vel_d`` [MPC_XY_VEL_P_ACC, _I_ACC, _D_ACC]
-      horizontal velocity PID (1/s, 1/s^2, 1).
-    - ``z_vel_p``, ``z_vel_i``, ``z_vel_d`` [MPC_Z_VEL_P_ACC, _I_ACC, _D_ACC].
+      horizontal velocity PID (1/s, 1/s^2, 1); fitted (PX4 defaults 1.8, 0.4, 0.2).
+    - ``z_vel_p``, ``z_vel_i``, ``z_vel_d`` [MPC_Z_VEL_P_ACC, _I_ACC, _D_ACC]; p and i
+      fitted (PX4 defaults 4, 2, 0).
     - ``xy_vel_max`` [MPC_XY_VEL_MAX] horizontal speed limit (m/s).
     - ``z_vel_max_up`` [MPC_Z_VEL_MAX_UP], ``z_vel_max_dn`` [MPC_Z_VEL_MAX_DN] (m/s).
     - ``acc_hor_max`` [MPC_ACC_HOR_MAX] limit on the horizontal acceleration *setpoint*
@@ -128,16 +134,16 @@ class QuadParams(_ParamsBase):
     motor_tau_s: float = 0.05
     drag_lin: float = 1.0
     drag_ang: float = 0.025
-    att_kappa2: float = 20.0
+    att_kappa2: float = 15.34
     rate_max_xy: float = _deg(220.0)
     rate_max_z: float = _deg(200.0)
     xy_p: float = 0.95
     z_p: float = 1.0
-    xy_vel_p: float = 1.8
-    xy_vel_i: float = 0.4
-    xy_vel_d: float = 0.2
-    z_vel_p: float = 4.0
-    z_vel_i: float = 2.0
+    xy_vel_p: float = 1.904
+    xy_vel_i: float = 0.354
+    xy_vel_d: float = 0.357
+    z_vel_p: float = 4.945
+    z_vel_i: float = 0.973
     z_vel_d: float = 0.0
     xy_vel_max: float = 12.0
     z_vel_max_up: float = 3.0
