@@ -148,19 +148,30 @@ def accel_law_exact(R, eta, src, dst, weight, mass):
     mass = np.asarray(mass, float)
     N = R.shape[0]
     diag = mass * eta
-    Lh = sp.csr_matrix((-np.asarray(weight, float), (dst, src)), shape=(N, N)) + sp.diags(diag)
+    w = np.asarray(weight, float)
     ok = bool(np.all(diag > 0))
     acc = None
-    if ok:
-        lu = None
-        try:
-            lu = spla.splu(Lh.tocsc())
-        except RuntimeError:  # exactly singular
-            lu = None
-        if lu is not None:
-            acc = lu.solve(R)
-            if not np.all(np.isfinite(acc)):
+    if N <= 300:  # dense is faster for small fleets
+        Lh = np.diag(diag)
+        np.add.at(Lh, (dst, src), -w)
+        if ok:
+            try:
+                acc = np.linalg.solve(Lh, R)
+            except np.linalg.LinAlgError:
                 acc = None
+            if acc is not None and not np.all(np.isfinite(acc)):
+                acc = None
+        if acc is None:
+            acc = np.linalg.lstsq(Lh, R, rcond=None)[0]
+        return mass[:, None] * acc
+    Lh = sp.csr_matrix((-w, (dst, src)), shape=(N, N)) + sp.diags(diag)
+    if ok:
+        try:
+            acc = spla.splu(Lh.tocsc()).solve(R)
+        except RuntimeError:  # exactly singular
+            acc = None
+        if acc is not None and not np.all(np.isfinite(acc)):
+            acc = None
     if acc is None:
         acc = np.linalg.lstsq(Lh.toarray(), R, rcond=None)[0]
     return mass[:, None] * acc
