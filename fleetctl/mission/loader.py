@@ -36,7 +36,7 @@ def _first_error(err: ValidationError) -> tuple[str, str]:
     e = err.errors()[0]
     loc = [p for p in e["loc"] if not (isinstance(p, str) and (p.startswith("function-") or p in (
         "Box", "list[list[float]]", "none", "constant", "turn", "sinusoid", "waypoints",
-        "float", "list[float]", "tagged-union[AccelNone,AccelConstant,AccelTurn,AccelSinusoid,AccelWaypoints]")))]
+        "float", "list[float]", "bool", "list[str]", "str", "int", "tagged-union[AccelNone,AccelConstant,AccelTurn,AccelSinusoid,AccelWaypoints]")))]
     msg = e["msg"]
     if e["type"] == "extra_forbidden":
         msg = "unknown key"
@@ -67,6 +67,9 @@ class Mission:
 
     # convenient pass-throughs
     def __getattr__(self, name: str) -> Any:
+        # only called for names not found normally; never recurse while unpickling (no model yet)
+        if name.startswith("__") or name == "model":
+            raise AttributeError(name)
         return getattr(self.model, name)
 
     @property
@@ -199,6 +202,8 @@ def mission_from_dict(data: dict, source: str = "<dict>") -> Mission:
         for attr in ("value", "amplitude"):
             if hasattr(acc, attr):
                 _check_vec(getattr(acc, attr), dim, f"leader.acceleration.{attr}", source)
+        if isinstance(getattr(acc, "phase", None), list):
+            _check_vec(acc.phase, dim, "leader.acceleration.phase", source)
         if hasattr(acc, "points"):
             for k, pt in enumerate(acc.points):
                 _check_vec(pt, dim, f"leader.acceleration.points[{k}]", source)

@@ -88,7 +88,7 @@ def _one_draw(mission, rng: np.random.Generator) -> FleetState:
 
 
 def _selected(report, wanted) -> list:
-    conds = list(getattr(report, "conditions", []))
+    conds = [c for c in getattr(report, "conditions", []) if getattr(c, "required", True)]
     if wanted is True:
         return conds
     keys = [w.lower() for w in wanted]

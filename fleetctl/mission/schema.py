@@ -116,12 +116,14 @@ class AccelTurn(_Accel):
 
 
 class AccelSinusoid(_Accel):
-    """a_0(t) = amplitude · sin(2π·frequency·t + phase) per axis [m/s²]."""
+    """a_0(t) = amplitude · sin(2π·frequency·t + phase) per axis [m/s²]; ``phase`` [rad] is one
+    number or one per axis (Example 3.7: amplitude [-5, -1], frequency 1/(2π), phase
+    [0, π/2] gives f = [-5 sin t, -cos t])."""
 
     kind: Literal["sinusoid"]
     amplitude: Vector
     frequency: float = Field(..., gt=0)
-    phase: float = 0.0
+    phase: Union[float, Vector] = 0.0
 
 
 class AccelWaypoints(_Accel):
@@ -150,6 +152,10 @@ class Leader(_Strict):
     acceleration: LeaderAccel = AccelNone(kind="none")
     informed: list[int]
     gain: PerAgent = 1.0
+    # Assumption 3.1 for an accelerating leader: true (default) = the controllers that use the
+    # leader's acceleration and the neighbours' accelerations, (3.24)-(3.26) / (3.47)-(3.49);
+    # false = the constant-velocity controllers (3.17) / (3.43) anyway, as Example 3.3 does.
+    acceleration_feedforward: bool = True
     feedforward: bool | None = None  # consensus laws: true = (3.24)/(3.49), false = (3.17)/(3.43); default: iff accelerating
 
 

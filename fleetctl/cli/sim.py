@@ -1,0 +1,103 @@
+"""``fleetctl sim MISSION [--out DIR] [--duration S] [--seed K] [--no-plots] [--record-every K]``
+
+Integrates the mission's closed loop on the ideal agent models (:func:`fleetctl.sim.simulate`),
+shows a progress bar on stderr, writes ``DIR/summary.json``, ``DIR/trajectory.npz`` and the
+figures atomically (:func:`fleetctl.sim.write_outputs`) and prints a summary table.
+Exit codes: 0 done; 2 bad mission, bad argument, or preconditions that never held on redraw.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.table import Table
+
+from fleetctl.cli.common import console, err_console, handle_errors
+from fleetctl.errors import UsageError
+
+
+def _fmt(x) -> str:
+    if x is None:
+        return "—"
+    if isinstance(x, bool):
+        return "yes" if x else "no"
+    if isinstance(x, float):
+        return f"{x:.4g}"
+    return str(x)
+
+
+SUMMARY_ROWS = [
+    ("steps", "steps"), ("wall_s", "wall time [s]"), ("n_draws", "initial draws"),
+    ("min_pair_distance", "min pair distance [m]"), ("min_obstacle_clearance", "min obstacle clearance [m]"),
+    ("edges_lost", "edges lost"), ("edges_added", "edges added"),
+    ("connected_throughout", "connected throughout"),
+    ("strongly_connected_throughout", "strongly connected throughout"),
+    ("max_input_ratio", "max ‖u_i‖/û_i"), ("clamp_engaged_steps", "clamp engaged (steps)"),
+    ("final_velocity_spread", "final velocity spread [m/s]"),
+    ("final_position_spread", "final position spread [m]"),
+    ("energy_increase_max", "max energy increase (fixed topology)"),
+    ("leader_tracking_error_final", "leader tracking error [m]"),
+]
+
+
+def summary_table(summary: dict, title: str) -> Table:
+    table = Table(title=title, show_header=True, header_style="bold")
+    table.add_column("metric")
+    table.add_column("value", justify="right")
+    for key, label in SUMMARY_ROWS:
+        if key in summary:
+            table.add_row(label, _fmt(summary[key]))
+    th = summary.get("theorem_conditions")
+    if th is not None:
+        table.add_row("theorem conditions hold", _fmt(bool(th.get("all_hold"))))
+    return table
+
+
+def run_sim(mission_path: Path, out: Optional[Path], duration: Optional[float], seed: Optional[int],
+            plots: bool, record_every: Optional[int], show_progress: bool = True) -> dict:
+    """The body of ``fleetctl sim`` (also used by tests): returns the summary dict."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    from fleetctl.mission import load_mission
+    from fleetctl.sim import simulate, write_outputs
+
+    if duration is not None and not (duration > 0 and math.isfinite(duration)):
+        raise UsageError(f"--duration: must be a positive number of seconds, got {duration:g}")
+    if record_every is not None and record_every < 1:
+        raise UsageError(f"--record-every: must be >= 1, got {record_every}")
+    mission = load_mission(mission_path)
+    out = Path(out) if out is not None else Path("runs") / Path(mission_path).stem
+    from fleetctl.sim.output import _check_target
+
+    _check_target(out)  # fail before spending time integrating
+    with Progress(TextColumn("[bold]sim[/] {task.description}"), BarColumn(), TextColumn("{task.percentage:>5.1f}%"),
+                  TimeElapsedColumn(), TimeRemainingColumn(), console=err_console,
+                  disable=not show_progress, transient=True) as bar:
+        task = bar.add_task(mission.model.name, total=None)
+
+        def progress(done: int, total: int) -> None:
+            bar.update(task, completed=done, total=total)
+
+        result = simulate(mission, seed=seed, duration=duration, progress=progress, record_every=record_every)
+    write_outputs(result, out, plots=plots)
+    console.print(summary_table(result.summary, f"{mission.model.name} ({mission.model.law}, N = {result.summary['n_agents']})"))
+    console.print(f"outputs in [bold]{out}[/]")
+    return result.summary
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("sim")
+    @handle_errors
+    def sim(
+        mission: Path = typer.Argument(..., help="mission YAML file"),
+        out: Optional[Path] = typer.Option(None, "--out", help="output directory [default: runs/<mission file name>]"),
+        duration: Optional[float] = typer.Option(None, "--duration", help="simulated time [s] (default: the mission's)"),
+        seed: Optional[int] = typer.Option(None, "--seed", help="seed of the initial-condition draw (default: the mission's)"),
+        no_plots: bool = typer.Option(False, "--no-plots", help="skip the figures"),
+        record_every: Optional[int] = typer.Option(None, "--record-every", help="keep every k-th step in trajectory.npz (default: automatic, bounded memory)"),
+    ) -> None:
+        """Simulate MISSION on the ideal agent models; write summary.json, trajectory.npz and figures."""
+        run_sim(mission, out, duration, seed, not no_plots, record_every)

@@ -1,0 +1,28 @@
+# Example 3.1 (thesis Section 3.1.1): leaderless consensus (3.3) on a fixed digraph,
+# N = 6 robots in the plane, masses m_i = i (M = diag(1..6)), a_ij = 1, Δ_ij = 0,
+# gains κ1 = 4, κ2 = 3.
+#
+# Documented choice: the digraph of Fig. 3.1 is a picture; we use this 6-node strongly
+# connected digraph (two directed 3-cycles 1→2→3→1 and 4→5→6→4 joined by 1→4 and 5→2).
+#   Ξ = M⁻¹L spectrum here:   0, 0.142, 0.410 ± 0.192i, 1.119 ± 0.423i
+#   thesis (Fig. 3.1):        0, 0.267 ± 0.084i, 0.5, 0.666, 3.082
+#   gain threshold (3.14) max Im²/(Re(Re²+Im²)): here 0.438, thesis 0.338;
+#   κ2²/κ1 = 9/4 = 2.25 satisfies both.
+# Initial conditions are not given in the text: drawn from boxes (seeded).
+name: ex3_1_digraph_consensus
+description: "Example 3.1: leaderless consensus (3.3) on a fixed 6-node digraph, M = diag(1..6)"
+law: consensus-digraph
+dim: 2
+duration: 30.0
+dt: 0.01
+seed: 1
+agents:
+  count: 6
+  mass: [1, 2, 3, 4, 5, 6]
+  initial:
+    position: {box: [[0, 10], [0, 10]]}
+    velocity: {box: [[-1, 1], [-1, 1]]}
+graph:
+  # [j, i]: agent i receives from agent j
+  edges: [[1, 2], [2, 3], [3, 1], [1, 4], [4, 5], [5, 6], [6, 4], [5, 2]]
+gains: {kappa1: 4.0, kappa2: 3.0}
