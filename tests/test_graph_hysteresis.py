@@ -18,8 +18,8 @@ def _edges(topo):
 @pytest.mark.parametrize("per_agent", [False, True])
 @pytest.mark.parametrize("compiled", [True, False])
 def test_random_walk_matches_reference(per_agent, compiled, monkeypatch):
-    if not compiled:
-        monkeypatch.setattr(H, "_K", None)
+    # compiled: kernels for every size; numpy: never
+    monkeypatch.setattr(H, "KERNEL_MIN_AGENTS", 0 if compiled else 10**9)
     rng = np.random.default_rng(11 + per_agent)
     for case in range(5):
         N, n = int(rng.integers(2, 14)), int(rng.integers(1, 4))

@@ -29,13 +29,23 @@ from scipy.spatial import cKDTree
 
 from fleetctl.graph.neighbours import Neighbours
 
-try:  # compiled kernels (numba); the numpy path below is the reference and the fallback
-    from fleetctl.graph import _kernels as _K
+#: fleets at least this large use the compiled kernels (numba is imported lazily, so small
+#: runs never pay its start-up); the numpy path is the reference and the fallback.
+KERNEL_MIN_AGENTS = 64
+_K_MODULE = []
 
-    if not _K.HAVE_NUMBA:
-        _K = None
-except Exception:  # pragma: no cover
-    _K = None
+
+def _kernels(n: int):
+    if n < KERNEL_MIN_AGENTS:
+        return None
+    if not _K_MODULE:
+        try:
+            from fleetctl.graph import _kernels as K
+
+            _K_MODULE.append(K if K.HAVE_NUMBA else None)
+        except Exception:  # pragma: no cover
+            _K_MODULE.append(None)
+    return _K_MODULE[0]
 
 
 @dataclass(frozen=True, eq=False)
@@ -174,6 +184,7 @@ def update_topology(topo: Topology, p: np.ndarray) -> Topology:
     n = p.shape[0]
     rebuilt = False
     a, b, on_ab, on_ba = topo.cand_a, topo.cand_b, topo.on_ab, topo.on_ba
+    _K = _kernels(n)
     fast = _K is not None and p.flags.c_contiguous and p.dtype == np.float64
     # A pair's distance changes by at most ‖Δp_i − c‖ + ‖Δp_j − c‖ for any common shift c, so
     # the candidate list stays exact while every agent moved less than skin/2 relative to the

@@ -45,11 +45,27 @@ from fleetctl.errors import MissionError
 from fleetctl.graph.hysteresis import Topology, fixed_topology, initial_topology, update_topology
 from fleetctl.graph.neighbours import Neighbours
 from fleetctl.laws import consensus as C
-from fleetctl.laws import _kernels as _K
 from fleetctl.laws import flocking as F
 from fleetctl.laws.leader import leader_from_mission
 from fleetctl.laws.potentials import BoundedAPF, FlockingAPF, ObstacleAPF
 from fleetctl.state import FleetState, LeaderState
+
+#: fleets at least this large evaluate the flocking law with the compiled kernels by default
+KERNEL_MIN_AGENTS = 64
+_K_MODULE: list = []
+
+
+def _flocking_kernels():
+    """fleetctl.laws._kernels, imported on first use (numba start-up is ~1-2 s), or None."""
+    if not _K_MODULE:
+        try:
+            from fleetctl.laws import _kernels as K
+
+            _K_MODULE.append(K if K.HAVE_NUMBA else None)
+        except Exception:  # pragma: no cover
+            _K_MODULE.append(None)
+    return _K_MODULE[0]
+
 
 #: law name -> builder(mission, **kw) -> Controller; other modules may register more (e.g. the
 #: directed flocking law of Section 4.2 registers "flocking-directed").
@@ -144,8 +160,9 @@ class Controller:
         self.mass = np.asarray(mission.mass, float)
         self.radius = np.asarray(mission.radius, float)
         self.accel_mode = accel_mode
-        #: evaluate the flocking per-edge sum with the compiled kernel (tested equal to numpy)
-        self.use_kernels = bool(_K.HAVE_NUMBA)
+        #: evaluate the flocking per-edge sum with the compiled kernel (tested equal to numpy):
+        #: None = automatically for N >= KERNEL_MIN_AGENTS, True = always, False = never
+        self.use_kernels: bool | None = None
         self.h = leader_gains(mission)
         self._leader = leader_from_mission(mission)
         self.informed = self.h > 0
@@ -297,7 +314,9 @@ class Controller:
                                                        self.k1, self.k2)
             return self._implicit(R, eta, nb, state, w)
         S = None
-        if self.use_kernels and p.flags.c_contiguous and v.flags.c_contiguous and p.dtype == np.float64 \
+        use = self.use_kernels if self.use_kernels is not None else self.n_agents >= KERNEL_MIN_AGENTS
+        _K = _flocking_kernels() if use else None
+        if _K is not None and p.flags.c_contiguous and v.flags.c_contiguous and p.dtype == np.float64 \
                 and v.dtype == np.float64:
             S = _K.flocking_pair_sum_fast(p, v, nb.src, nb.dst, getattr(topo, "n_pairs", None), self.apf,
                                           self.fparams.vel_gain, self.fparams.vel_scale)
