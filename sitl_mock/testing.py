@@ -11,6 +11,7 @@ Pure pymavlink; knows nothing of the mock's internals.
 from __future__ import annotations
 
 import math
+import os
 import time
 
 from pymavlink import mavutil
@@ -29,6 +30,7 @@ class GroundStation:
 
     def __init__(self, port: int, target: int = 1, sysid: int = 245, compid: int = 190,
                  signing_key: bytes | None = None):
+        os.environ["MAVLINK20"] = "1"  # MAVLink 2 dialect from the start (signing needs it)
         self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=sysid,
                                                source_component=compid, dialect="common")
         self.target = target
