@@ -71,7 +71,7 @@ def summarize(table: pa.Table, manifest: dict, worst: int = 5) -> dict:
     return {
         "trials": n,
         "errors": sum(1 for e in errors if e is not None),
-        "redraws_total": int(sum(x - 1 for x in _col(table, "initial_draws") if x)),
+        "redraws_total": int(sum(x - 1 for x in _col(table, "n_draws") if x)),
         "overall": overall,
         "by_param": by_param,
         "min_pair_distance": _dist([x for x in mpd if x is not None]),

@@ -112,13 +112,14 @@ def dask_client(scheduler: str | None, workers: int | None, timeout_s: float = 1
 def run_campaign(out: str | Path, mission, manifest: dict, *, scheduler: str | None = None,
                  workers: int | None = None, chunk: int | None = None,
                  on_progress: Callable[[int, int], None] | None = None,
-                 flush_s: float = 2.0) -> CampaignOutcome:
+                 flush_s: float = 2.0, client=None) -> CampaignOutcome:
     """Run (or resume) the campaign described by ``manifest`` into ``out``.
 
     Trials already in the store are skipped. Rows are flushed to a new Parquet part at least every
     ``flush_s`` seconds. ``on_progress(done, total)`` is called as trials finish. A chunk that
     fails (its worker died more often than Dask allows, or it raised) is reported in the outcome;
-    its trials stay unfinished for a later ``--resume``.
+    its trials stay unfinished for a later ``--resume``. ``client``: an existing Dask client to
+    use instead of making one (tests, notebooks).
     """
     from dask.distributed import as_completed
 
@@ -136,7 +137,8 @@ def run_campaign(out: str | Path, mission, manifest: dict, *, scheduler: str | N
     t0 = time.perf_counter()
     done_now = failed = 0
     if todo:
-        with dask_client(scheduler, workers) as client:
+        ctx = contextlib.nullcontext(client) if client is not None else dask_client(scheduler, workers)
+        with ctx as client:
             n_workers = max(1, len(client.scheduler_info().get("workers", {})) or (workers or 1))
             size = chunk or max(1, min(32, len(todo) // (n_workers * 8) or 1))
             mfut = client.scatter(mission, broadcast=True)

@@ -15,7 +15,7 @@ SUMMARY_FIELDS = (
     "n_agents", "dim", "duration_s", "steps", "min_pair_distance", "min_obstacle_clearance",
     "edges_lost", "connected_throughout", "strongly_connected_throughout", "max_input_ratio",
     "clamp_engaged_steps", "final_velocity_spread", "final_position_spread",
-    "energy_increase_max", "leader_tracking_error_final", "initial_draws",
+    "energy_increase_max", "leader_tracking_error_final", "n_draws",
 )
 
 

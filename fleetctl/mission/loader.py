@@ -33,7 +33,11 @@ def _path(loc) -> str:
 
 
 def _first_error(err: ValidationError) -> tuple[str, str]:
-    e = err.errors()[0]
+    # of the alternatives of a union the deepest location is the most specific reason
+    errs = err.errors()
+    first_field = errs[0]["loc"][:1]
+    same = [e for e in errs if e["loc"][:1] == first_field]
+    e = max(same, key=lambda e: len(e["loc"]))
     loc = [p for p in e["loc"] if not (isinstance(p, str) and (p.startswith("function-") or p in (
         "Box", "list[list[float]]", "none", "constant", "turn", "sinusoid", "waypoints",
         "float", "list[float]", "bool", "list[str]", "str", "int", "tagged-union[AccelNone,AccelConstant,AccelTurn,AccelSinusoid,AccelWaypoints]")))]
