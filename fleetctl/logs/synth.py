@@ -144,3 +144,121 @@ def write_synthetic_tlog(path, n_vehicles: int = 3, duration: float = 30.0, *, s
             f.write(struct.pack(">Q", int(round((t0 + t) * 1e6))) + buf)
             n += 1
     return SynthTruth(spawn, tuple(home), t0, n, radius, omega)
+
+
+def write_synthetic_flight(out_dir, mission, *, duration: float | None = None, rate_hz: float = 20.0,
+                           origins_enu=None, altitude: float = 5.0, t0: float = 1.7e9,
+                           home=(47.397742, 8.545594, 488.0), tlog: bool = True, record: bool = True) -> dict:
+    """A closed-loop flight of ``mission`` on ideal double integrators, logged like ``fleetctl run``.
+
+    Each tick (``rate_hz``, mission time t = k / rate): every vehicle reports LOCAL_POSITION_NED
+    in its own local frame (origin ``origins_enu[i]`` [m, ENU], default spread along x) and
+    GLOBAL_POSITION_INT (PX4 map projection from ``home``); the state the law sees is that
+    telemetry decoded (float32) and brought to the mission frame with ``fleetctl.link.frames``;
+    the law (``build_controller(mission, accel_mode="shared")``, topology updated each tick) gives
+    u, clamped to û_i as ``run``'s last guard; a SET_POSITION_TARGET_LOCAL_NED from sysid 245
+    carries u_i/m_i as acceleration (NED, unset axes masked); ``record.jsonl`` gets the tick
+    (via :class:`fleetctl.logs.record.RecordWriter`). Vehicles then move exactly as double
+    integrators under u_i/m_i for one period. HEARTBEATs (OFFBOARD, armed) at 1 Hz.
+
+    Writes ``out_dir/flight.tlog`` and/or ``out_dir/record.jsonl``; returns ``{"ticks": K,
+    "origins_enu": (N, 3), "u": (K, N, n) inputs sent}``.
+    """
+    from pathlib import Path
+
+    from fleetctl.laws import build_controller
+    from fleetctl.logs.record import RecordWriter
+    from fleetctl.state import FleetState
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    N, dim = mission.n_agents, int(mission.model.dim)
+    duration = float(mission.model.duration if duration is None else duration)
+    ini = mission.model.agents.initial
+    p = np.asarray(ini.position, float)
+    v = np.zeros((N, dim)) if ini.velocity is None else np.asarray(ini.velocity, float)
+    origins = (np.array([[3.0 * i, -1.0, 0.0] for i in range(N)]) if origins_enu is None
+               else np.asarray(origins_enu, float))
+    ref = frames.GeoPoint(*home)
+    mass = np.asarray(mission.mass, float)
+    ctrl = build_controller(mission, accel_mode="shared")
+    b = ctrl.input_bounds
+    bounds = None if b is None else np.asarray(b, float)
+    mavs = [mavlink.MAVLink(None, srcSystem=1 + i, srcComponent=1) for i in range(N)]
+    gcs = mavlink.MAVLink(None, srcSystem=245, srcComponent=190)
+    f = open(out_dir / "flight.tlog", "wb") if tlog else None
+    rec = RecordWriter(out_dir / "record.jsonl").open() if record else None
+    if rec is not None:
+        rec.header(mission=mission.to_dict(), mission_path=str(mission.source),
+                   vehicles=[{"index": i, "link": f"udpin://0.0.0.0:{14540 + i}", "sysid": 1 + i,
+                              "origin_enu": origins[i].tolist()} for i in range(N)],
+                   setpoint_mode="acceleration", rate_hz=rate_hz)
+
+    def put(mav, msg, t):
+        buf = msg.pack(mav)
+        mav.seq = (mav.seq + 1) % 256
+        if f is not None:
+            f.write(struct.pack(">Q", int(round((t0 + t) * 1e6))) + buf)
+
+    K = int(round(duration * rate_hz))
+    a_prev = np.zeros((N, dim))
+    topo = None
+    sent = np.zeros((K, N, dim))
+    dt = 1.0 / rate_hz
+    for k in range(K):
+        t = k * dt
+        tb = int(t * 1000) + 10000
+        p3 = frames.lift(p, dim, altitude)
+        v3 = frames.lift(v, dim, 0.0)
+        seen_p = np.zeros((N, 3))
+        seen_v = np.zeros((N, 3))
+        for i in range(N):
+            if k % int(rate_hz) == 0:
+                put(mavs[i], mavs[i].heartbeat_encode(2, 12, 1 | 16 | 128 | 8, 6 << 16, 4, 3), t)
+            loc = frames.mission_to_local(p3[i], origins[i])
+            vn = frames.enu_to_ned(v3[i])
+            msg = mavs[i].local_position_ned_encode(tb, *map(float, loc), *map(float, vn))
+            put(mavs[i], msg, t + 1e-4 * i)
+            seen_p[i] = frames.local_to_mission(np.float32(loc).astype(float), origins[i])
+            seen_v[i] = frames.ned_to_enu(np.float32(vn).astype(float))
+            lat, lon, alt = frames.ned_to_geo(ref, frames.enu_to_ned(p3[i]))
+            put(mavs[i], mavs[i].global_position_int_encode(tb, int(round(float(lat) * 1e7)), int(round(float(lon) * 1e7)),
+                                                            int(round(float(alt) * 1000)), int(round(p3[i, 2] * 1000)),
+                                                            0, 0, 0, 0), t + 2e-4 + 1e-4 * i)
+        ps, vs = frames.flatten(seen_p, dim), frames.flatten(seen_v, dim)
+        state = FleetState(t, ps, vs, a_prev)
+        topo = ctrl.init_topology(state) if topo is None else topo
+        topo = ctrl.update_topology(topo, state)
+        u = np.asarray(ctrl.inputs(state, topo, ctrl.leader(t)), float)
+        if bounds is not None:
+            un = np.linalg.norm(u, axis=1)
+            over = un > bounds
+            u[over] *= (bounds[over] / un[over])[:, None]
+        acc = u / mass[:, None]
+        acc3 = frames.lift(acc, dim, 0.0)
+        for i in range(N):
+            a_ned = frames.enu_to_ned(acc3[i])  # (NaN would spread through the axis swap)
+            if dim < 3:
+                a_ned[2] = np.nan  # the vertical axis is not the law's: leave it unset
+            mask = 7 | 8 | 16 | 32 | 1024 | 2048
+            vals = []
+            for j, bit in enumerate((64, 128, 256)):
+                if np.isnan(a_ned[j]):
+                    mask |= bit
+                    vals.append(0.0)
+                else:
+                    vals.append(float(a_ned[j]))
+            put(gcs, gcs.set_position_target_local_ned_encode(tb, 1 + i, 1, 1, mask, 0, 0, 0, 0, 0, 0, *vals, 0, 0),
+                t + 5e-3 + 1e-4 * i)
+        if rec is not None:
+            rec.tick(t=round(t, 5), p=ps, v=vs, u=u, setpoint=acc, alive=[True] * N, telemetry_age_s=np.zeros(N))
+        sent[k] = u
+        a_prev = acc
+        p = p + v * dt + 0.5 * acc * dt * dt
+        v = v + acc * dt
+    if rec is not None:
+        rec.end(duration, "success")
+        rec.close()
+    if f is not None:
+        f.close()
+    return {"ticks": K, "origins_enu": origins, "u": sent}

@@ -137,9 +137,12 @@ def _frame(buf, final, last_ts, crc_extra, known, out_ts, out_off, out_len, out_
     cap = out_ts.shape[0]
     while pos < n and nrec < cap:
         if pos + 9 > n:
-            if final:  # a record cut inside its timestamp or magic byte
-                counters[4] += 1
-                counters[5] += n - pos
+            if final:  # a record cut inside its timestamp or magic byte (or trailing garbage)
+                if last_ts >= 0:
+                    counters[4] += 1
+                    counters[5] += n - pos
+                else:
+                    counters[0] += n - pos
                 pos = n
             break
         magic = buf[pos + 8]
