@@ -266,3 +266,12 @@ def test_report_energy_matches_the_law_energy():
     s0 = FleetState(t=0.0, p=np.asarray(pos, float), v=np.asarray(vel, float))
     E = ctrl.energy(s0, ctrl.init_topology(s0), None)
     assert check_mission(m).condition("(3.37)").value == pytest.approx(E, rel=1e-12)
+
+
+def test_leader_gain_outside_range_is_a_failed_condition_not_a_crash():
+    n = 4
+    pos = [[1.0 * k, 0.0] for k in range(n)]
+    lead = {"position": [0, 0], "velocity": [0.1, 0], "informed": [1], "gain": 5.0}
+    r = check_mission(flocking_mission(eps=1.0, positions=pos, velocity=[[0, 0]] * n, n=n, leader=lead))
+    assert not r.all_hold and r.theorem == "4.2"
+    assert "agent 1" in r.condition("h_i").detail

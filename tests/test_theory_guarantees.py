@@ -80,6 +80,7 @@ def flocking_case(rng, *, leader=False, obstacle=False, vmax=0.05):
          "potential": {"psi_max": 1.0, "desired_distance": d}}
     if leader:
         k = int(rng.integers(0, n))
+        m["agents"]["input_bound"][k] = float(rng.uniform(1.5, 3.0))  # room for h_k(ξ̂ + ν̂)
         m["leader"] = {"position": (p[k] + rng.uniform(-0.1, 0.1, dim)).tolist(), "velocity": v0.tolist(),
                        "informed": [k + 1], "gain": 1.0}
     if obstacle:

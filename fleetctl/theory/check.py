@@ -34,6 +34,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from fleetctl.errors import MissionError
 from fleetctl.graph import is_connected, is_strongly_connected, proximity_neighbours
 from fleetctl.state import FleetState
 from fleetctl.theory import spectra
@@ -293,7 +294,19 @@ def _check_proximity(mission, state, source) -> CheckReport:
 def _check_flocking(mission, state, source) -> CheckReport:
     from fleetctl.laws.obstacles import virtual_agents
 
-    ctrl = _controller(mission)
+    try:
+        ctrl = _controller(mission)
+    except MissionError as e:
+        if e.field != "leader.gain":
+            raise
+        # the leader terms alone exceed an input bound: h_i outside the range of Theorem 4.2/4.4
+        th = "4.4" if mission.model.obstacles else "4.2"
+        return CheckReport(
+            mission=mission.model.name, law=mission.model.law, theorem=th,
+            variant="(4.22) leader-followers", state_source=source,
+            conditions=[Condition("h_i ∈ (0, û_i/(ξ̂_i0 + ν̂_i0)) for informed agents", th, None, 1.0,
+                                  False, e.reason)],
+            notes=["The other conditions are not evaluated: the law cannot be built with these gains."])
     prm = ctrl.fparams
     des = ctrl.design
     n = mission.n_agents
