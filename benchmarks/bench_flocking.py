@@ -132,7 +132,7 @@ def main():
     print(f"{'N':>6} {'deg':>5} {'steps':>6} {'us/step':>10} {'agent-steps/s':>14} "
           f"{'naive a-s/s':>12} {'speed-up':>9} {'max|du|':>9}")
     for n in (int(x) for x in args.sizes.split(",")):
-        steps = {10: 20000, 100: 5000, 1000: 2000, 10000: 200}.get(n, max(20, 2_000_000 // n))
+        steps = {10: 2000, 100: 2000, 1000: 1000, 10000: 100}.get(n, max(20, 1_000_000 // n))  # ≤ 20 s of motion
         if args.quick:
             steps = max(5, steps // 20)
         naive = None if n > 1000 else (n if n <= 100 else 100)
