@@ -42,12 +42,20 @@ class NotRootedError(ValueError):
 
 
 def _rooted(L: np.ndarray) -> bool:
-    """True when the digraph of L (edge j -> i where L[i, j] < 0) has a directed spanning tree,
-    i.e. exactly one strongly connected component receives nothing from outside it."""
-    from scipy.sparse.csgraph import connected_components
-
+    """True when the digraph of L (edge j -> i where L[i, j] < 0) has a directed spanning tree:
+    some agent reaches every agent. Transitive closure by repeated squaring for small N, else
+    the condensation (exactly one strongly connected component receives nothing from outside)."""
     n = L.shape[0]
     A = (L < 0) & ~np.eye(n, dtype=bool)  # A[i, j]: i receives from j
+    if n <= 96:
+        C = (A.T | np.eye(n, dtype=bool)).astype(float)  # C[j, i]: j reaches i
+        steps = 1
+        while steps < n:
+            C = np.minimum(C @ C, 1.0)
+            steps *= 2
+        return bool((C > 0).all(axis=1).any())
+    from scipy.sparse.csgraph import connected_components
+
     k, lab = connected_components(csr_matrix(A.T.astype(np.int8)), directed=True, connection="strong")
     if k == 1:
         return True
