@@ -249,6 +249,37 @@ def test_position_setpoint_reached_with_speed_limit():
     assert np.all(peak <= bank.params.xy_vel_max * 1.02)
 
 
+def test_mixed_axis_setpoints_and_velocity_feed_forward():
+    """PX4 semantics per axis: altitude by position while flying a horizontal velocity; and a
+    moving position setpoint with its velocity as feed-forward is tracked closely."""
+    rng = np.random.default_rng(12)
+    n = 10
+    bank, sp = hovering(n, alt=10.0, seconds=6.0)
+    sp.pos[:, :2] = np.nan           # keep z by position ...
+    v = rng.uniform(-2, 2, (n, 2))
+    sp.vel[:, :2] = v                # ... fly x/y by velocity
+    run(bank, sp, 25.0)
+    np.testing.assert_allclose(bank.vel_ned[:, :2], v, atol=0.1)
+    np.testing.assert_allclose(bank.pos_ned[:, 2], -10.0, atol=0.1)
+    # circle at 1 m/s (radius 5 m): position setpoint, with (first half) and without (second
+    # half) its velocity as feed-forward; drag (1 m/s^2 at 1 m/s) is left to the loops
+    c = bank.pos_ned.copy()
+    ff = np.arange(n) < n // 2
+    errs = []
+    for k in range(int(20.0 / DT)):
+        t = k * DT
+        ang = t / 5.0
+        sp.pos[:] = c + np.array([5 * np.cos(ang) - 5, 5 * np.sin(ang), 0.0])
+        sp.vel[:] = np.nan
+        sp.vel[ff] = (-np.sin(ang), np.cos(ang), 0.0)
+        bank.step(DT, sp)
+        if t > 10.0:
+            errs.append(np.linalg.norm(bank.pos_ned - sp.pos, axis=1))
+    errs = np.max(errs, axis=0)
+    assert errs[ff].max() < 0.6
+    assert errs[ff].max() < 0.5 * errs[~ff].min()
+
+
 def test_batched_equals_per_vehicle():
     rng = np.random.default_rng(8)
     n = 6
@@ -335,6 +366,10 @@ def test_bad_input_names_the_field():
     sp = Setpoints.empty(2)
     with pytest.raises(ValueError, match=r"Setpoints\.pos"):
         bank.step(DT, sp)
+    sp3 = Setpoints.empty(3)
+    sp3.yaw = np.zeros(4)
+    with pytest.raises(ValueError, match=r"Setpoints\.yaw"):
+        bank.step(DT, sp3)
     with pytest.raises(ValueError, match="dt"):
         bank.step(float("nan"), Setpoints.empty(3))
     bank.params.xy_vel_max = float("nan")

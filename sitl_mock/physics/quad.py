@@ -481,7 +481,8 @@ class QuadBank:
         n = self.n
         if not (dt > 0.0 and math.isfinite(dt)):
             raise ValueError(f"QuadBank.step: dt must be a positive finite number, got {dt!r}")
-        if sp.pos.shape != (n, 3):
+        if (sp.pos.shape != (n, 3) or sp.vel.shape != (n, 3) or sp.acc.shape != (n, 3)
+                or sp.yaw.shape != (n,) or sp.yaw_rate.shape != (n,)):
             sp.validate(n)
         if wind_ned is None:
             wind = self._zero_wind

@@ -230,8 +230,9 @@ class RoverBank:
         """Advance by ``dt`` seconds; ``wind_ned`` is accepted and ignored (ground vehicle)."""
         if not (dt > 0.0 and math.isfinite(dt)):
             raise ValueError(f"RoverBank.step: dt must be a positive finite number, got {dt!r}")
-        if sp.pos.shape != (self.n, 3):
-            sp.validate(self.n)
+        n = self.n
+        if sp.pos.shape != (n, 3) or sp.vel.shape != (n, 3) or sp.acc.shape != (n, 3):
+            sp.validate(n)
         self.params.pack(self.n, self._P)
         rover_step_kernel(float(dt), self._P, self._state, self._poi_acc, self._armed,
                           self.battery_remaining, self._effort, sp.pos, sp.vel, sp.acc)
