@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import signal
 import threading
 import time
@@ -187,6 +188,7 @@ class Flight:
         self.theorem = None
         self.stats = {}
         self.ideal = None
+        self.wall0 = time.monotonic()
 
     # ------------------------------------------------------------------ helpers
     def now(self) -> float:
@@ -204,7 +206,7 @@ class Flight:
         if show:
             d = "" if detail is None else (": " + (detail if isinstance(detail, str) else json.dumps(detail, default=str)))
             who = f" vehicle {vehicle}" if vehicle is not None else ""
-            self.view.log(f"[{self.phase}] {what}{who}{d}")
+            self.view.log(f"[{self.phase} +{time.monotonic() - self.wall0:.1f}s] {what}{who}{d}")
 
     def name(self, k) -> str:
         return self.link.describe(k)
@@ -539,7 +541,8 @@ class Flight:
         self.full_ctrl = ctrl
         from fleetctl.theory import Monitor
 
-        self.monitor = Monitor.from_controller(ctrl, mission, energy_tol_rel=0.05, energy_tol_abs=1e-3)
+        self.monitor = self._monitor(ctrl, mission)
+        self.undirected = mission.model.law in ("consensus-proximity", "flocking") and not mission.directed_sensing
         self.alive = np.ones(N, dtype=bool)
         self.active_idx = np.arange(N)
         dog = Watchdog(N, fl.lost_timeout_s)
@@ -566,7 +569,8 @@ class Flight:
         last_t = 0.0
         tick_lat, tick_dt = [], []
         last_send = self.now()
-        stats = dict(min_pair=math.inf, min_clear=math.inf, clamp=0, edges_lost=0, edges_added=0, switches=0,
+        self._sep_active = False
+        stats = dict(min_pair=math.inf, min_phys=math.inf, min_clear=math.inf, clamp=0, edges_lost=0, edges_added=0, switches=0,
                      connected=True, strong=True, max_ratio=0.0 if bounds is not None else None,
                      e0=None, e_last=None, e_min=None, e_inc=0.0, min_sigma=None, late_setpoints=0)
         self.stats = stats
@@ -620,7 +624,8 @@ class Flight:
                     break
                 self.ctrl = ctrl
                 self.active_idx = keep
-                self.monitor = Monitor.from_controller(ctrl, sub, energy_tol_rel=0.05, energy_tol_abs=1e-3)
+                self.stats["min_pair"] = min(self.stats["min_pair"], self.monitor.min_distance)
+                self.monitor = self._monitor(ctrl, sub)
                 mass_a = np.asarray(sub.mass, float)
                 bounds_a = None if ctrl.input_bounds is None else np.asarray(ctrl.input_bounds, float)
                 st = FleetState(t, frames.flatten(self.p3[keep], dim), frames.flatten(self.v3[keep], dim), a_prev[keep])
@@ -647,6 +652,13 @@ class Flight:
                     stats["clamp"] += 1
                     u[over] *= (b_a[over] / un[over])[:, None]
             breaches = self.monitor.update(state, topo, u)
+            # physical separation (3-D: 2-D missions may fly in altitude layers)
+            if len(idx) >= 2:
+                dphys = metrics.min_pair_distance(self.p3[idx])
+                stats["min_phys"] = min(stats["min_phys"], dphys)
+                if dphys < fl.min_separation and not self._sep_active:
+                    breaches.append(_SepBreach(t, dphys, fl.min_separation))
+                self._sep_active = dphys < fl.min_separation
             acc = u / m_a[:, None]
             # setpoints
             if fl.setpoint_mode == "velocity":
@@ -679,8 +691,6 @@ class Flight:
             tick_dt.append(dt)
             # fleet metrics from flown telemetry
             pa = frames.flatten(self.p3[idx], dim)
-            if len(idx) >= 2:
-                stats["min_pair"] = min(stats["min_pair"], metrics.min_pair_distance(pa))
             if obs:
                 stats["min_clear"] = min(stats["min_clear"], _clearance(pa, obs))
             nb = topo.neighbours
@@ -688,11 +698,11 @@ class Flight:
             if prev_edges is not None and (ek.size != prev_edges.size or not np.array_equal(ek, prev_edges)):
                 stats["edges_lost"] += int(np.setdiff1d(prev_edges, ek).size)
                 stats["edges_added"] += int(np.setdiff1d(ek, prev_edges).size)
+            if prev_edges is None and stats.get("edges_initial") is None:
+                stats["edges_initial"] = int(ek.size // 2 if self.undirected else ek.size)
+            stats["edges_final"] = int(ek.size // 2 if self.undirected else ek.size)
             prev_edges = ek
-            try:
-                E = float(ctrl.energy(state, topo, leader))
-            except Exception:
-                E = float("nan")
+            E = self._E
             if stats["e0"] is None:
                 stats["e0"] = E
             stats["e_last"] = E
@@ -727,6 +737,7 @@ class Flight:
                 policy_hit = (fl.on_breach, f"safety breach: {what}")
                 break
             self._view(t, idx, u, b_a, topo, ages, lat, tick_dt)
+        stats["min_pair"] = min(stats["min_pair"], self.monitor.min_distance)
         self.tick_lat = np.asarray(tick_lat)
         self.tick_dt = np.asarray(tick_dt)
         self.hist_t, self.hist_p = np.asarray(hist_t), np.asarray(hist_p) if hist_p else np.zeros((0, N, dim))
@@ -737,9 +748,25 @@ class Flight:
             self.message = f"{policy_hit[1]}: policy {policy_hit[0]}"
             self.event("policy", detail=self.message)
 
+    def _monitor(self, ctrl, mission):
+        """Runtime monitor of the theorem invariants; the energy it evaluates is kept in
+        ``self._E`` so the tick computes it once. Energy tolerance 5 % (real vehicles are not
+        the ideal double integrators the energy argument is about)."""
+        from fleetctl.theory import Monitor
+
+        def energy(state, topo):
+            self._E = float(ctrl.energy(state, topo, ctrl.leader(state.t)))
+            return self._E
+
+        self._E = float("nan")
+        # separation is checked on the physical 3-D positions in the loop (min_separation=0 here:
+        # the monitor then only flags coincident agents)
+        return Monitor.from_controller(ctrl, mission, energy=energy, energy_tol_rel=0.05, energy_tol_abs=1e-3,
+                                       min_separation=0.0)
+
     def _view(self, t, idx, u, b, topo, ages, lat, tick_dt):
         lv = self.view
-        if lv.mode == "off":
+        if lv.mode == "off" or not lv.due():
             return
         N = self.N
         nbr = np.full(N, np.nan)
@@ -854,8 +881,11 @@ class Flight:
             "dt": 1.0 / self.rate, "steps": int(len(lat)), "seed": int(m.seed), "n_draws": 1,
             "wall_s": round(wall_s, 3),
             "min_pair_distance": None if not math.isfinite(s.get("min_pair", math.inf)) else s["min_pair"],
+            "min_physical_separation": None if not math.isfinite(s.get("min_phys", math.inf)) else s["min_phys"],
             "min_obstacle_clearance": None if not math.isfinite(s.get("min_clear", math.inf)) else s["min_clear"],
             "edges_lost": s.get("edges_lost", 0), "edges_added": s.get("edges_added", 0),
+            "edges_initial": s.get("edges_initial"), "edges_final": s.get("edges_final"),
+            "record_every": 1,
             "n_switches": s.get("switches", 0),
             "connected_throughout": None if mon is None else mon["breach_ticks"]["connectivity"] == 0,
             "strongly_connected_throughout": (None if mon is None or m.law != "flocking-directed"
@@ -923,6 +953,20 @@ class Flight:
             self.ideal = {"error": f"{type(e).__name__}: {e}"}
 
 
+@dataclass
+class _SepBreach:
+    """A breach of the physical minimum separation (3-D distance between vehicles)."""
+
+    t: float
+    value: float
+    bound: float
+    kind: str = "separation"
+
+    @property
+    def detail(self) -> str:
+        return f"two vehicles are {self.value:.3g} m apart (< {self.bound:g} m)"
+
+
 class _Interrupted(Exception):
     pass
 
@@ -948,7 +992,12 @@ def run_mission(mission, opts: RunOptions | None = None) -> RunResult:
             raise _Interrupted()
         f.takeoff()
         f.formup()
-        f.fly()
+        if os.environ.get("FLEETCTL_PROFILE_LOOP"):
+            import cProfile
+
+            cProfile.runctx("f.fly()", globals(), locals(), os.environ["FLEETCTL_PROFILE_LOOP"])
+        else:
+            f.fly()
         hold = 3.0 if f.exit == "aborted" and getattr(f, "policy", "") == "hold-all" else 0.0
         f.end(hold_s=hold)
     except _Interrupted:

@@ -76,6 +76,13 @@ class LiveView:
         except Exception:  # pragma: no cover - never break the loop for display
             pass
 
+    def due(self) -> bool:
+        """True when the next :meth:`update` would draw (build the FleetView only then)."""
+        if self.mode == "off":
+            return False
+        every = 0.25 if self.mode == "rich" else self.plain_every_s
+        return time.monotonic() - self._last >= every
+
     def update(self, view: FleetView, force: bool = False) -> None:
         if self.mode == "off":
             return
