@@ -98,6 +98,27 @@ def _edge_keys(topo) -> np.ndarray:
     return np.sort(nb.dst.astype(np.int64) * nb.n_agents + nb.src.astype(np.int64))
 
 
+def _min_pair(p: np.ndarray) -> float:
+    """Smallest pairwise distance [m]: dense for small fleets (a KD-tree costs more there)."""
+    N = p.shape[0]
+    if N < 2:
+        return math.inf
+    if N <= 128:
+        iu, ju = _triu(N)
+        d = p[iu] - p[ju]
+        return float(np.sqrt(np.einsum("ij,ij->i", d, d).min()))
+    return metrics.min_pair_distance(p)
+
+
+_TRIU: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _triu(N: int):
+    if N not in _TRIU:
+        _TRIU[N] = np.triu_indices(N, 1)
+    return _TRIU[N]
+
+
 def _obstacle_clearance(p: np.ndarray, spheres, walls) -> float:
     """Smallest signed distance [m] of any agent to any obstacle surface (negative = inside)."""
     best = math.inf
@@ -233,7 +254,7 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
     removed = 0
     added = 0
     switch_times: list[float] = []
-    min_pair = metrics.min_pair_distance(p)
+    min_pair = _min_pair(p)
     clearance = _obstacle_clearance(p, spheres, walls) if (spheres or walls) else None
     u0, a_start, c_start = accel(0.0, p, v, a_prev, topo)
     max_ratio = metrics.input_ratio(u0, bounds) if bounds is not None else None
@@ -307,7 +328,7 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
             else:
                 topo = new
         E = E_end
-        min_pair = min(min_pair, metrics.min_pair_distance(p))
+        min_pair = min(min_pair, _min_pair(p))
         if clearance is not None:
             clearance = min(clearance, _obstacle_clearance(p, spheres, walls))
         u_start, a_start, c_start = accel(t1, p, v, a_prev, topo)
