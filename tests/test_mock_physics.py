@@ -123,6 +123,7 @@ def test_acceleration_step_response_time():
     sp.pos[:] = np.nan
     sp.acc[:] = cmd
     t90 = np.full(n, np.nan)
+    peak = np.zeros(n)
     p = bank.params
     for k in range(int(1.5 / DT)):
         bank.step(DT, sp)
@@ -131,7 +132,10 @@ def test_acceleration_step_response_time():
         along = np.sum(a_thr[:, :2] * cmd[:, :2], axis=1) / mag
         hit = np.isnan(t90) & (along >= 0.9 * mag)
         t90[hit] = (k + 1) * DT
+        peak = np.maximum(peak, along)
     assert not np.isnan(t90).any()
+    # kappa1 = kappa2^2/4: critically damped attitude loop, so (almost) no overshoot
+    assert np.all(peak <= 1.03 * mag), (peak / mag).max()
     assert np.all(t90 <= INNER_LOOP_T90_MAX_S), t90.max()
     assert np.all(t90 >= 0.1)  # rotors and attitude take time: not an ideal integrator
     # at the end it produces the command (no steady-state error in the inner loop)
