@@ -316,10 +316,11 @@ def _laws(rng, N, n):
     h = rand_h(rng, N)
     delta = rng.normal(size=(N, n))
     prm = flock_params(rng, N, n, r, leader=True)
+    prm_ob = flock_params(rng, N, n, r, leader=True, obstacles=True)
     acc = rng.normal(size=(N, n))
 
     def mk(name):
-        def f(p, v, src, dst, w, perm, L):
+        def f(p, v, src, dst, w, perm, L, shift=0.0):
             P = perm
             if name == "3.3":
                 return C.consensus_digraph(p, v, src, dst, w, 1.3, 0.7, delta[P])
@@ -335,13 +336,18 @@ def _laws(rng, N, n):
             if name == "3.49":
                 R, eta = C.consensus_proximity_accel_terms(p, v, src, dst, w, m[P], apf_b, h[P], L)
                 return C.accel_law_shared(R, eta, src, dst, w, acc[P])
-            q = F.FlockingParams(**{**prm.__dict__, "kappa": prm.kappa[P], "omega": prm.omega[P], "mass": prm.mass[P],
-                                   "h": prm.h[P]})
-            return F.flocking_inputs(p, v, src, dst, q, L if name == "4.22" else None)
+            base = prm_ob if name == "4.28" else prm
+            q = F.FlockingParams(**{**base.__dict__, "kappa": base.kappa[P], "omega": base.omega[P],
+                                   "mass": base.mass[P], "h": base.h[P], "kappa_ob": base.kappa_ob[P]})
+            if name == "4.28":  # obstacles move with a translation of the whole scene
+                q = F.FlockingParams(**{**q.__dict__,
+                                       "spheres": tuple((c + shift, rr) for c, rr in q.spheres),
+                                       "walls": tuple((y + shift, a) for y, a in q.walls)})
+            return F.flocking_inputs(p, v, src, dst, q, None if name == "4.4" else L)
 
         return f
 
-    return [(k, mk(k)) for k in ("3.3", "3.17", "3.24", "3.32", "3.43", "3.49", "4.4", "4.22")]
+    return [(k, mk(k)) for k in ("3.3", "3.17", "3.24", "3.32", "3.43", "3.49", "4.4", "4.22", "4.28")]
 
 
 def test_translation_invariance_permutation_equivariance_and_locality():
@@ -359,13 +365,14 @@ def test_translation_invariance_permutation_equivariance_and_locality():
             # translation: shift every position (and the leader's) by the same vector
             c = rng.normal(size=n) * 10
             Lc = LeaderState(L.p + c, L.v, L.a)
-            np.testing.assert_allclose(f(p + c, v, src, dst, w, ident, Lc), u, rtol=1e-9, atol=1e-9, err_msg=name)
+            np.testing.assert_allclose(f(p + c, v, src, dst, w, ident, Lc, c), u, rtol=1e-9, atol=1e-9, err_msg=name)
             # permutation: relabel agents k -> inv[k]; inputs relabel the same way
             P = rng.permutation(N)
             inv = np.argsort(P)
             up = f(p[P], v[P], inv[src], inv[dst], w, P, L)
             np.testing.assert_allclose(up, u[P], rtol=1e-9, atol=1e-9, err_msg=name)
             # locality: change an agent that is not an in-neighbour of i (nor i) -> u_i unchanged
+            # (for (4.28) the obstacles are the environment, fixed; each agent sees its own p̌_ik)
             for i in range(N):
                 others = [k for k in range(N) if k != i and k not in set(src[dst == i].tolist())]
                 if not others:

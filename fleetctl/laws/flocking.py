@@ -157,7 +157,8 @@ def design_gains(u_hat, dim: int, apf: FlockingAPF, vel_gain: float, *, h=None, 
     theta_hat_ob = ob_gain if M else 0.0
     # with obstacles one common bound φ̂* = max(φ̂, φ̂_o), ϑ̂* = max(ϑ̂, ϑ̂_o): (4.32)/(4.35) as written
     phi_s, th_s = max(phi_hat, phi_hat_ob), max(theta_hat, theta_hat_ob)
-    kappa = budget / (denom * (phi_s + th_s))
+    # (1 − 1e-12): keep Σ κ_ij (φ̂*+ϑ̂*) ≤ b_i true in floating point, not just on paper
+    kappa = budget / (denom * (phi_s + th_s)) * (1.0 - 1e-12)
     kappa_ob = kappa.copy() if M else np.zeros(N)
     return {
         "kappa": kappa, "kappa_ob": kappa_ob, "omega": 1.0 / kappa, "budget": budget,
