@@ -97,27 +97,32 @@ def bench(n: int, steps: int, rng, naive_agents: int | None):
         topo = ctrl.update_topology(topo, st)
         u = ctrl.inputs(st, topo, None)
     t0 = time.perf_counter()
+    c0 = time.process_time()
     for _ in range(steps):
         p = p + DT * v
         st = FleetState(0.0, p, v)
         topo = ctrl.update_topology(topo, st)
         u = ctrl.inputs(st, topo, None)
     wall = time.perf_counter() - t0
+    cpu = time.process_time() - c0
     rate = n * steps / wall
     deg = topo.neighbours.n_edges / n
     res = {"N": n, "steps": steps, "wall_s": wall, "agent_steps_per_s": rate, "mean_degree": deg,
-           "us_per_step": wall / steps * 1e6}
+           "us_per_step": wall / steps * 1e6, "cpu_agent_steps_per_s": n * steps / max(cpu, 1e-9)}
     if naive_agents:
         prev = topo.edge_set() if hasattr(topo, "edge_set") else topo.neighbours.edge_set()
         agents = list(range(n)) if naive_agents >= n else list(rng.choice(n, naive_agents, replace=False))
         p2 = p + DT * v
         st2 = FleetState(0.0, p2, v)
         t1 = time.perf_counter()
+        c1 = time.process_time()
         nu, _ = naive_inputs(ctrl, p2, v, prev, agents)
         nwall = time.perf_counter() - t1
+        ncpu = time.process_time() - c1
         u2 = ctrl.inputs(st2, ctrl.update_topology(topo, st2), None)
         err = max(float(np.max(np.abs(np.array(nu[i]) - u2[i]))) for i in agents)
-        res.update(naive_agent_steps_per_s=len(agents) / nwall, naive_agents=len(agents), max_abs_diff=err)
+        res.update(naive_agent_steps_per_s=len(agents) / nwall, naive_agents=len(agents), max_abs_diff=err,
+                   naive_cpu_agent_steps_per_s=len(agents) / max(ncpu, 1e-9))
         res["speedup"] = rate / res["naive_agent_steps_per_s"]
     return res
 
@@ -129,16 +134,21 @@ def main():
     args = ap.parse_args()
     rng = np.random.default_rng(0)
     print(f"python {platform.python_version()}, numpy {np.__version__}, {platform.processor() or platform.machine()}")
-    print(f"{'N':>6} {'deg':>5} {'steps':>6} {'us/step':>10} {'agent-steps/s':>14} "
-          f"{'naive a-s/s':>12} {'speed-up':>9} {'max|du|':>9}")
+    print(f"load average at start: {os.getloadavg()[0]:.1f} (wall-clock rates suffer on a busy machine; "
+          "the per-CPU-second rates count only this process's CPU time)")
+    print(f"{'N':>6} {'deg':>5} {'steps':>6} {'us/step':>10} {'agent-steps/s':>14} {'per CPU-s':>12} "
+          f"{'naive a-s/s':>12} {'naive/CPU-s':>12} {'speed-up':>9} {'max|du|':>9}")
     for n in (int(x) for x in args.sizes.split(",")):
         steps = {10: 2000, 100: 2000, 1000: 1000, 10000: 100}.get(n, max(20, 1_000_000 // n))  # ≤ 20 s of motion
         if args.quick:
             steps = max(5, steps // 20)
         naive = None if n > 1000 else (n if n <= 100 else 100)
         r = bench(n, steps, rng, naive)
-        nv = f"{r['naive_agent_steps_per_s']:12.0f} {r['speedup']:9.0f} {r['max_abs_diff']:9.1e}" if naive else f"{'-':>12} {'-':>9} {'-':>9}"
-        print(f"{n:6d} {r['mean_degree']:5.1f} {steps:6d} {r['us_per_step']:10.1f} {r['agent_steps_per_s']:14.0f} {nv}")
+        nv = (f"{r['naive_agent_steps_per_s']:12.0f} {r['naive_cpu_agent_steps_per_s']:12.0f} {r['speedup']:9.0f} "
+              f"{r['max_abs_diff']:9.1e}") if naive else f"{'-':>12} {'-':>12} {'-':>9} {'-':>9}"
+        print(f"{n:6d} {r['mean_degree']:5.1f} {steps:6d} {r['us_per_step']:10.1f} {r['agent_steps_per_s']:14.0f} "
+              f"{r['cpu_agent_steps_per_s']:12.0f} {nv}")
+    print(f"load average at end: {os.getloadavg()[0]:.1f}")
 
 
 if __name__ == "__main__":
