@@ -565,6 +565,7 @@ class Flight:
         period = 1.0 / self.rate
         self.link.streamer = None
         self.t0 = self.now()
+        self.event("outer loop started", detail={"clock_t0": self.t0, "rate_hz": self.rate}, show=False)
         t_next = self.t0
         last_t = 0.0
         tick_lat, tick_dt = [], []
