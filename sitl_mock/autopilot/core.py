@@ -187,14 +187,17 @@ class Autopilot:
         self._event(i, why)
 
     def takeoff(self, i: int, alt_amsl: float, home_alt: float, t: float, pos_ned, yaw) -> int:
-        """NAV_TAKEOFF: PX4 takes the altitude from MIS_TAKEOFF_ALT unless param7 (AMSL) is set."""
+        """NAV_TAKEOFF: altitude param7 (m AMSL) if finite, at least home + MIS_TAKEOFF_ALT
+        (MAVSDK sends NaN: MIS_TAKEOFF_ALT); ``home_alt`` is this vehicle's home altitude AMSL."""
         if self.dead[i]:
             return px4.FAILED
         if self.is_rover[i]:
             return px4.DENIED
         self._enter(i, TAKEOFF, pos_ned, float(yaw[i]), t)
         if math.isfinite(alt_amsl):
-            self.hold_ned[i, 2] = -(alt_amsl - home_alt)
+            # as PX4's navigator: never below home + MIS_TAKEOFF_ALT ("Using minimum takeoff altitude")
+            z = self.origin_ned[i, 2] - (alt_amsl - home_alt)
+            self.hold_ned[i, 2] = min(z, self.hold_ned[i, 2])
         return px4.ACCEPTED
 
     def offboard_setpoint(self, i: int, t: float, pos, vel, acc, yaw: float, yaw_rate: float,
