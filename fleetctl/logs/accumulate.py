@@ -152,7 +152,6 @@ class FleetAccumulator:
         self.dim = int(dim)
         self.stale_s = float(stale_s)
         self.t0 = t0
-        self.next_tick: float | None = None
         self.n_ticks = 0
         # carried latest state per vehicle
         self.last_t = np.full(N, -np.inf)
@@ -198,23 +197,26 @@ class FleetAccumulator:
             self._ticks(pos, sp)
 
     def _ticks(self, pos: np.ndarray, sp: np.ndarray) -> None:
-        t_hi = float(pos["t"].max())
-        if self.next_tick is None:
-            self.next_tick = float(pos["t"][0]) if self.t0 is None else float(self.t0)
-        if t_hi < self.next_tick:
+        # times relative to t0: absolute tlog times (~1.7e9 s) have only 0.24 µs resolution
+        if self.t0 is None:
+            self.t0 = float(pos["t"][0])
+        t0 = self.t0
+        t_hi = float(pos["t"].max()) - t0
+        k0 = self.n_ticks
+        K = int(math.floor(t_hi / self.tick_dt + 1e-9)) + 1 - k0
+        if K <= 0:
             self._carry(pos, sp)
             return
-        K = int(math.floor((t_hi - self.next_tick) / self.tick_dt + 1e-9)) + 1
-        ticks = self.next_tick + self.tick_dt * np.arange(K)
+        ticks = (k0 + np.arange(K)) * self.tick_dt  # tick k at k·dt exactly (no accumulation)
         N = self.N
         P = np.full((K, N, 3), np.nan)
         V = np.full((K, N, 3), np.nan)
         A = np.full((K, N, 3), np.nan)
         alive = np.zeros((K, N), bool)
-        eps = 1e-9
+        eps = 1e-6  # tlog timestamps are whole µs: a sample within 1 µs of a tick is at it
         for i, vid in enumerate(self.vids):
             rows = pos[pos["vid"] == vid]
-            tt = np.concatenate([[self.last_t[i]], rows["t"]])
+            tt = np.concatenate([[self.last_t[i]], rows["t"] - t0])
             pp = np.concatenate([self.last_p[i][None], rows["p"]])
             vv = np.concatenate([self.last_v[i][None], rows["v"]])
             k = np.searchsorted(tt, ticks + eps, side="right") - 1
@@ -228,25 +230,24 @@ class FleetAccumulator:
             V[:, i] = vk
             alive[:, i] = ok
             s = sp[sp["vid"] == vid] if sp.size else sp
-            ta = np.concatenate([[self.last_a_t[i]], s["t"]]) if s.size else np.array([self.last_a_t[i]])
+            ta = np.concatenate([[self.last_a_t[i]], s["t"] - t0]) if s.size else np.array([self.last_a_t[i]])
             aa = np.concatenate([self.last_a[i][None], s["a"]]) if s.size else self.last_a[i][None]
             ka = np.searchsorted(ta, ticks + eps, side="right") - 1
             oka = (ka >= 0) & (ticks - ta[np.maximum(ka, 0)] <= self.stale_s)
             A[:, i] = np.where(oka[:, None], aa[np.maximum(ka, 0)], np.nan)
         self._carry(pos, sp)
-        self._metrics(ticks, P, V, A, alive)
-        self.next_tick = float(ticks[-1] + self.tick_dt)
+        self._metrics(ticks + t0, P, V, A, alive)
         self.n_ticks += K
 
     def _carry(self, pos, sp) -> None:
         for i, vid in enumerate(self.vids):
             rows = pos[pos["vid"] == vid]
             if rows.size:
-                self.last_t[i], self.last_p[i], self.last_v[i] = rows["t"][-1], rows["p"][-1], rows["v"][-1]
+                self.last_t[i], self.last_p[i], self.last_v[i] = rows["t"][-1] - self.t0, rows["p"][-1], rows["v"][-1]
             if sp.size:
                 s = sp[sp["vid"] == vid]
                 if s.size:
-                    self.last_a_t[i], self.last_a[i] = s["t"][-1], s["a"][-1]
+                    self.last_a_t[i], self.last_a[i] = s["t"][-1] - self.t0, s["a"][-1]
 
     # ------------------------------------------------------------------ metrics
     def _metrics(self, ticks, P, V, A, alive) -> None:

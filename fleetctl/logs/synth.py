@@ -51,10 +51,11 @@ class SynthTruth:
 
 
 def _pos(spawn, t, R, w):
-    # smooth start: the formation accelerates around a circle of radius R
-    ramp = min(t / 5.0, 1.0)
-    ang = w * t * ramp
-    c = np.array([R * math.sin(ang), R * (1 - math.cos(ang)), 2.0 * min(t / 3.0, 1.0)])
+    # smooth start (continuous velocity): the formation speeds up around a circle of radius R
+    # over 5 s and climbs 2 m over 3 s
+    ang = w * t * t / 10.0 if t < 5.0 else w * (t - 2.5)
+    z = 1.0 - math.cos(math.pi * min(max(t, 0.0), 3.0) / 3.0)
+    c = np.array([R * math.sin(ang), R * (1 - math.cos(ang)), z])
     return np.asarray(spawn, float) + c
 
 

@@ -3,7 +3,7 @@
 Pass 1 (:func:`scan_tlog`) finds the vehicles (systems whose HEARTBEAT names a real autopilot,
 or that send LOCAL_POSITION_NED) and each one's local-frame origin (GPS_GLOBAL_ORIGIN, else
 HOME_POSITION, else the median over the first 50 pairs of GLOBAL_POSITION_INT and the
-LOCAL_POSITION_NED nearest in time), with ``fleetctl.link.frames`` (the project's only
+latest LOCAL_POSITION_NED before it, carried to the fix's time_boot_ms with its velocity), with ``fleetctl.link.frames`` (the project's only
 ENU/NED/geodetic code). The mission frame's reference point is the origin of the lowest sysid
 unless given. Pass 2 (:func:`tlog_telemetry`) converts every chunk to the mission frame.
 
@@ -63,6 +63,7 @@ def scan_tlog(path, chunk_bytes: int = 4 << 20) -> TlogScan:
     gpo: dict[int, frames.GeoPoint] = {}
     home: dict[int, frames.GeoPoint] = {}
     pairs: dict[int, list[frames.GeoPoint]] = {}
+    lp_last: dict[int, np.ndarray] = {}
     t_first, t_last, n = np.inf, -np.inf, 0
     for b in reader.batches():
         n += len(b)
@@ -91,24 +92,35 @@ def scan_tlog(path, chunk_bytes: int = 4 << 20) -> TlogScan:
                     hp = frames.GeoPoint.from_e7(int(r["latitude"]), int(r["longitude"]), int(r["altitude"]))
                     home[s] = frames.origin_from_home(hp, [float(r["x"]), float(r["y"]), float(r["z"])])
         gp = m.get("GLOBAL_POSITION_INT")
-        if gp is not None and lp is not None:
+        if gp is not None:
             for s in np.unique(gp["sysid"]).tolist():
                 if len(pairs.setdefault(s, [])) >= N_PAIRS:
                     continue
                 gs = gp[gp["sysid"] == s]
-                ls = lp[lp["sysid"] == s]
-                if ls.size == 0:
+                ls = lp[lp["sysid"] == s] if lp is not None else lp_last.get(s, lp)
+                if s in lp_last and ls is not None:
+                    ls = np.concatenate([lp_last[s], ls]) if ls is not lp_last[s] else ls
+                if ls is None or ls.size == 0:
                     continue
                 tb = ls["time_boot_ms"].astype(np.int64)
-                for r in gs[: N_PAIRS - len(pairs[s])]:
-                    k = int(np.argmin(np.abs(tb - int(r["time_boot_ms"]))))
+                for r in gs:
+                    if len(pairs[s]) >= N_PAIRS:
+                        break
+                    # the latest LOCAL_POSITION_NED at or before this fix (by time_boot_ms),
+                    # carried forward with its velocity: causal, so chunking does not matter
+                    k = int(np.searchsorted(tb, int(r["time_boot_ms"]), side="right")) - 1
+                    if k < 0:
+                        continue
                     dt = (int(r["time_boot_ms"]) - int(tb[k])) * 1e-3
-                    if abs(dt) > 0.1:
+                    if dt > 0.1:
                         continue
                     L = ls[k]
                     local = np.array([L["x"] + L["vx"] * dt, L["y"] + L["vy"] * dt, L["z"] + L["vz"] * dt], float)
                     pairs[s].append(frames.origin_from_global_and_local(r["lat"] * 1e-7, r["lon"] * 1e-7,
                                                                        r["alt"] * 1e-3, local))
+        if lp is not None:
+            for s in np.unique(lp["sysid"]).tolist():
+                lp_last[s] = lp[lp["sysid"] == s][-1:]
     vehicles = sorted((set(autopilot) | lpos_sys) - gcs)
     origins, source = {}, {}
     for s in vehicles:
