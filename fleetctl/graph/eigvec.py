@@ -278,3 +278,47 @@ def spanning_tree_gamma(g: WeightedDigraph) -> tuple[np.ndarray, np.ndarray]:
     gamma = z / Z
     J = (dz - gamma[None, :, None] * dz.sum(axis=1, keepdims=True)) / Z
     return gamma, J
+
+
+def gamma_gradient_pairs(g: WeightedDigraph, q: np.ndarray, m: np.ndarray,
+                         gamma: np.ndarray | None = None, G: np.ndarray | None = None) -> np.ndarray:
+    """Selected entries ``∇_{p_q[k]} γ_{m[k]}`` (K, n) of the Jacobian of :func:`gamma_jacobian`.
+
+    Same formula (G1), but only the edges incident to each q[k] contribute, so the cost is
+    O(N³ + K · degree) instead of O(E · N · n): this is what (4.53) needs (K = E + N pairs
+    (i, i) and (i, j)) for large fleets.
+    """
+    n = g.n_agents
+    if gamma is None or G is None:
+        L = g.laplacian()
+        gamma = left_eigvec(L) if gamma is None else gamma
+        G = group_inverse(L, gamma) if G is None else G
+    q = np.asarray(q, dtype=np.int64)
+    m = np.asarray(m, dtype=np.int64)
+    dim = g.unit.shape[1]
+    E = g.src.shape[0]
+    out = np.zeros((q.shape[0], dim))
+    if E == 0 or q.shape[0] == 0:
+        return out
+    k, l = g.dst, g.src
+    w = -(gamma[k] * g.da)  # (E,)
+    # incidence lists: node -> (edge, sign) with +1 where the node receives, -1 where it sends
+    nodes = np.concatenate([k, l])
+    edges = np.concatenate([np.arange(E), np.arange(E)])
+    signs = np.concatenate([np.ones(E), -np.ones(E)])
+    order = np.argsort(nodes, kind="stable")
+    edges, signs = edges[order], signs[order]
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(np.bincount(nodes, minlength=n), out=indptr[1:])
+    counts = indptr[q + 1] - indptr[q]
+    rep = np.repeat(np.arange(q.shape[0]), counts)
+    start = np.repeat(indptr[q], counts)
+    offs = np.arange(rep.shape[0]) - np.repeat(np.cumsum(counts) - counts, counts)
+    pos = start + offs
+    e = edges[pos]
+    mm = m[rep]
+    coef = signs[pos] * w[e] * (G[k[e], mm] - G[l[e], mm])  # (M,)
+    contrib = coef[:, None] * g.unit[e]
+    for d in range(dim):
+        out[:, d] = np.bincount(rep, weights=contrib[:, d], minlength=q.shape[0])
+    return out

@@ -45,6 +45,7 @@ from fleetctl.errors import MissionError
 from fleetctl.graph.eigvec import (
     NotRootedError,
     WeightedDigraph,
+    gamma_gradient_pairs,
     gamma_jacobian,
     generalized_algebraic_connectivity,
     group_inverse,
@@ -214,7 +215,7 @@ class DirectedEval:
 
     graph: WeightedDigraph
     gamma: np.ndarray
-    J: np.ndarray | None
+    J: np.ndarray | None  # only with evaluate(..., full_jacobian=True)
     mu: np.ndarray | None
     psi: np.ndarray
     phi: np.ndarray
@@ -223,10 +224,12 @@ class DirectedEval:
     degraded: bool
 
 
-def evaluate(p: np.ndarray, nb: Neighbours, params: DirectedParams, jacobian: bool = True) -> DirectedEval:
-    """γ, its Jacobian, μ_ij, ψ_ij, φ_ij, ϕ_ij and ∇_{p_i}μ_ij (4.49) on every edge with a_ij > 0.
+def evaluate(p: np.ndarray, nb: Neighbours, params: DirectedParams, jacobian: bool = True,
+             full_jacobian: bool = False) -> DirectedEval:
+    """γ, μ_ij, ψ_ij, φ_ij, ϕ_ij and ∇_{p_i}μ_ij (4.49) on every edge with a_ij > 0.
 
-    ``jacobian=False`` skips ∇γ (J, grad_mu are None): enough for the energy (4.57)."""
+    ``jacobian=False`` skips ∇γ (grad_mu is None): enough for the energy (4.57).
+    ``full_jacobian=True`` also fills ``J`` (N, N, n) (otherwise None; O(E N n))."""
     g = _positive(weighted_digraph(p, nb, params))
     n = g.n_agents
     i, j = g.dst, g.src
@@ -250,8 +253,11 @@ def evaluate(p: np.ndarray, nb: Neighbours, params: DirectedParams, jacobian: bo
         return DirectedEval(g, gamma, None, mu, psi, phi, varphi, None, False)
     L = g.laplacian()
     G = group_inverse(L, gamma)
-    gamma, J = gamma_jacobian(g, gamma, G)
-    grad_mu = dmu_i[:, None] * J[i, i] + dmu_j[:, None] * J[i, j]
+    E = i.shape[0]
+    # only ∇_{p_i}γ_i and ∇_{p_i}γ_j for the edges (j -> i) are needed (4.49)
+    pairs = gamma_gradient_pairs(g, np.concatenate([i, i]), np.concatenate([i, j]), gamma, G)
+    grad_mu = dmu_i[:, None] * pairs[:E] + dmu_j[:, None] * pairs[E:]
+    J = gamma_jacobian(g, gamma, G)[1] if full_jacobian else None
     return DirectedEval(g, gamma, J, mu, psi, phi, varphi, grad_mu, False)
 
 
