@@ -133,3 +133,20 @@ def test_same_topology_object_is_cheap_path_and_equal_new_object_is_no_switch():
     mon.update(st(p), Topo(nb))
     mon.update(st(p, 0.1), Topo(proximity_neighbours(p, 1.5)))  # equal edges, new object
     assert mon.switches == 0
+
+
+def test_obstacle_clearance_sphere_and_wall():
+    p = line(3)
+    topo = Topo(proximity_neighbours(p, 1.5))
+    mon = Monitor(3, spheres=[([1.0, 3.0], 1.0)], walls=[([0.0, -1.0], [0.0, 1.0])], obstacle_clearance=0.5)
+    assert mon.update(st(p), topo) == []
+    q = p.copy()
+    q[1, 1] = 1.6  # 0.4 m from the sphere surface
+    b = mon.update(st(q, 0.1), topo)
+    assert [x.kind for x in b] == ["obstacle"] and b[0].agents == (2,) and abs(b[0].value - 0.4) < 1e-12
+    q = p.copy()
+    q[2, 1] = -1.2  # behind the wall (inside the obstacle half-space)
+    mon2 = Monitor(3, walls=[([0.0, -1.0], [0.0, 1.0])])
+    b = mon2.update(st(q), topo)
+    assert [x.kind for x in b] == ["obstacle"] and b[0].value < 0
+    assert mon2.summary()["min_obstacle_clearance"] < 0

@@ -9,6 +9,8 @@ times and worst values for the run's record.
 What is watched (the guarantees of Theorems 3.4-3.6 and 4.1-4.4, and plain safety):
 
 * ``separation``: min ‖p_i − p_j‖ < ``min_separation`` [m] (KD-tree, O(N log N)).
+* ``obstacle``: an agent closer than ``obstacle_clearance`` [m] to an obstacle surface (spheres
+  and walls, signed distance; negative inside) (Theorems 4.3-4.4).
 * ``edge_lost``: an edge of the previous tick's topology is gone (the theorems say no edge is
   ever lost, Theorems 3.4 (i), 4.1 (i)); the detail says whether it was an initial edge.
 * ``connectivity``: the topology's graph is not connected (undirected laws) / not strongly
@@ -34,7 +36,7 @@ from scipy.spatial import cKDTree
 
 from fleetctl.graph import is_connected, is_strongly_connected
 
-KINDS = ("separation", "edge_lost", "connectivity", "input_bound", "energy_increase")
+KINDS = ("separation", "obstacle", "edge_lost", "connectivity", "input_bound", "energy_increase")
 
 
 @dataclass(frozen=True)
@@ -94,13 +96,17 @@ class Monitor:
         directed: check strong connectivity instead of connectivity.
         check_connectivity, check_edges: switch those checks off (e.g. fixed digraphs).
         max_breaches: at most this many onsets are kept in ``breaches``.
+        spheres: sequence of (centre (n,), radius) [m]; walls: sequence of (point (n,), unit
+            normal (n,) into free space); obstacle_clearance: threshold on the signed distance
+            to their surfaces [m] (0: breach when an agent is inside).
     """
 
     def __init__(self, n_agents: int, *, min_separation: float = 0.0, input_bounds=None,
                  input_tol: float = 1e-6, energy: Callable | None = None,
                  energy_tol_abs: float = 1e-9, energy_tol_rel: float = 1e-6,
                  directed: bool = False, check_connectivity: bool = True,
-                 check_edges: bool = True, max_breaches: int = 1000):
+                 check_edges: bool = True, max_breaches: int = 1000,
+                 spheres=(), walls=(), obstacle_clearance: float = 0.0):
         self.n = int(n_agents)
         self.min_separation = float(min_separation)
         self.input_bounds = None if input_bounds is None else np.broadcast_to(
@@ -113,6 +119,9 @@ class Monitor:
         self.check_connectivity = bool(check_connectivity)
         self.check_edges = bool(check_edges)
         self.max_breaches = int(max_breaches)
+        self.spheres = [(np.asarray(c, float), float(rad)) for c, rad in spheres]
+        self.walls = [(np.asarray(y, float), np.asarray(a, float) / np.linalg.norm(a)) for y, a in walls]
+        self.obstacle_clearance = float(obstacle_clearance)
         self.reset()
 
     @classmethod
@@ -137,6 +146,9 @@ class Monitor:
             check_connectivity=True,
             check_edges=law not in ("consensus-digraph", "flocking-directed"),
         )
+        fp = getattr(ctrl, "fparams", None)
+        if fp is not None:
+            kw["spheres"], kw["walls"] = tuple(fp.spheres), tuple(fp.walls)
         if law == "consensus-digraph":
             kw["check_connectivity"] = False
         kw.update(overrides)
@@ -151,6 +163,7 @@ class Monitor:
         self.first_t: dict[str, float | None] = {k: None for k in KINDS}
         self.worst: dict[str, float | None] = {k: None for k in KINDS}
         self.min_distance = float("inf")
+        self.min_clearance = float("inf")
         self.max_input_ratio = None if self.input_bounds is None else 0.0
         self.max_energy_increase = 0.0
         self.edges_lost = 0
@@ -202,6 +215,20 @@ class Monitor:
             b = self._flag("separation", bad, t, dmin, bound, (i, j),
                            f"agents {i + 1} and {j + 1} are {dmin:.3g} m apart (< {bound:g} m)",
                            worse=min)
+            if b:
+                out.append(b)
+
+        # obstacles: signed distance to every surface (negative inside)
+        if self.spheres or self.walls:
+            cols = [np.linalg.norm(p - c, axis=1) - rad for c, rad in self.spheres]
+            cols += [(p - y) @ a for y, a in self.walls]
+            clr = np.stack(cols, axis=1)
+            i, k = np.unravel_index(int(np.argmin(clr)), clr.shape)
+            cmin = float(clr[i, k])
+            self.min_clearance = min(self.min_clearance, cmin)
+            b = self._flag("obstacle", cmin < self.obstacle_clearance if self.obstacle_clearance > 0
+                           else cmin <= 0.0, t, cmin, self.obstacle_clearance, (i,),
+                           f"agent {i + 1} is {cmin:.3g} m from obstacle {k + 1}'s surface", worse=min)
             if b:
                 out.append(b)
 
@@ -283,6 +310,7 @@ class Monitor:
             "first_breach_t": dict(self.first_t),
             "worst": dict(self.worst),
             "min_pair_distance": None if not np.isfinite(self.min_distance) else self.min_distance,
+            "min_obstacle_clearance": None if not np.isfinite(self.min_clearance) else self.min_clearance,
             "max_input_ratio": self.max_input_ratio,
             "max_energy_increase": self.max_energy_increase if self.energy is not None else None,
             "edges_lost": self.edges_lost,
