@@ -38,6 +38,13 @@ class GroundStation:
             self.conn.setup_signing(signing_key, sign_outgoing=True)
         self.mav = self.conn.mav
 
+    def hello(self, vehicle_port: int) -> None:
+        """Speak first to the vehicle's local port (a HEARTBEAT, as MAVSDK sends at 1 Hz), so it
+        answers here again (PX4 answers the address its peer last spoke from)."""
+        hb = self.mav.heartbeat_encode(6, 8, 0, 0, 4).pack(self.mav)  # GCS, invalid autopilot
+        addr = ("127.0.0.1", vehicle_port)
+        self.conn.port.sendto(hb, addr)
+
     def close(self) -> None:
         self.conn.close()
 

@@ -176,11 +176,16 @@ class Handler:
             self._reject(i)
             return
         pos, vel, acc = _vectors(msg, tm)
-        if frame == _FRAME_BODY_NED:
+        if frame == _FRAME_BODY_NED:  # rotate velocity and acceleration by the current yaw
             psi = float(F.yaw()[i])
             c, s = math.cos(psi), math.sin(psi)
             for v in (vel, acc):
                 x, y = v[0], v[1]
+                if math.isnan(x) and math.isnan(y):
+                    continue
+                if math.isnan(x) or math.isnan(y) or not (math.isfinite(x) and math.isfinite(y)):
+                    self._reject(i)  # half a body-frame vector, or a non-finite one
+                    return
                 v[0], v[1] = c * x - s * y, s * x + c * y
         pos = pos + F.ap.origin_ned[i]  # local -> world
         self._store(i, tm, pos, vel, acc, msg)
