@@ -371,3 +371,32 @@ def test_energy_and_disagreement():
     assert not topo.strongly_connected
     u = ctrl.inputs(st, topo)
     assert np.all(np.isfinite(u)) and ctrl.last_degraded
+
+
+def test_gradient_pairs_match_full_jacobian():
+    from fleetctl.graph.eigvec import gamma_gradient_pairs
+
+    rng = np.random.default_rng(12)
+    for n in (3, 7, 15, 30):
+        p, r = _strong_config(rng, n, box=0.45 * np.sqrt(n), dim=3)
+        _, _, g = _positive_graph(p, r)
+        _, J = gamma_jacobian(g)
+        q, m = rng.integers(0, n, 80), rng.integers(0, n, 80)
+        assert np.allclose(gamma_gradient_pairs(g, q, m), J[q, m], atol=1e-13)
+
+
+def test_monitor_values():
+    from fleetctl.theory.directed import directed_monitor
+
+    rng = np.random.default_rng(13)
+    p, r = _strong_config(rng, 7)
+    prm = DirectedParams(radius=r, rho=0.6 * r)
+    v = rng.normal(size=p.shape)
+    mon = directed_monitor(prm, p, v)
+    nb = proximity_neighbours(p, r)
+    assert mon["strongly_connected"] and mon["gamma_min"] > 0 and mon["alpha"] > 0
+    assert mon["energy"] == pytest.approx(directed_energy(p, v, nb, prm))
+    far = p.copy()
+    far[0] += 100.0
+    mon2 = directed_monitor(prm, far, v)
+    assert not mon2["strongly_connected"] and mon2["energy"] == float("inf") and mon2["alpha"] == 0.0
