@@ -73,7 +73,7 @@ def spectrum_list(eigs: np.ndarray, digits: int = 6) -> list[list[float]]:
     """Eigenvalues as ``[[re, im], ...]`` sorted by real part then imaginary part (for JSON)."""
     e = np.asarray(eigs, dtype=complex)
     order = np.lexsort((e.imag, e.real))
-    return [[round(float(z.real), digits), round(float(z.imag), digits)] for z in e[order]]
+    return [[round(float(z.real), digits) + 0.0, round(float(z.imag), digits) + 0.0] for z in e[order]]
 
 
 def leader_rooted_spanning_tree(A: np.ndarray, h: np.ndarray) -> bool:
