@@ -189,6 +189,7 @@ class Flight:
         self.stats = {}
         self.ideal = None
         self.wall0 = time.monotonic()
+        self.arm_sent = False
 
     # ------------------------------------------------------------------ helpers
     def now(self) -> float:
@@ -432,12 +433,14 @@ class Flight:
                       + (f" ({len(self.movers)} fly to their mission positions in layers)" if len(self.movers) else ""))
         keys = self.keys
         res = link.command(keys, CMD_ARM, (1,))
+        self.arm_sent = any(r == 0 for r in res.values())
         bad = {k: r for k, r in res.items() if r != 0}
         if bad:
             self._disarm_all()
             raise CommandRejected("arming refused by " + ", ".join(
                 f"vehicle {self.name(k)} ({ACK_NAMES.get(r, r)}{self._why(k)})" for k, r in sorted(bad.items()))
                 + "; all vehicles disarmed")
+        self.arm_sent = True
         self.event("armed")
         alt_amsl = []
         for i in range(N):
@@ -842,18 +845,22 @@ class Flight:
     def _land_all(self, why: str):
         self.link.streamer = None
         self.event("landing the fleet", detail=why)
-        keys = [k for k in self.keys if self.link.vehicles[k].armed]
-        if not keys:
-            return
+        keys = list(self.keys)
         self.link.set_mode(keys, "HOLD", timeout=1.0)
         self.link.command(keys, CMD_LAND)
         self.wait(lambda: all(not self.link.vehicles[k].armed for k in keys), self.opts.land_timeout_s, "land",
                   allow_interrupt=False)
 
     def _disarm_all(self):
-        keys = [k for k in self.keys if self.link.vehicles[k].armed]
-        if keys:
-            self.link.command(keys, CMD_ARM, (0,))
+        """Disarm every vehicle (on the ground), confirmed from heartbeats. The heartbeat may
+        not show an arm that was just accepted yet, so all vehicles are told."""
+        keys = list(self.keys)
+        t0 = time.monotonic()
+        self.link.command(keys, CMD_ARM, (0,))
+        ok = self.link.wait_for(lambda: all(not self.link.vehicles[k].armed and self.link.vehicles[k].heartbeat_wall > t0
+                                            for k in keys), 5.0)
+        if not ok:
+            self.event("disarm not confirmed", detail=[self.name(k) for k in keys if self.link.vehicles[k].armed])
 
     # ------------------------------------------------------------------ summary
     def summary(self, wall_s: float) -> dict:
@@ -1004,7 +1011,7 @@ def run_mission(mission, opts: RunOptions | None = None) -> RunResult:
     except _Interrupted:
         f.exit = "interrupted"
         f.message = f"interrupted by {f.interrupt.signame}"
-        if f.link is not None and f.keys and any(f.link.vehicles[k].armed for k in f.keys):
+        if f.link is not None and f.keys and (f.arm_sent or any(f.link.vehicles[k].armed for k in f.keys)):
             f.end()
     except _Abort as e:
         f.exit = "aborted"
@@ -1021,7 +1028,7 @@ def run_mission(mission, opts: RunOptions | None = None) -> RunResult:
         f.exit = "aborted"
         f.message = f"{type(e).__name__}: {e}"
         try:
-            if f.link is not None and f.keys and any(f.link.vehicles[k].armed for k in f.keys):
+            if f.link is not None and f.keys and (f.arm_sent or any(f.link.vehicles[k].armed for k in f.keys)):
                 f.end()
         except Exception:
             pass

@@ -1,0 +1,132 @@
+"""`fleetctl run` failures: one clear line, vehicles left safe, non-zero exit, no traceback."""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from conftest import free_udp_ports
+from test_link_mavlink import Peer
+from test_run_e2e import FLOCK, HOME, run_cmd, start_fleet, write_mission
+
+
+def cli(*args, timeout=120):
+    return subprocess.run([sys.executable, "-m", "fleetctl", "run", *map(str, args)], capture_output=True, text=True,
+                          timeout=timeout, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+
+
+def one_error_line(r) -> str:
+    lines = [l for l in r.stderr.splitlines() if l.strip()]
+    assert "Traceback" not in r.stderr + r.stdout
+    errs = [l for l in lines if l.startswith("error:")]
+    assert len(errs) == 1, r.stderr
+    return errs[0]
+
+
+def test_missing_vehicles_named(tmp_path):
+    m = write_mission(tmp_path, FLOCK)
+    ports = free_udp_ports(3)
+    args = [m, "--out", tmp_path / "o", "--wait", "1.5", "--live", "off"]
+    for p in ports:
+        args += ["--connect", f"udpin://127.0.0.1:{p}"]
+    r = cli(*args)
+    assert r.returncode == 1
+    line = one_error_line(r)
+    assert "waited 1.5 s for 3 vehicles, heard 0" in line
+    assert f"udpin://127.0.0.1:{ports[0]}" in line and f"udpin://127.0.0.1:{ports[2]}" in line
+
+
+def test_bad_link_and_bad_mission(tmp_path):
+    m = write_mission(tmp_path, FLOCK)
+    r = cli(m, "--connect", "udp:/nowhere", "--live", "off", "--out", tmp_path / "o")
+    assert r.returncode == 1 and "--connect udp:/nowhere: unknown link form" in one_error_line(r)
+    r = cli(tmp_path / "nope.yaml", "--live", "off")
+    assert r.returncode == 2 and "nope.yaml: file not found" in one_error_line(r)
+    bad = dict(FLOCK, flight={"rate_hz": -1})
+    r = cli(write_mission(tmp_path, dict(bad, name="bad")), "--live", "off")
+    assert r.returncode == 2 and "flight.rate_hz" in one_error_line(r)
+
+
+def _gcs_set_mode(fleet, i, main, sub):
+    """Put mock vehicle i into a mode from a second ground station on its GCS link."""
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    s.settimeout(0.2)
+    mav = mavlink.MAVLink(None, srcSystem=250, srcComponent=190)
+    try:
+        for _ in range(20):
+            msg = mav.command_long_encode(fleet.cfg.sysid(i), 1, 176, 0, 1, main, sub, 0, 0, 0, 0)
+            s.sendto(msg.pack(mav), ("127.0.0.1", fleet.cfg.gcs_local_base_port + i))
+            time.sleep(0.1)
+            if fleet.truth(i)["mode"] == "LAND":
+                return
+    finally:
+        s.close()
+    raise AssertionError("could not set the mode")
+
+
+def test_vehicle_refusing_to_arm(tmp_path):
+    """Vehicle 2 is in Land on the ground (PX4 denies arming there): nobody takes off."""
+    fleet = start_fleet(FLOCK)
+    try:
+        fleet.wait_sim_time(1.0)
+        _gcs_set_mode(fleet, 1, 4, 6)
+        m = write_mission(tmp_path, FLOCK)
+        r = subprocess.run(run_cmd(m, fleet, tmp_path / "o", "--live", "off"), capture_output=True, text=True, timeout=120)
+        assert r.returncode == 1
+        line = one_error_line(r)
+        assert "arming refused by vehicle 2 (DENIED" in line and "all vehicles disarmed" in line
+        time.sleep(0.5)
+        for i in range(3):
+            t = fleet.truth(i)
+            assert not t["armed"] and t["landed"]
+        assert (tmp_path / "o" / "summary.json").exists()
+    finally:
+        fleet.stop()
+
+
+class FlyingPeer(Peer):
+    """Peer that also takes off (to param7 AMSL, origin at 488 m) and lands (NAV_LAND / Land)."""
+
+    def handle(self, m):
+        if m.get_type() == "COMMAND_LONG":
+            if m.command == 22 and self.armed:
+                self.pos[2] = -(m.param7 - 488.0)
+                self.custom_mode = (4 << 16) | (3 << 24)
+            elif m.command == 21 or (m.command == 176 and (int(m.param2), int(m.param3)) == (4, 6)):
+                self.pos[2] = 0.0
+                self.armed = False
+        super().handle(m)
+
+
+def test_offboard_rejected_lands_the_fleet(tmp_path):
+    ports = free_udp_ports(2)
+    peers = [FlyingPeer(1, ports[0], pos=(0, 0, 0)), FlyingPeer(2, ports[1], pos=(0, 3, 0), reject_modes={(6, 0)})]
+    for p in peers:
+        p.start()
+    try:
+        d = {"name": "two", "law": "flocking", "dim": 2, "duration": 3, "agents": {
+            "count": 2, "input_bound": 1.0, "sensing_radius": 4.0,
+            "initial": {"position": [[0, 0], [3, 0]]}}, "flight": {"altitude": 2.5}}
+        m = write_mission(tmp_path, d)
+        r = cli(m, "--connect", f"udpin://127.0.0.1:{ports[0]}", "--connect", f"udpin://127.0.0.1:{ports[1]}",
+                "--origin", ",".join(map(str, HOME)), "--live", "off", "--out", tmp_path / "o", "--wait", "10")
+        assert r.returncode == 1, r.stderr
+        line = one_error_line(r)
+        assert "switch to OFFBOARD rejected: vehicle 2 (mode OFFBOARD TEMPORARILY_REJECTED)" in line
+        assert "the fleet was landed" in line
+        assert not peers[0].armed and not peers[1].armed
+        assert peers[0].pos[2] == 0 and peers[1].pos[2] == 0
+        # they had taken off to the mission altitude first
+        takeoffs = [c for c in peers[0].commands if c[0] == 22]
+        assert takeoffs
+    finally:
+        for p in peers:
+            p.stop()
