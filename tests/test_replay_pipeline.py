@@ -139,8 +139,14 @@ def test_outputs_summary_figures_and_animation(fleet, tmp_path):
 
 
 def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "fleetctl", "replay", *map(str, args)], capture_output=True,
-                          text=True, timeout=240)
+    """In-process run of ``fleetctl replay`` (returncode, stdout, stderr like subprocess)."""
+    from typer.testing import CliRunner
+
+    from fleetctl.cli import app
+
+    r = CliRunner().invoke(app, ["replay", *map(str, args)])
+    assert r.exception is None or isinstance(r.exception, SystemExit), repr(r.exception)
+    return subprocess.CompletedProcess(args, r.exit_code, r.stdout, r.stderr)
 
 
 def test_cli_damaged_ok_garbage_two(fleet, tmp_path):
@@ -159,7 +165,9 @@ def test_cli_damaged_ok_garbage_two(fleet, tmp_path):
     assert s["n_vehicles"] == 4
     garbage = tmp_path / "noise.tlog"
     garbage.write_bytes(np.random.default_rng(0).integers(0, 256, 20000, dtype=np.uint8).tobytes())
-    r = _cli(garbage, "--out", tmp_path / "o2")
+    # a real process: exit status and stderr exactly as a user sees them
+    r = subprocess.run([sys.executable, "-m", "fleetctl", "replay", str(garbage), "--out", str(tmp_path / "o2")],
+                       capture_output=True, text=True, timeout=240)
     assert r.returncode == 2
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and "nothing usable" in lines[0] and "noise.tlog" in lines[0]
