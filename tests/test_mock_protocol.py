@@ -122,14 +122,21 @@ def test_local_frames_are_per_vehicle_and_global_is_common(fleet2):
         with GroundStation(cfg.api_port(i), target=1 + i) as gs:
             lp[i] = gs.recv("LOCAL_POSITION_NED")
             gp[i] = gs.recv("GLOBAL_POSITION_INT")
-            origin = gs.recv("HOME_POSITION", timeout=5)
-            assert origin is not None
+            home = gs.recv("HOME_POSITION", timeout=5)
+            assert home is not None
+            assert gs.command(512, 49).result == 0  # REQUEST_MESSAGE GPS_GLOBAL_ORIGIN
+            origin = gs.recv("GPS_GLOBAL_ORIGIN")
+            assert origin.latitude == home.latitude and origin.longitude == home.longitude
+            gp[i, "origin"] = origin
     for i in range(2):  # each local frame starts at the vehicle's own origin
         assert math.hypot(lp[i].x, lp[i].y) < 0.05
     # ...while the global frame puts vehicle 1 ten metres east of vehicle 0
     dlon = (gp[1].lon - gp[0].lon) * 1e-7
     east = math.radians(dlon) * 6371000.0 * math.cos(math.radians(cfg.home[0]))
     assert abs(east - 10.0) < 0.05 and abs(gp[1].lat - gp[0].lat) < 5
+    # and so do their origins (each LOCAL_POSITION_NED is relative to its own)
+    dlon = (gp[1, "origin"].longitude - gp[0, "origin"].longitude) * 1e-7
+    assert abs(math.radians(dlon) * 6371000.0 * math.cos(math.radians(cfg.home[0])) - 10.0) < 0.05
 
 
 def test_speed_k_runs_vehicle_clock_k_times_faster():

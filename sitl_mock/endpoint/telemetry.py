@@ -341,7 +341,17 @@ def _estimator_status(S, r):
     return rec
 
 
+def _gps_global_origin(S, r):
+    rec = layout("GPS_GLOBAL_ORIGIN").empty(len(r))
+    rec["latitude"] = np.round(S.home_lat[r] * 1e7).astype(np.int64)
+    rec["longitude"] = np.round(S.home_lon[r] * 1e7).astype(np.int64)
+    rec["altitude"] = np.round(S.home_alt[r] * 1000).astype(np.int64)
+    rec["time_usec"] = S.usec
+    return rec
+
+
 PRODUCERS = {
+    "GPS_GLOBAL_ORIGIN": _gps_global_origin,
     "HEARTBEAT": _heartbeat, "ATTITUDE": _attitude, "ATTITUDE_QUATERNION": _attitude_quaternion,
     "LOCAL_POSITION_NED": _local_position_ned, "GLOBAL_POSITION_INT": _global_position_int,
     "GPS_RAW_INT": _gps_raw_int, "ALTITUDE": _altitude, "HIGHRES_IMU": _highres_imu,
