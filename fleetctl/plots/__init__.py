@@ -80,6 +80,13 @@ def _draw_edges(ax, p2, edges):
     keep = src < dst if _symmetric(edges) else np.ones_like(src, bool)
     segs = np.stack([p2[src[keep]], p2[dst[keep]]], axis=1)
     ax.add_collection(LineCollection(segs, colors="0.55", linestyles=":", linewidths=0.9, zorder=2))
+    if not keep.all() or not _symmetric(edges):  # digraph: one-way edges get an arrow src -> dst
+        pairs = set(zip(src.tolist(), dst.tolist()))
+        one = np.array([(b, a) not in pairs for a, b in zip(src.tolist(), dst.tolist())], bool)
+        if one.any() and one.sum() <= 5000:
+            a, d = p2[src[one]], p2[dst[one]] - p2[src[one]]
+            ax.quiver(a[:, 0], a[:, 1], 0.8 * d[:, 0], 0.8 * d[:, 1], color="0.45", angles="xy",
+                      scale_units="xy", scale=1, width=0.0025, headwidth=5, headlength=6, zorder=2)
 
 
 def _symmetric(edges) -> bool:
