@@ -3,7 +3,10 @@
 # consensus, hysteresis ε = 0.1. N = 7, n = 2, r = 2, double integrators (m_i = 1).
 #
 # Documented choices where the text is silent or garbled:
-# * input bounds û_i = 0.5·i (0.5 ... 3.5), increasing as the text requires;
+# * input bounds û_i = 5·i (5 ... 35), increasing as the text requires; with this seed's velocity
+#   draw the flock then keeps every initial edge, as in Fig. 4.2 (with û_i = 0.5·i it fragments:
+#   (4.14) fails, so nothing guarantees connectivity, and the per-edge force budget
+#   û_i/((N − 1)(φ̂ + ϑ̂)) is too small to stop 1.5 m/s relative velocities);
 # * initial positions: Fig. 4.2a is a picture; these 7 positions give a connected G(p) (10 edges,
 #   closest pair 1.34 m); velocities drawn from the box [-1.5, 1.5]² as in the text;
 # * ψ̂ = 1 and the gains κ_ij / influences ω_i are the laws' construction (see fleetctl.laws),
@@ -19,7 +22,7 @@ dt: 0.01
 seed: 41
 agents:
   count: 7
-  input_bound: [0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5]
+  input_bound: [5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 35.0]
   sensing_radius: 2.0
   initial:
     position: [[0.0, 0.0], [1.5, 0.3], [0.6, 1.4], [2.6, 1.2], [1.8, 2.5], [3.6, 2.4], [3.0, 3.6]]

@@ -1,5 +1,5 @@
 # Example 4.2 (Section 4.1.2): leader-followers flocking (4.22), same set-up as Example 4.1
-# (N = 7, r = 2, d = 1, ε = 0.1, û_i = 0.5·i, same initial positions, velocities from
+# (N = 7, r = 2, d = 1, ε = 0.1, û_i = 5·i, same initial positions, velocities from
 # [-1.5, 1.5]²), virtual leader at constant velocity (Theorem 4.2).
 # Documented choices: leader p0 = (2, 2), v0 = (0.3, 0.15) m/s; informed robots 6 and 7 (the
 # most capable, as in Example 4.4) with h_i = 0.5 inside (0, û_i/(ξ̂_i0 + ν̂_i0)); bounded
@@ -13,7 +13,7 @@ dt: 0.01
 seed: 42
 agents:
   count: 7
-  input_bound: [0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5]
+  input_bound: [5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 35.0]
   sensing_radius: 2.0
   initial:
     position: [[0.0, 0.0], [1.5, 0.3], [0.6, 1.4], [2.6, 1.2], [1.8, 2.5], [3.6, 2.4], [3.0, 3.6]]

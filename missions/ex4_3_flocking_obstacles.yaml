@@ -1,7 +1,7 @@
 # Example 4.3 (Section 4.1.3): leaderless flocking with obstacle avoidance (4.28)+(4.4):
 # obstacle-induced virtual agents (Lemma 4.3), obstacle APF (4.33)
 # ψ^ob(s) = ψ̂_o (r − s)²/r², tanh alignment with the virtual agents.
-# Set-up of Example 4.1 (N = 7, r = 2, d = 1, ε = 0.1, û_i = 0.5·i, same initial positions),
+# Set-up of Example 4.1 (N = 7, r = 2, d = 1, ε = 0.1, û_i = 5·i, same initial positions),
 # velocities from [0, 0.4]²; two spherical obstacles of radius 3 at (8, 15) and (15, 5).
 # Documented choices: obstacle APF range = r = 2 m (an agent sees an obstacle when its virtual
 # agent is within r, (4.27)), ψ̂_o = 1; duration 80 s so that the flock reaches the obstacles.
@@ -14,7 +14,7 @@ dt: 0.01
 seed: 43
 agents:
   count: 7
-  input_bound: [0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5]
+  input_bound: [5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 35.0]
   sensing_radius: 2.0
   initial:
     position: [[0.0, 0.0], [1.5, 0.3], [0.6, 1.4], [2.6, 1.2], [1.8, 2.5], [3.6, 2.4], [3.0, 3.6]]

@@ -1,5 +1,5 @@
 # Example 4.4 (Section 4.1.3): leader-followers flocking with obstacle avoidance (4.28)+(4.22).
-# Set-up of Example 4.1 (N = 7, r = 2, d = 1, ε = 0.1, û_i = 0.5·i, same initial positions),
+# Set-up of Example 4.1 (N = 7, r = 2, d = 1, ε = 0.1, û_i = 5·i, same initial positions),
 # obstacle terms of Example 4.3 (two spheres of radius 3 at (8, 15) and (15, 5), range r,
 # ψ̂_o = 1), informed agents I0 = {6, 7} as in the text.
 # Documented choices: the virtual leader starts at (2, 2) and moves at constant velocity
@@ -14,7 +14,7 @@ dt: 0.01
 seed: 44
 agents:
   count: 7
-  input_bound: [0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5]
+  input_bound: [5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 35.0]
   sensing_radius: 2.0
   initial:
     position: [[0.0, 0.0], [1.5, 0.3], [0.6, 1.4], [2.6, 1.2], [1.8, 2.5], [3.6, 2.4], [3.0, 3.6]]

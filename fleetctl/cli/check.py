@@ -76,14 +76,16 @@ def register(app: typer.Typer) -> None:
                 title += f" {d['variant']}"
             table = Table(title=title, header_style="bold")
             for col, just in (("condition", "left"), ("theorem", "center"), ("value", "right"),
-                              ("bound", "right"), ("holds", "center"), ("detail", "left")):
+                              ("bound", "right"), ("holds", "center")):
                 table.add_column(col, justify=just, overflow="fold")
             for c in d["conditions"]:
                 mark = "[green]yes[/]" if c["holds"] else ("[red]NO[/]" if c.get("required", True) else "[yellow]no[/]")
                 name = c["name"] + ("" if c.get("required", True) else " (info)")
-                table.add_row(name, str(c.get("theorem", "")), _fmt(c.get("value")), _fmt(c.get("bound")), mark,
-                              str(c.get("detail", "")))
+                table.add_row(name, str(c.get("theorem", "")), _fmt(c.get("value")), _fmt(c.get("bound")), mark)
             console.print(table)
+            for c in d["conditions"]:  # the why, for what fails (--json has every detail)
+                if not c["holds"] and c.get("detail"):
+                    console.print(f"[bold]{c['name']}[/]: {c['detail']}", highlight=False)
             gc = d.get("gain_condition")
             if gc:
                 console.print(f"gain condition: κ2²/κ1 = {_fmt(gc['value'])} vs threshold {_fmt(gc['threshold'])}: "

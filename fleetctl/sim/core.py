@@ -357,6 +357,7 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
         theorem = check(mission, FleetState(t=0.0, p=np.array(state.p), v=np.array(state.v), a=state.a)).to_dict()
     except ImportError:
         theorem = None
+    has_energy = bool(np.isfinite(e_rec).all())
     sig_min = None
     if s_rec is not None and np.isfinite(s_rec).any():
         sig_min = float(np.nanmin(s_rec))
@@ -387,8 +388,9 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
         "final_position_spread": metrics.position_spread(p),
         "energy_initial": E0,
         "energy_final": E,
-        "energy_increase_max": float(inc_max),
-        "energy_increase_max_relative": float(inc_max / max(abs(E0), 1e-12)),
+        # laws without a collective energy (fixed-digraph consensus) give NaN: reported as null
+        "energy_increase_max": float(inc_max) if has_energy else None,
+        "energy_increase_max_relative": float(inc_max / max(abs(E0), 1e-12)) if has_energy else None,
         "min_sigma": sig_min,
         "leader_tracking_error_final": track,
         "leader_velocity_error_final": vel_err,
