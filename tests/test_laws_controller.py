@@ -11,6 +11,7 @@ import pytest
 
 from fleetctl.errors import MissionError
 from fleetctl.laws import build_controller
+from fleetctl.laws import flocking as F
 from fleetctl.mission import mission_from_dict
 from fleetctl.state import FleetState
 
@@ -195,8 +196,11 @@ def test_compiled_and_numpy_flocking_paths_agree():
         c.use_kernels = True
         u1 = c.inputs(st, topo, None)
         c.use_kernels = False
-        u2 = c.inputs(st, topo, None)
+        u2 = c.inputs(st, topo, None)  # numpy, pair layout
         np.testing.assert_allclose(u1, u2, rtol=1e-10, atol=1e-13)
+        nb, fp = topo.neighbours, c.fparams
+        u3 = F.flocking_inputs(p, v, nb.src, nb.dst, fp)  # numpy, every directed edge
+        np.testing.assert_allclose(u1, u3, rtol=1e-10, atol=1e-13)
 
 
 def test_sigma_is_the_collision_indicator():

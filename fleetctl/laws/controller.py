@@ -320,6 +320,10 @@ class Controller:
                 and v.dtype == np.float64:
             S = _K.flocking_pair_sum_fast(p, v, nb.src, nb.dst, getattr(topo, "n_pairs", None), self.apf,
                                           self.fparams.vel_gain, self.fparams.vel_scale)
+        if S is None:
+            fp = self.fparams
+            S = F.flocking_pair_sum(p, v, nb.src, nb.dst, fp.apf, fp.vel_gain, fp.vel_scale,
+                                    getattr(topo, "n_pairs", None))
         return F.flocking_inputs(p, v, nb.src, nb.dst, self.fparams, leader, pair_sum=S)
 
     def _implicit(self, R, eta, nb, state, w=None):
