@@ -67,8 +67,22 @@ def print_summary(s: dict) -> None:
             err_console.print(f"warning: re-evaluation: {r['error']}")
 
 
+def parse_origin(text: Optional[str]):
+    """``"lat,lon,alt"`` -> (lat, lon, alt) floats, or None; UsageError naming --origin."""
+    if text is None:
+        return None
+    try:
+        lat, lon, alt = (float(x) for x in text.split(","))
+    except ValueError:
+        raise UsageError(f"--origin: expected LAT,LON,ALT (degrees, degrees, metres), got {text!r}") from None
+    if not (-90 <= lat <= 90 and -180 <= lon <= 180):
+        raise UsageError(f"--origin: latitude/longitude out of range in {text!r}")
+    return lat, lon, alt
+
+
 def run_replay(log: Path, out: Optional[Path], mission_path: Optional[Path], radius: Optional[float],
-               tick: Optional[float], animate: bool, animate_format: str, reevaluate: bool, figures: bool) -> dict:
+               tick: Optional[float], animate: bool, animate_format: str, reevaluate: bool, figures: bool,
+               origin: Optional[str] = None) -> dict:
     """The body of ``fleetctl replay`` (tests call it too): returns summary.json's dict."""
     from fleetctl.logs.replay import replay
 
@@ -85,7 +99,7 @@ def run_replay(log: Path, out: Optional[Path], mission_path: Optional[Path], rad
         mission = load_mission(mission_path)
     if out is None:
         out = Path("runs") / f"replay_{Path(log).stem or Path(log).name}"
-    res = replay(log, out=out, mission=mission, radius=radius, tick_dt=tick, animate=animate,
+    res = replay(log, out=out, mission=mission, radius=radius, tick_dt=tick, origin=parse_origin(origin), animate=animate,
                  animate_format=animate_format, reevaluate=reevaluate, figures=figures,
                  log=lambda s: err_console.print(f"warning: {s}"))
     s = res.summary
@@ -106,6 +120,7 @@ def register(app: typer.Typer) -> None:
         mission: Optional[Path] = typer.Option(None, "--mission", help="mission YAML (radii, bounds, law for --reevaluate); default: the record's"),
         radius: Optional[float] = typer.Option(None, "--radius", help="sensing radius r [m] for connectivity (overrides the mission's)"),
         tick: Optional[float] = typer.Option(None, "--tick", help="fleet time-base step [s] (default 1/mission rate, else 0.1)"),
+        origin: Optional[str] = typer.Option(None, "--origin", help="LAT,LON,ALT of the mission frame's origin, as given to `fleetctl run --origin` (tlog without record)"),
         reevaluate: bool = typer.Option(False, "--reevaluate", help="run the mission's law on the logged states; compare with what was sent"),
         animate: bool = typer.Option(False, "--animate", help="also write an animation of the fleet with its graph edges"),
         animate_format: str = typer.Option("gif", "--animate-format", help="gif (Pillow) or mp4 (needs imageio-ffmpeg)"),
@@ -126,4 +141,4 @@ def register(app: typer.Typer) -> None:
             console.print(f"sent {st.packets} packets ({st.bytes} bytes), {st.log_span_s:.1f} s of log in "
                           f"{st.wall_s:.1f} s; max lateness {st.max_late_s * 1000:.1f} ms; {st.skipped_line}")
             return
-        run_replay(log, out, mission, radius, tick, animate, animate_format, reevaluate, not no_figures)
+        run_replay(log, out, mission, radius, tick, animate, animate_format, reevaluate, not no_figures, origin)

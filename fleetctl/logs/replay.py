@@ -114,7 +114,7 @@ def _fleet_params(mission, n: int, radius):
 
 
 def replay(path, *, out=None, mission=None, radius: float | None = None, tick_dt: float | None = None,
-           animate: bool = False, reevaluate: bool = False, figures: bool = True, cap: int = 20000,
+           origin=None, animate: bool = False, reevaluate: bool = False, figures: bool = True, cap: int = 20000,
            chunk_bytes: int = 4 << 20, animate_format: str = "gif", log=None) -> ReplayResult:
     """Replay a log (see module docstring) and return a :class:`ReplayResult`.
 
@@ -126,6 +126,9 @@ def replay(path, *, out=None, mission=None, radius: float | None = None, tick_dt
             ``reevaluate``.
         radius: sensing radius r [m] for connectivity (overrides the mission's).
         tick_dt: fleet time-base step [s] (default: 1 / mission rate, else 0.1 s).
+        origin: (lat [deg], lon [deg], alt [m AMSL]) of the mission frame's origin, as given to
+            ``fleetctl run --origin`` (tlog without record only; default: like ``run``, the
+            local origin of the first vehicle).
         animate: also write ``fleet.gif`` (or mp4) of the fleet with its graph edges.
         reevaluate: run the mission's law on the logged states (needs a mission).
         figures: write the PNG figures.
@@ -183,7 +186,14 @@ def replay(path, *, out=None, mission=None, radius: float | None = None, tick_dt
         elif mission is not None and mission.model.flight.origins:
             for k, o in enumerate(mission.model.flight.origins[: len(sysids)]):
                 fallback[sysids[k]] = np.pad(np.asarray(o, float), (0, 3 - len(o)))
-        org = origins_enu(scan, fallback=fallback)
+        from fleetctl.link.frames import GeoPoint
+
+        ref = None
+        if origin is not None:
+            ref = GeoPoint(*map(float, origin))
+        elif header is not None and header.get("reference"):
+            ref = GeoPoint(*map(float, header["reference"]))
+        org = origins_enu(scan, ref=ref, fallback=fallback)
         if src:  # the record's origins are what run used: prefer them
             org.update(fallback)
         origin_info = {str(s): {"origin_enu": np.asarray(org[s]).round(4).tolist(),

@@ -2,7 +2,7 @@
 
 Pass 1 (:func:`scan_tlog`) finds the vehicles (systems whose HEARTBEAT names a real autopilot,
 or that send LOCAL_POSITION_NED) and each one's local-frame origin (GPS_GLOBAL_ORIGIN, else
-HOME_POSITION, else the median over the first 50 pairs of GLOBAL_POSITION_INT and the
+HOME_POSITION, else the mean (within 1 m of the median) over the first 200 pairs of GLOBAL_POSITION_INT and the
 latest LOCAL_POSITION_NED before it, carried to the fix's time_boot_ms with its velocity), with ``fleetctl.link.frames`` (the project's only
 ENU/NED/geodetic code). The mission frame's reference point is the origin of the lowest sysid
 unless given. Pass 2 (:func:`tlog_telemetry`) converts every chunk to the mission frame.
@@ -23,7 +23,7 @@ from fleetctl.logs.telemetry import (ATT, MAV_AUTOPILOT_INVALID, MAV_MODE_FLAG_S
 from fleetctl.logs.tlog_reader import Batch, SkipStats, TlogReader
 
 SCAN_MESSAGES = ("HEARTBEAT", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "HOME_POSITION", "GPS_GLOBAL_ORIGIN")
-N_PAIRS = 50
+N_PAIRS = 200
 
 # SET_POSITION_TARGET_LOCAL_NED type_mask ignore bits
 MAV_FRAME_LOCAL_NED = 1
@@ -129,9 +129,13 @@ def scan_tlog(path, chunk_bytes: int = 4 << 20) -> TlogScan:
         elif s in home:
             origins[s], source[s] = home[s], "home_position"
         elif pairs.get(s):
+            # mean of the pairs within 1 m of their median: GLOBAL_POSITION_INT is quantised to
+            # 1e-7 deg (~1 cm), which averaging over a moving vehicle reduces
             P = np.array([[o.lat, o.lon, o.alt] for o in pairs[s]])
             med = np.median(P, axis=0)
-            origins[s], source[s] = frames.GeoPoint(*map(float, med)), "global_local_pairs"
+            near = np.abs(P[:, :2] - med[:2]).max(1) < 1e-5
+            est = P[near].mean(0) if near.any() else med
+            origins[s], source[s] = frames.GeoPoint(*map(float, est)), "global_local_pairs"
     return TlogScan(vehicles, origins, source, autopilot, float(t_first), float(t_last), n, reader.stats,
                     sorted(gcs))
 
