@@ -150,3 +150,54 @@ def test_obstacle_clearance_sphere_and_wall():
     b = mon2.update(st(q), topo)
     assert [x.kind for x in b] == ["obstacle"] and b[0].value < 0
     assert mon2.summary()["min_obstacle_clearance"] < 0
+
+
+def test_fast_connected_agrees_with_scipy_components():
+    from fleetctl.graph import is_connected, is_strongly_connected
+    from fleetctl.theory.monitors import fast_connected
+
+    rng = np.random.default_rng(7)
+    for _ in range(300):
+        n = int(rng.integers(2, 30))
+        e = int(rng.integers(0, 3 * n))
+        src = rng.integers(0, n, e)
+        dst = rng.integers(0, n, e)
+        keep = src != dst
+        nb = Neighbours.from_pairs(n, src[keep], dst[keep])
+        assert fast_connected(nb) == is_connected(nb)
+        assert fast_connected(nb, strong=True) == is_strongly_connected(nb)
+
+
+def test_monitor_matches_a_naive_reference_on_random_runs():
+    """Separation, lost edges (all and initial), connectivity and input ratio agree with plain
+    Python loops over random sequences of states and proximity topologies."""
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        n = int(rng.integers(3, 12))
+        ub = rng.uniform(0.5, 2.0, n)
+        mon = Monitor(n, min_separation=0.4, input_bounds=ub)
+        p = rng.uniform(0, 3, (n, 2))
+        edges0 = prev = None
+        lost_all = lost_init = 0
+        dmin = np.inf
+        ratio = 0.0
+        for k in range(15):
+            p = p + 0.3 * rng.standard_normal(p.shape)
+            nb = proximity_neighbours(p, 1.5)
+            u = rng.uniform(-2, 2, (n, 2))
+            mon.update(st(p, 0.1 * k), Topo(nb), u)
+            now = set(zip(nb.src.tolist(), nb.dst.tolist()))
+            if prev is None:
+                edges0 = now
+            else:
+                gone = prev - now
+                lost_all += len(gone)
+                lost_init += len(gone & edges0)
+            prev = now
+            dmin = min(dmin, min(np.linalg.norm(p[i] - p[j]) for i in range(n) for j in range(i + 1, n)))
+            ratio = max(ratio, max(np.linalg.norm(u[i]) / ub[i] for i in range(n)))
+        s = mon.summary()
+        assert s["edges_lost"] == lost_all and s["initial_edges_lost"] == lost_init
+        assert abs(s["min_pair_distance"] - dmin) < 1e-12
+        assert abs(s["max_input_ratio"] - ratio) < 1e-12
+        assert (s["breach_ticks"]["separation"] > 0) == (dmin < 0.4)

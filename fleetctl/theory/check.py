@@ -38,6 +38,7 @@ from fleetctl.errors import MissionError
 from fleetctl.graph import is_connected, is_strongly_connected, proximity_neighbours
 from fleetctl.state import FleetState
 from fleetctl.theory import spectra
+from fleetctl.theory.monitors import fast_connected
 from fleetctl.theory.report import CheckReport, Condition
 
 
@@ -245,7 +246,7 @@ def _check_proximity(mission, state, source) -> CheckReport:
             conds.append(row)
     topo = ctrl.init_topology(state)
     nb = topo.neighbours
-    connected = is_connected(nb)
+    connected = fast_connected(nb)
     conds.append(Condition(
         "initial proximity graph connected", theorem, bool(connected), None, bool(connected),
         f"G(p(t0)) with r = {r:g} m has {nb.n_edges // 2} edges.", source=source))
@@ -362,7 +363,7 @@ def _check_flocking(mission, state, source) -> CheckReport:
     # state-dependent rows
     topo = ctrl.init_topology(state)
     nb = topo.neighbours
-    connected = is_connected(nb)
+    connected = fast_connected(nb)
     conds.append(Condition(
         "initial proximity graph connected", theorem, bool(connected), None, bool(connected),
         f"G(p(t0)) with r = {r:g} m has {nb.n_edges // 2} edges.", source=source))

@@ -65,6 +65,32 @@ class Breach:
                 "bound": float(self.bound), "agents": list(self.agents), "detail": self.detail}
 
 
+def fast_connected(nb, strong: bool = False) -> bool:
+    """(Strong) connectivity of a :class:`Neighbours` graph. Dense boolean BFS for N ≤ 256
+    (tens of µs), scipy's connected components above."""
+    n = nb.n_agents
+    if n <= 1:
+        return True
+    if n > 256:
+        return is_strongly_connected(nb) if strong else is_connected(nb)
+    A = np.zeros((n, n), bool)
+    A[nb.src, nb.dst] = True  # A[j, i]: j sends to i
+    if not strong:
+        A |= A.T
+
+    def reach(M):
+        seen = np.zeros(n, bool)
+        seen[0] = True
+        front = seen.copy()
+        while front.any():
+            new = M[front].any(axis=0) & ~seen
+            seen |= new
+            front = new
+        return bool(seen.all())
+
+    return reach(A) and (not strong or reach(A.T))
+
+
 def _edge_keys(nb) -> np.ndarray:
     keys = nb.dst.astype(np.int64) * np.int64(nb.n_agents) + nb.src.astype(np.int64)
     if keys.size > 1 and np.any(keys[1:] < keys[:-1]):
@@ -258,7 +284,7 @@ class Monitor:
                         if b:
                             out.append(b)
             if self.check_connectivity and (first or changed):
-                ok = is_strongly_connected(nb) if self.directed else is_connected(nb)
+                ok = fast_connected(nb, strong=self.directed)
                 b = self._flag("connectivity", not ok, t, 0.0 if ok else 1.0, 0.0, (),
                                "graph not " + ("strongly connected" if self.directed else "connected"))
                 if b:
