@@ -52,6 +52,7 @@ def test_variant_selection(law, leader, variant):
     topo = c.init_topology(st)
     assert c.inputs(st, topo, c.leader(0.0)).shape == (6, 2)
     e = c.energy(st, topo, c.leader(0.0))
+    assert c.warm_up() is c
     assert isinstance(e, float) and (math.isnan(e) if law == "consensus-digraph" else e >= 0)
 
 

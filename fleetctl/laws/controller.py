@@ -356,6 +356,20 @@ class Controller:
         nb = topo.neighbours
         return F.collision_indicator(state.p, nb.src, nb.dst)
 
+    def warm_up(self) -> "Controller":
+        """Evaluate the law once on a dummy state so that compiled kernels (numba, used from
+        N >= KERNEL_MIN_AGENTS) are loaded now, not at the first control tick (their start-up
+        takes seconds). Call before a real-time loop starts; returns self."""
+        n, N = self.dim, self.n_agents
+        p = np.zeros((N, n))
+        p[:, 0] = np.arange(N) * 0.5 * float(np.min(self.radius)) if np.isfinite(self.radius).all() else np.arange(N)
+        st = FleetState(0.0, p, np.zeros((N, n)), np.zeros((N, n)))
+        topo = self.init_topology(st)
+        topo = self.update_topology(topo, FleetState(0.0, p + 1e-3, st.v, st.a))
+        self.inputs(st, topo, self.leader(0.0))
+        self.energy(st, topo, self.leader(0.0))
+        return self
+
     def __repr__(self) -> str:
         return f"Controller(law={self.law!r}, variant={self.variant!r}, N={self.n_agents}, n={self.dim})"
 
