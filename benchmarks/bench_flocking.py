@@ -13,7 +13,10 @@ evaluations so that the topology update does real work. For each N the script ti
 and prints agent-steps per second (N × steps / wall time), the speed-up and that both give the
 same inputs. One process, one core (numpy/scipy single-threaded is forced below).
 
-    python benchmarks/bench_flocking.py [--quick]
+Compiled kernels are used at every size (``--default-paths``: the library default, numpy below
+64 agents so that small runs skip numba's start-up).
+
+    python benchmarks/bench_flocking.py [--quick] [--sizes 10,100] [--default-paths]
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from fleetctl.graph import hysteresis  # noqa: E402
 from fleetctl.laws import build_controller  # noqa: E402
 from fleetctl.mission import mission_from_dict  # noqa: E402
 from fleetctl.state import FleetState  # noqa: E402
@@ -83,9 +87,12 @@ def naive_inputs(ctrl, p, v, prev_edges, agents):
     return out, edges
 
 
-def bench(n: int, steps: int, rng, naive_agents: int | None):
+def bench(n: int, steps: int, rng, naive_agents: int | None, compiled: bool):
     m = mission(n)
     ctrl = build_controller(m)
+    if compiled:  # compiled kernels at every size (the library default uses them from N >= 64)
+        ctrl.use_kernels = True
+        hysteresis.KERNEL_MIN_AGENTS = 0
     p, v = lattice(n, rng)
     st = FleetState(0.0, p, v)
     topo = ctrl.init_topology(st)
@@ -131,6 +138,8 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer steps (smoke run)")
     ap.add_argument("--sizes", default="10,100,1000,10000")
+    ap.add_argument("--default-paths", action="store_true",
+                    help="library defaults: numpy below 64 agents (no numba start-up), compiled above")
     args = ap.parse_args()
     rng = np.random.default_rng(0)
     print(f"python {platform.python_version()}, numpy {np.__version__}, {platform.processor() or platform.machine()}")
@@ -143,7 +152,7 @@ def main():
         if args.quick:
             steps = max(5, steps // 20)
         naive = None if n > 1000 else (n if n <= 100 else 100)
-        r = bench(n, steps, rng, naive)
+        r = bench(n, steps, rng, naive, compiled=not args.default_paths)
         nv = (f"{r['naive_agent_steps_per_s']:12.0f} {r['naive_cpu_agent_steps_per_s']:12.0f} {r['speedup']:9.0f} "
               f"{r['max_abs_diff']:9.1e}") if naive else f"{'-':>12} {'-':>12} {'-':>9} {'-':>9}"
         print(f"{n:6d} {r['mean_degree']:5.1f} {steps:6d} {r['us_per_step']:10.1f} {r['agent_steps_per_s']:14.0f} "
