@@ -4,7 +4,7 @@
 # κ1 = κ2 = 1, h_1 = 1.
 # The leader: p0(0) = (1, 0), v0(0) = (0, 1) and a velocity turning at ω = 1 rad/s about +z:
 # v0 = (-sin t, cos t), a0 = (-cos t, -sin t), p0 on the unit circle.
-# leader.acceleration_feedforward: false selects (3.17) instead of (3.24)-(3.26).
+# leader.feedforward: false selects (3.17) instead of (3.24)-(3.26).
 name: ex3_3_digraph_leader_circle
 description: "Example 3.3: controller (3.17) with a leader on the unit circle: bounded, non-vanishing errors"
 law: consensus-digraph
@@ -25,6 +25,6 @@ leader:
   position: [1.0, 0.0]
   velocity: [0.0, 1.0]
   acceleration: {kind: turn, angular_rate: 1.0}
-  acceleration_feedforward: false
+  feedforward: false
   informed: [1]
   gain: 1.0

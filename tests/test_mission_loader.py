@@ -96,9 +96,9 @@ def test_leader_fields_are_checked(tmp_path, mission_dict):
     mission_dict["leader"]["acceleration"] = {"kind": "warp"}
     assert _err(tmp_path, mission_dict).startswith("leader.acceleration")
     base["leader"] = {"position": [0, 0], "informed": [1], "acceleration": {"kind": "turn", "angular_rate": 1.0},
-                      "acceleration_feedforward": False}
+                      "feedforward": False}
     m = load_mission(_write(tmp_path, base))
-    assert m.model.leader.acceleration_feedforward is False
+    assert m.model.leader.feedforward is False
 
 
 def test_obstacles_need_flocking_and_one_shape(tmp_path, mission_dict):

@@ -152,10 +152,6 @@ class Leader(_Strict):
     acceleration: LeaderAccel = AccelNone(kind="none")
     informed: list[int]
     gain: PerAgent = 1.0
-    # Assumption 3.1 for an accelerating leader: true (default) = the controllers that use the
-    # leader's acceleration and the neighbours' accelerations, (3.24)-(3.26) / (3.47)-(3.49);
-    # false = the constant-velocity controllers (3.17) / (3.43) anyway, as Example 3.3 does.
-    acceleration_feedforward: bool = True
     feedforward: bool | None = None  # consensus laws: true = (3.24)/(3.49), false = (3.17)/(3.43); default: iff accelerating
 
 
@@ -244,7 +240,11 @@ class Flight(_Strict):
 
 
 class MissionModel(_Strict):
-    """The whole mission file. See README "Mission format"."""
+    """The whole mission file. See README "Mission format".
+
+    ``hysteresis`` ε [m] (Definition 3.2), default: flocking r − d, consensus-proximity 0.2·r
+    (see ``fleetctl.laws.controller.default_epsilon``); must be below the sensing radius.
+    """
 
     name: str
     description: str = ""
