@@ -18,10 +18,3 @@ def edge_sum(dst: np.ndarray, vals: np.ndarray, n_agents: int) -> np.ndarray:
 def row_norm(x: np.ndarray) -> np.ndarray:
     """‖x_k‖ for each row of x (E, n) -> (E,)."""
     return np.sqrt(np.einsum("ij,ij->i", x, x))
-
-
-def as2d(x, n_agents: int, dim: int) -> np.ndarray:
-    x = np.asarray(x, dtype=float)
-    if x.shape != (n_agents, dim):
-        raise ValueError(f"expected shape ({n_agents}, {dim}), got {x.shape}")
-    return x
