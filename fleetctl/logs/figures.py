@@ -42,6 +42,7 @@ def write_figures(res, out: Path) -> list[str]:
     have_pos = any(tr.pos.n for tr in tracks)
     if have_pos:
         fig, ax = plt.subplots(figsize=(6, 5))
+        fig.subplots_adjust(left=0.13, right=0.97, bottom=0.1, top=0.93)
         for k, tr in enumerate(tracks):
             d = tr.pos.data
             if d.size:
@@ -53,9 +54,8 @@ def write_figures(res, out: Path) -> list[str]:
         ax.set_aspect("equal", adjustable="datalim")
         ax.set_title("trajectories (ENU)")
         if len(tracks) <= 12:
-            ax.legend(fontsize=7)
-        fig.tight_layout()
-        fig.savefig(out / "trajectories_2d.png", dpi=100)
+            ax.legend(fontsize=7, loc="upper left")
+        fig.savefig(out / "trajectories_2d.png", dpi=90)
         plt.close(fig)
         files.append("trajectories_2d.png")
 
@@ -69,8 +69,7 @@ def write_figures(res, out: Path) -> list[str]:
         ax.set_ylabel("north [m]")
         ax.set_zlabel("up [m]")
         ax.set_title("trajectories (ENU, 3-D)")
-        fig.tight_layout()
-        fig.savefig(out / "trajectories_3d.png", dpi=100)
+        fig.savefig(out / "trajectories_3d.png", dpi=90)
         plt.close(fig)
         files.append("trajectories_3d.png")
 
@@ -83,7 +82,9 @@ def write_figures(res, out: Path) -> list[str]:
         cmap = plt.get_cmap("tab10" if len(names) <= 10 else "tab20")
         color = {m: cmap(i % cmap.N) for i, m in enumerate(names)}
         t_end = max([tr.t_last for tr in tracks if tr.samples] + [tr.modes[-1][0] for tr in tracks if tr.modes]) - t0
-        fig, ax = plt.subplots(figsize=(8, 0.5 + 0.45 * len(tracks)))
+        fig, ax = plt.subplots(figsize=(8, 1.2 + 0.45 * len(tracks)))
+        fig.subplots_adjust(left=0.12, right=0.78, bottom=0.7 / (1.2 + 0.45 * len(tracks)),
+                            top=1 - 0.35 / (1.2 + 0.45 * len(tracks)))
         for k, tr in enumerate(tracks):
             segs = tr.modes
             for j, (ts, m, armed) in enumerate(segs):
@@ -95,14 +96,14 @@ def write_figures(res, out: Path) -> list[str]:
         ax.set_title("flight modes (thick = armed)")
         handles = [plt.Rectangle((0, 0), 1, 1, color=color[m]) for m in names]
         ax.legend(handles, names, fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
-        fig.tight_layout()
-        fig.savefig(out / "modes.png", dpi=100)
+        fig.savefig(out / "modes.png", dpi=90)
         plt.close(fig)
         files.append("modes.png")
 
     tk = acc.ticks.data
     if len(tracks) >= 2 and tk.size and np.isfinite(tk["min_sep"]).any():
         fig, axs = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
+        fig.subplots_adjust(left=0.13, right=0.97, bottom=0.08, top=0.95, hspace=0.15)
         t = tk["t"] - t0
         axs[0].plot(t, tk["min_sep"], lw=1)
         axs[0].set_ylabel("min pair distance [m]")
@@ -111,20 +112,21 @@ def write_figures(res, out: Path) -> list[str]:
             bad = (tk["n_alive"] >= 2) & ~tk["connected"]
             if bad.any():
                 axs[1].plot(t[bad], np.zeros(bad.sum()), "r|", ms=8, label="disconnected")
-            axs[1].legend(fontsize=7)
+            axs[1].legend(fontsize=7, loc="upper right")
         axs[1].set_ylabel("λ2 (r = %s)" % (acc.radius if acc.radius is None or acc.radius.ndim == 0 else "r_i"))
         axs[2].plot(t, tk["vel_spread"], lw=1)
         axs[2].set_ylabel("velocity spread [m/s]")
         axs[2].set_xlabel("time [s]")
         axs[0].set_title("fleet separation and connectivity")
-        fig.tight_layout()
-        fig.savefig(out / "fleet.png", dpi=100)
+        fig.savefig(out / "fleet.png", dpi=90)
         plt.close(fig)
         files.append("fleet.png")
 
     panels = [k for k, tr in enumerate(tracks) if tr.pos.n > 2][:MAX_PANELS]
     if panels:
-        fig, axs = plt.subplots(len(panels), 1, figsize=(7, 1.8 + 1.6 * len(panels)), sharex=True, squeeze=False)
+        h = 1.8 + 1.6 * len(panels)
+        fig, axs = plt.subplots(len(panels), 1, figsize=(7, h), sharex=True, squeeze=False)
+        fig.subplots_adjust(left=0.15, right=0.97, bottom=0.6 / h, top=1 - 0.4 / h, hspace=0.15)
         for ax, k in zip(axs[:, 0], panels):
             tr = tracks[k]
             d = tr.pos.data
@@ -141,8 +143,7 @@ def write_figures(res, out: Path) -> list[str]:
             ax.legend(fontsize=7, loc="upper right")
         axs[-1, 0].set_xlabel("time [s]")
         axs[0, 0].set_title("commanded vs achieved acceleration")
-        fig.tight_layout()
-        fig.savefig(out / "acceleration.png", dpi=100)
+        fig.savefig(out / "acceleration.png", dpi=90)
         plt.close(fig)
         files.append("acceleration.png")
     return files
