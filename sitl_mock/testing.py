@@ -10,8 +10,11 @@ Pure pymavlink; knows nothing of the mock's internals.
 
 from __future__ import annotations
 
+import collections
 import math
 import os
+import socket
+import threading
 import time
 
 from pymavlink import mavutil
@@ -33,10 +36,40 @@ class GroundStation:
         os.environ["MAVLINK20"] = "1"  # MAVLink 2 dialect from the start (signing needs it)
         self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=sysid,
                                                source_component=compid, dialect="common")
+        try:
+            self.conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+        except OSError:
+            pass
         self.target = target
         if signing_key is not None:
             self.conn.setup_signing(signing_key, sign_outgoing=True)
         self.mav = self.conn.mav
+        # a reader thread drains the socket continuously, so nothing is lost while a test waits
+        self._q: collections.deque = collections.deque(maxlen=200000)
+        self._cv = threading.Condition()
+        self._lock = threading.Lock()  # pymavlink's parser is not thread-safe: one reader
+        self._stop = threading.Event()
+        self._th = threading.Thread(target=self._reader, daemon=True)
+        self._th.start()
+
+    def _reader(self) -> None:
+        while not self._stop.is_set():
+            try:
+                m = self.conn.recv_match(blocking=True, timeout=0.1)
+            except Exception:  # socket closed under us, or undecodable bytes: keep going
+                if self._stop.is_set():
+                    return
+                continue
+            if m is None:
+                continue
+            with self._cv:
+                self._q.append(m)
+                self._cv.notify_all()
+
+    def drain(self) -> None:
+        """Forget everything received so far."""
+        with self._cv:
+            self._q.clear()
 
     def hello(self, vehicle_port: int) -> None:
         """Speak first to the vehicle's local port (a HEARTBEAT, as MAVSDK sends at 1 Hz), so it
@@ -46,6 +79,8 @@ class GroundStation:
         self.conn.port.sendto(hb, addr)
 
     def close(self) -> None:
+        self._stop.set()
+        self._th.join(1.0)
         self.conn.close()
 
     def __enter__(self):
@@ -55,19 +90,24 @@ class GroundStation:
         self.close()
 
     def recv(self, type=None, timeout: float = 5.0, cond=None):
-        """Next message of ``type`` (name or list) satisfying ``cond(msg)``, or None."""
+        """Next received message of ``type`` (name or list) from the target satisfying
+        ``cond(msg)`` (messages before it are consumed), or None after ``timeout`` s."""
+        types = None if type is None else ({type} if isinstance(type, str) else set(type))
         end = time.monotonic() + timeout
-        while True:
-            left = end - time.monotonic()
-            if left <= 0:
-                return None
-            m = self.conn.recv_match(type=type, blocking=True, timeout=min(left, 0.2))
-            if m is None:
-                continue
-            if m.get_srcSystem() != self.target and m.get_type() != "BAD_DATA":
-                continue
-            if cond is None or cond(m):
-                return m
+        with self._cv:
+            while True:
+                while self._q:
+                    m = self._q.popleft()
+                    if m.get_srcSystem() != self.target:
+                        continue
+                    if types is not None and m.get_type() not in types:
+                        continue
+                    if cond is None or cond(m):
+                        return m
+                left = end - time.monotonic()
+                if left <= 0:
+                    return None
+                self._cv.wait(min(left, 0.1))
 
     def wait_heartbeat(self, timeout: float = 10.0):
         return self.recv("HEARTBEAT", timeout)

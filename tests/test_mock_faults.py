@@ -70,22 +70,17 @@ def test_link_outage_and_silent_vehicle(fleet):
         assert gs.wait_heartbeat() is not None
         t = fleet.sim_time
         fleet.inject(vehicle=1, link="api", down_from=t + 0.2, down_for=1.0)
-        time.sleep(0.4)
-        gs.recv("ATTITUDE", timeout=0.05)
-        while gs.conn.recv_match(blocking=False) is not None:  # drain what was sent before
-            pass
-        fleet.wait_sim_time(t + 0.8)
-        while gs.conn.recv_match(blocking=False) is not None:
-            pass
-        assert gs.recv("ATTITUDE", timeout=0.2) is None  # link down
-        fleet.wait_sim_time(t + 1.3)
-        assert gs.recv("ATTITUDE", timeout=2.0) is not None  # back
+        fleet.wait_sim_time(t + 1.5)
+        # nothing stamped inside the outage arrived; telemetry after it does
+        lo, hi = int((t + 0.25) * 1000), int((t + 1.15) * 1000)
+        assert gs.recv("ATTITUDE", timeout=1.0, cond=lambda m: lo <= m.time_boot_ms <= hi) is None
+        gs.drain()
+        assert gs.recv("ATTITUDE", timeout=2.0, cond=lambda m: m.time_boot_ms > hi) is not None
         # a vehicle that stops answering at a given time, for a while
         t = fleet.sim_time
         fleet.inject(vehicle=1, silent_from=t + 0.2, silent_for=1.5)
         fleet.wait_sim_time(t + 0.5)
-        while gs.conn.recv_match(blocking=False) is not None:
-            pass
+        gs.drain()
         assert gs.command(512, 148, timeout=0.6, retries=2) is None  # no answer while silent
         fleet.wait_sim_time(t + 1.8)
         assert gs.command(512, 148) is not None
@@ -100,11 +95,11 @@ def test_dead_vehicle_goes_quiet_for_good_and_others_fly_on():
             assert gs.command(22).result == 0
         f.wait_sim_time(f.sim_time + 3.0)
         assert not f.truth(0)["landed"]
-        f.inject(vehicle=0, dies_at=f.sim_time + 0.1)
-        f.wait_sim_time(f.sim_time + 3.0)
-        while g0.conn.recv_match(blocking=False) is not None:
-            pass
-        assert g0.recv("HEARTBEAT", timeout=1.5) is None
+        t_dead = f.sim_time + 0.1
+        f.inject(vehicle=0, dies_at=t_dead)
+        f.wait_sim_time(t_dead + 2.0)
+        g0.drain()
+        assert g0.recv(timeout=1.5) is None  # nothing at all from the dead vehicle
         tr = f.truth(0)
         assert tr["dead"] and not tr["armed"] and tr["landed"]  # motors off: it fell
         assert g1.recv("HEARTBEAT", timeout=3) is not None and not f.truth(1)["landed"]

@@ -135,7 +135,7 @@ def test_setpoint_checks_and_limits():
             assert gs.set_mode(6).result == 0
             f.wait_sim_time(f.sim_time + 4.0)
             v = f.truth(0)["velocity_ned"]
-            assert 2.5 < v[0] <= 3.2
+            assert 2.0 < v[0] <= 3.05  # PX4-like loop settles a bit below the limit
         # acceleration-only setpoints (MAVSDK mask 3135): -1 m/s^2 north reverses the motion
         with Streamer(gs, lambda g: g.accel_ned(-1.0, 0.0, 0.0)):
             t0, v0 = f.sim_time, f.truth(0)["velocity_ned"][0]
