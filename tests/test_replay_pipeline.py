@@ -128,9 +128,14 @@ def test_outputs_summary_figures_and_animation(fleet, tmp_path):
     assert s["n_vehicles"] == 4 and len(s["vehicles"]) == 4
     for key in ("sysid", "samples", "duration_s", "path_length_m", "max_speed_m_s", "modes"):
         assert key in s["vehicles"][0]
-    for name in ("trajectories_2d.png", "trajectories_3d.png", "modes.png", "fleet.png", "acceleration.png", "fleet.gif"):
+    for name in ("trajectories_2d.png", "trajectories_3d.png", "modes.png", "fleet.png", "acceleration.png", "fleet.gif",
+                 "timeseries.npz"):
         assert (out / name).stat().st_size > 1000, name
         assert name in s["files"]
+    ts = np.load(out / "timeseries.npz")
+    assert list(ts["sysids"]) == [1, 2, 3, 4]
+    assert ts["v1_p"].shape == (res.acc.tracks[1].pos.n, 3) and ts["tick_p"].shape[1:] == (4, 3)
+    assert list(ts["v2_mode"]) == ["POSCTL", "OFFBOARD", "AUTO.LAND"]
     from PIL import Image
 
     with Image.open(out / "fleet.gif") as im:

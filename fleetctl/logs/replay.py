@@ -286,6 +286,7 @@ def replay(path, *, out=None, mission=None, radius: float | None = None, tick_dt
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
         res.out = out
+        res.files.append(write_timeseries(res, out))
         if figures:
             from fleetctl.logs import figures as fig
 
@@ -300,6 +301,39 @@ def replay(path, *, out=None, mission=None, radius: float | None = None, tick_dt
             json.dump(_clean(summary), f, indent=2, allow_nan=False)
     summary["wall_s"] = time.perf_counter() - wall0
     return res
+
+
+def write_timeseries(res: ReplayResult, out: Path) -> str:
+    """``OUT/timeseries.npz``: the reconstructed (decimated, bounded) series, times [s from t0].
+
+    Per vehicle k (sysid s, agent order): ``v{s}_t`` (M,), ``v{s}_p`` (M, 3) [m, ENU],
+    ``v{s}_v`` (M, 3) [m/s], ``v{s}_att_t``, ``v{s}_rpy`` (roll, pitch, yaw [rad]),
+    ``v{s}_sp_t``, ``v{s}_sp_p``, ``v{s}_sp_v``, ``v{s}_sp_a`` (setpoints, NaN = unset),
+    ``v{s}_mode_t``, ``v{s}_mode``, ``v{s}_armed``; fleet time base: ``tick_t`` (K,),
+    ``tick_p`` (K, N, 3), ``tick_min_sep``, ``tick_lambda2``, ``tick_connected``,
+    ``tick_vel_spread``, ``tick_input_ratio``, ``tick_n_alive``; ``sysids`` (N,).
+    """
+    acc, t0 = res.acc, res.t0
+    arrays: dict = {"sysids": np.asarray(res.sysids)}
+    for k, v in enumerate(acc.vids):
+        tr = acc.tracks[v]
+        s = res.sysids[k]
+        d = tr.pos.data
+        arrays.update({f"v{s}_t": d["t"] - t0, f"v{s}_p": d["p"], f"v{s}_v": d["v"]})
+        a = tr.att.data
+        arrays.update({f"v{s}_att_t": a["t"] - t0, f"v{s}_rpy": a["rpy"]})
+        sp = tr.sp.data
+        arrays.update({f"v{s}_sp_t": sp["t"] - t0, f"v{s}_sp_p": sp["p"], f"v{s}_sp_v": sp["v"], f"v{s}_sp_a": sp["a"]})
+        arrays.update({f"v{s}_mode_t": np.array([m[0] - t0 for m in tr.modes]),
+                       f"v{s}_mode": np.array([m[1] for m in tr.modes], dtype=str),
+                       f"v{s}_armed": np.array([m[2] for m in tr.modes], dtype=bool)})
+    tk = acc.ticks.data
+    arrays.update({"tick_t": tk["t"] - t0, "tick_p": tk["p"], "tick_min_sep": tk["min_sep"],
+                   "tick_lambda2": tk["lambda2"], "tick_connected": tk["connected"],
+                   "tick_vel_spread": tk["vel_spread"], "tick_input_ratio": tk["input_ratio"],
+                   "tick_n_alive": tk["n_alive"]})
+    np.savez_compressed(out / "timeseries.npz", **arrays)
+    return "timeseries.npz"
 
 
 def _clean(x):
