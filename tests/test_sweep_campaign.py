@@ -80,14 +80,21 @@ def test_worst_trial_reruns_alone_with_fleetctl_sim(reference, tmp_path):
     m = load_mission(MISSION).with_overrides({"gains.velocity_gain": r["param.gains.velocity_gain"]})
     from fleetctl.sim import simulate
 
-    res = simulate(m, seed=r["seed"])
-    assert res.summary["min_pair_distance"] == r["min_pair_distance"]
-    assert res.summary["final_velocity_spread"] == r["final_velocity_spread"]
+    res = simulate(m, seed=r["seed"])  # the reference integrator; the campaign ran the compiled loop
+    assert r["engine"] == "compiled"
+    for k in ("min_pair_distance", "final_velocity_spread", "final_position_spread", "max_input_ratio"):
+        assert res.summary[k] == pytest.approx(r[k], rel=1e-9), k
+    for k in ("edges_lost", "edges_added", "clamp_engaged_steps", "connected_throughout"):
+        assert res.summary[k] == r[k], k
 
 
 def test_resume_after_sigkill_yields_the_same_rows(reference, tmp_path):
+    """Kill (SIGKILL, CLI and workers) a longer campaign after its first flush, resume it, and
+    check it against the uninterrupted one: trial k's row does not depend on the campaign size,
+    so its first TRIALS rows must equal the reference."""
+    total = 240
     out = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "fleetctl", "sweep", str(MISSION), "--trials", str(TRIALS), "--vary", VARY[0],
+    cmd = [sys.executable, "-m", "fleetctl", "sweep", str(MISSION), "--trials", str(total), "--vary", VARY[0],
            "--out", str(out), "--workers", "1", "--chunk", "1", "--seed", "11", "--no-plots"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
@@ -96,15 +103,18 @@ def test_resume_after_sigkill_yields_the_same_rows(reference, tmp_path):
             parts = list((out / "results").glob("part-*.parquet")) if (out / "results").is_dir() else []
             if parts or proc.poll() is not None:
                 break
-            time.sleep(0.05)
+            time.sleep(0.02)
         os.killpg(proc.pid, signal.SIGKILL)  # the CLI and its Dask workers, no clean-up
     finally:
         proc.wait(timeout=30)
     done = ResultStore(out).finished_trials()
-    assert 0 < len(done), "the campaign was killed before any flush"
+    assert 0 < len(done) < total, f"kill was not mid-campaign ({len(done)} of {total} done)"
+    assert not (out / "results.parquet").exists()
     res = CliRunner().invoke(app, ["sweep", "--resume", str(out), "--workers", "2", "--no-plots"])
     assert res.exit_code == 0, res.output
-    assert _rows(out / "results.parquet") == reference
+    rows = _rows(out / "results.parquet")
+    assert [r["trial"] for r in rows] == list(range(total))
+    assert rows[:TRIALS] == reference
 
 
 def test_a_worker_killed_mid_campaign_loses_nothing(reference, tmp_path):
@@ -146,7 +156,7 @@ def test_bad_campaign_input_is_one_clear_line(tmp_path, args, needle):
 def test_unreachable_scheduler_is_reported(tmp_path):
     port = free_udp_ports(1)[0]  # nothing listens on TCP there either
     res = CliRunner().invoke(app, ["sweep", str(MISSION), "--trials", "2", "--out", str(tmp_path / "c"),
-                                   "--scheduler", f"tcp://127.0.0.1:{port}"])
+                                   "--scheduler", f"tcp://127.0.0.1:{port}", "--scheduler-timeout", "2"])
     assert res.exit_code == 1
     assert "cannot reach Dask scheduler" in res.output and "Traceback" not in res.output
 

@@ -33,6 +33,7 @@ class CampaignSpec:
     seed: int | None = None
     collision_distance: float | None = None
     alignment_tol: float = 0.05
+    engine: str = "auto"
 
     def to_manifest(self, mission) -> dict:
         return {
@@ -43,6 +44,7 @@ class CampaignSpec:
             "varies": [{"path": v.path, "values": list(v.values)} for v in self.varies],
             "seed": self.seed if self.seed is not None else int(mission.model.seed),
             "thresholds": self.thresholds(mission),
+            "engine": self.engine,
         }
 
     def thresholds(self, mission) -> dict[str, float]:
@@ -112,7 +114,7 @@ def dask_client(scheduler: str | None, workers: int | None, timeout_s: float = 1
 def run_campaign(out: str | Path, mission, manifest: dict, *, scheduler: str | None = None,
                  workers: int | None = None, chunk: int | None = None,
                  on_progress: Callable[[int, int], None] | None = None,
-                 flush_s: float = 2.0, client=None) -> CampaignOutcome:
+                 flush_s: float = 2.0, client=None, scheduler_timeout: float = 10.0) -> CampaignOutcome:
     """Run (or resume) the campaign described by ``manifest`` into ``out``.
 
     Trials already in the store are skipped. Rows are flushed to a new Parquet part at least every
@@ -134,15 +136,18 @@ def run_campaign(out: str | Path, mission, manifest: dict, *, scheduler: str | N
     if on_progress:
         on_progress(done_before, total)
     thresholds = manifest["thresholds"]
+    engine = manifest.get("engine", "auto")
+    if todo:
+        warm_up(mission, engine)
     t0 = time.perf_counter()
     done_now = failed = 0
     if todo:
-        ctx = contextlib.nullcontext(client) if client is not None else dask_client(scheduler, workers)
+        ctx = contextlib.nullcontext(client) if client is not None else dask_client(scheduler, workers, scheduler_timeout)
         with ctx as client:
             n_workers = max(1, len(client.scheduler_info().get("workers", {})) or (workers or 1))
             size = chunk or max(1, min(32, len(todo) // (n_workers * 8) or 1))
             mfut = client.scatter(mission, broadcast=True)
-            futures = [client.submit(run_chunk, mfut, todo[k:k + size], thresholds, pure=False)
+            futures = [client.submit(run_chunk, mfut, todo[k:k + size], thresholds, engine, pure=False)
                        for k in range(0, len(todo), size)]
             buffer: list[dict] = []
             last = time.perf_counter()
@@ -172,10 +177,31 @@ def run_campaign(out: str | Path, mission, manifest: dict, *, scheduler: str | N
     return outcome
 
 
+def warm_up(mission, engine: str) -> None:
+    """Compile (or load from numba's on-disk cache) the compiled loop once in this process before
+    the workers start, so they load it from the cache instead of each compiling it."""
+    from fleetctl.campaign import compiled
+
+    if engine == "reference" or not compiled.supports(mission):
+        return
+    m = mission.with_overrides({"duration": 2 * float(mission.model.dt)})
+    try:
+        compiled.simulate_summary(m)
+    except Exception:  # a mission that cannot even draw its start fails properly in the trials
+        pass
+
+
 def new_manifest(spec: CampaignSpec, mission) -> dict:
     """Validate the grid against the mission and build the manifest of a new campaign."""
     if spec.trials < 1:
         raise UsageError("--trials must be at least 1")
+    if spec.engine not in ("auto", "compiled", "reference"):
+        raise UsageError(f"--engine {spec.engine!r}: expected auto, compiled or reference")
+    from fleetctl.campaign import compiled
+
+    if spec.engine == "compiled" and not compiled.supports(mission):
+        raise UsageError(f"--engine compiled covers law flocking with one sensing radius and no obstacles; "
+                         f"{spec.mission_path} has law {mission.model.law}")
     points = grid(spec.varies) if spec.varies else [{}]
     validate_grid(mission, points)
     return spec.to_manifest(mission)

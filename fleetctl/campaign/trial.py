@@ -13,7 +13,7 @@ import numpy as np
 # summary fields copied into each row (scalars); anything missing becomes null
 SUMMARY_FIELDS = (
     "n_agents", "dim", "duration_s", "steps", "min_pair_distance", "min_obstacle_clearance",
-    "edges_lost", "connected_throughout", "strongly_connected_throughout", "max_input_ratio",
+    "edges_lost", "edges_added", "n_switches", "connected_throughout", "strongly_connected_throughout", "max_input_ratio",
     "clamp_engaged_steps", "final_velocity_spread", "final_position_spread",
     "energy_increase_max", "leader_tracking_error_final", "n_draws",
 )
@@ -30,13 +30,20 @@ def _scalar(x):
 
 
 def convergence_time(t: np.ndarray, v: np.ndarray, tol: float) -> float | None:
-    """First time after which the velocity spread max_ij ||v_i - v_j|| stays below ``tol``.
+    """First time after which the velocity spread stays below ``tol`` [m/s].
 
-    ``t`` (T,), ``v`` (T, N, n). None if it never settles within the run.
+    The spread is 2·max_i ‖v_i − v̄‖ (v̄ the mean velocity), an upper bound of max_ij ‖v_i − v_j‖
+    within a factor 2, cheap at every step. ``t`` (T,), ``v`` (T, N, n). None if it never
+    settles within the run.
     """
     if v.shape[1] < 2:
         return float(t[0])
     spread = np.linalg.norm(v - v.mean(axis=1, keepdims=True), axis=2).max(axis=1) * 2.0
+    return settle_time(t, spread, tol)
+
+
+def settle_time(t: np.ndarray, spread: np.ndarray, tol: float) -> float | None:
+    """First t[k] after which ``spread`` (T,) stays below ``tol``; None if it never does."""
     bad = np.nonzero(spread >= tol)[0]
     if bad.size == 0:
         return float(t[0])
@@ -45,14 +52,20 @@ def convergence_time(t: np.ndarray, v: np.ndarray, tol: float) -> float | None:
 
 
 def run_trial(mission, trial: int, combo: int, params: dict[str, Any], seed: int,
-              thresholds: dict[str, float]) -> dict:
+              thresholds: dict[str, float], engine: str = "auto") -> dict:
     """Simulate one trial and return its row.
+
+    ``engine``: ``reference`` runs :func:`fleetctl.sim.simulate`; ``compiled`` the numba loop of
+    :mod:`fleetctl.campaign.compiled` (same law and summary, agreeing to round-off); ``auto`` the
+    compiled loop where it covers the mission. The choice depends only on the mission, never on
+    the worker, so a campaign is reproducible bit for bit.
 
     ``thresholds``: ``collision_distance`` [m], ``alignment_tol`` [m/s]. Guarantee columns:
     ``no_collision`` (min pair distance above collision_distance, and obstacle clearance > 0),
     ``no_edge_lost``, ``bounds_respected`` (max ‖u_i‖/û_i <= 1 and the clamp never engaged),
     ``alignment_reached`` (final velocity spread below alignment_tol).
     """
+    from fleetctl.campaign import compiled
     from fleetctl.errors import FleetctlError
     from fleetctl.sim import simulate
 
@@ -62,12 +75,19 @@ def run_trial(mission, trial: int, combo: int, params: dict[str, Any], seed: int
     t0 = time.perf_counter()
     try:
         m = mission.with_overrides(params) if params else mission
-        res = simulate(m, seed=seed)
+        use_compiled = engine == "compiled" or (engine == "auto" and compiled.supports(m))
+        row["engine"] = "compiled" if use_compiled else "reference"
+        if use_compiled:
+            s = compiled.simulate_summary(m, seed=seed)
+            spread = s["velocity_spread"]
+            t_axis = np.minimum(np.arange(spread.shape[0]) * float(m.model.dt), s["duration_s"])
+        else:
+            res = simulate(m, seed=seed)
+            s = res.summary
     except FleetctlError as e:
         row["error"] = str(e)
         row["wall_s"] = time.perf_counter() - t0
         return row
-    s = res.summary
     for f in SUMMARY_FIELDS:
         row[f] = _scalar(s.get(f))
     tc = s.get("theorem_conditions") or {}
@@ -81,12 +101,16 @@ def run_trial(mission, trial: int, combo: int, params: dict[str, Any], seed: int
     row["bounds_respected"] = bool((ratio is None or ratio <= 1.0 + 1e-9) and not (row.get("clamp_engaged_steps") or 0))
     fvs = row.get("final_velocity_spread")
     row["alignment_reached"] = bool(fvs is not None and fvs < thresholds["alignment_tol"])
-    row["convergence_time_s"] = convergence_time(np.asarray(res.t), np.asarray(res.v), thresholds["alignment_tol"])
+    if row["engine"] == "compiled":
+        row["convergence_time_s"] = settle_time(t_axis, spread, thresholds["alignment_tol"])
+    else:
+        row["convergence_time_s"] = convergence_time(np.asarray(res.t), np.asarray(res.v), thresholds["alignment_tol"])
     row["error"] = None
     row["wall_s"] = time.perf_counter() - t0
     return row
 
 
-def run_chunk(mission, items: list[tuple[int, int, dict, int]], thresholds: dict[str, float]) -> list[dict]:
+def run_chunk(mission, items: list[tuple[int, int, dict, int]], thresholds: dict[str, float],
+              engine: str = "auto") -> list[dict]:
     """Run a chunk of trials ``(trial, combo, params, seed)`` in one task (amortises Dask overhead)."""
-    return [run_trial(mission, t, c, p, s, thresholds) for (t, c, p, s) in items]
+    return [run_trial(mission, t, c, p, s, thresholds, engine) for (t, c, p, s) in items]

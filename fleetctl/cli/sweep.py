@@ -33,7 +33,7 @@ class _RateColumn(ProgressColumn):
 def sweep_command(mission_path: Path | None, out: Path | None, trials: int, vary: list[str],
                   scheduler: str | None, workers: int | None, resume: Path | None, seed: int | None,
                   chunk: int | None, collision_distance: float | None, alignment_tol: float,
-                  plots: bool) -> int:
+                  plots: bool, engine: str = "auto", scheduler_timeout: float = 10.0) -> int:
     """Library entry of the command; returns the exit code."""
     from fleetctl.campaign import CampaignSpec, ResultStore, Vary, new_manifest, run_campaign
     from fleetctl.campaign.report import GUARANTEES, write_report
@@ -55,7 +55,7 @@ def sweep_command(mission_path: Path | None, out: Path | None, trials: int, vary
             raise UsageError(f"--out {out}: a campaign is already there (use --resume {out})")
         mission = load_mission(mission_path)
         spec = CampaignSpec(str(mission_path), trials, [Vary.parse(v) for v in vary], seed,
-                            collision_distance, alignment_tol)
+                            collision_distance, alignment_tol, engine)
         manifest = new_manifest(spec, mission)
     start = [0]
     t0 = time.perf_counter()
@@ -73,7 +73,7 @@ def sweep_command(mission_path: Path | None, out: Path | None, trials: int, vary
 
     with progress:
         outcome = run_campaign(out, mission, manifest, scheduler=scheduler, workers=workers,
-                               chunk=chunk, on_progress=on_progress)
+                               chunk=chunk, on_progress=on_progress, scheduler_timeout=scheduler_timeout)
     table = ResultStore(out).read()
     if table is None:
         raise CampaignError("no trial finished")
@@ -130,8 +130,10 @@ def register(app: typer.Typer) -> None:
         collision_distance: Optional[float] = typer.Option(None, "--collision-distance", help="Pair distance counted as a collision [m] (default: mission flight.min_separation)."),
         alignment_tol: float = typer.Option(0.05, "--alignment-tol", help="Velocity spread counted as aligned [m/s]."),
         plots: bool = typer.Option(True, "--plots/--no-plots", help="Write figures."),
+        scheduler_timeout: float = typer.Option(10.0, "--scheduler-timeout", help="Seconds to wait for --scheduler."),
+        engine: str = typer.Option("auto", "--engine", help="auto | compiled | reference: the compiled whole-run loop (law flocking, one radius, no obstacles) or fleetctl sim's integrator."),
     ) -> None:
         """Run a Monte Carlo / gain-sweep campaign of `fleetctl sim` trials on Dask."""
         code = sweep_command(mission, out, trials, vary, scheduler, workers, resume, seed, chunk,
-                             collision_distance, alignment_tol, plots)
+                             collision_distance, alignment_tol, plots, engine, scheduler_timeout)
         raise typer.Exit(code)
