@@ -73,15 +73,18 @@ def test_bare_model_tracks_the_commanded_axis(recs):
         assert np.sqrt(np.mean(err ** 2)) < 0.35, r.name
 
 
-def test_pure_px4_defaults_are_worse_than_fitted_but_same_structure(recs):
-    """The fit improved on PX4's default gains (so the stored defaults are the fitted ones)."""
-    px4 = QuadParams(xy_vel_p=1.8, xy_vel_i=0.4, xy_vel_d=0.2, z_vel_p=4.0, z_vel_i=2.0,
-                     att_kappa2=20.0)
-    knots_px4 = fd.fit_common_wind(recs, px4)
-    rms_px4 = fd.compare_many(recs, px4, knots_px4)
-    rms_fit = fd.compare_many(recs, QuadParams(), fd.PX4_SIH_WIND_KNOTS)
-    assert sum(x * x for x in rms_fit) < sum(x * x for x in rms_px4)
-    assert max(rms_px4) < 0.6  # PX4's own defaults are already close: the structure is right
+def test_defaults_keep_px4_gains_and_fitted_physics_beats_nominal(recs):
+    """The controller gains are PX4's defaults; the fitted physical parameters (drag,
+    attitude-loop gain) fit better than the nominal SIH drag 1.0 and kappa2 = 20, and the
+    nominal model is already close (the structure does most of the work)."""
+    d = QuadParams()
+    for name, val in fd.PX4_GAINS.items():
+        assert getattr(d, name) == val, name
+    nominal = QuadParams(drag_lin=1.0, att_kappa2=20.0)
+    rms_nom = fd.compare_many(recs, nominal, fd.fit_common_wind(recs, nominal))
+    rms_fit = fd.compare_many(recs, d, fd.PX4_SIH_WIND_KNOTS)
+    assert sum(x * x for x in rms_fit) < sum(x * x for x in rms_nom)
+    assert max(rms_nom) < 0.5
 
 
 def test_bad_recording_is_one_clear_error(tmp_path):

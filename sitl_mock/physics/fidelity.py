@@ -313,15 +313,22 @@ def fidelity_report(data_dir=None, params: QuadParams | None = None) -> dict[str
     return out
 
 
-FIT_FIELDS = ("drag_lin", "xy_vel_p", "xy_vel_i", "xy_vel_d", "att_kappa2", "z_vel_p", "z_vel_i")
-# search box: PX4's documented parameter ranges (MPC_*_ACC), SIH_KDV 0.5..1.5, kappa2 5..60
-FIT_LO = (0.5, 1.2, 0.0, 0.1, 5.0, 2.0, 0.2)
-FIT_HI = (1.5, 5.0, 3.0, 2.0, 60.0, 15.0, 3.0)
+# PX4's default position/velocity gains (mc_pos_control params), the mock's defaults too
+PX4_GAINS = dict(xy_p=0.95, z_p=1.0, xy_vel_p=1.8, xy_vel_i=0.4, xy_vel_d=0.2,
+                 z_vel_p=4.0, z_vel_i=2.0, z_vel_d=0.0)
+
+# Physical parameters fitted for the defaults (PX4's controller gains are kept at PX4's defaults)
+FIT_FIELDS = ("drag_lin", "att_kappa2", "motor_tau_s")
+# search box per field: SIH_KDV 0.5..1.5, kappa2 5..60, rotor lag 0.02..0.1 s, and PX4's
+# documented ranges of the MPC_*_ACC gains (for fits that include them)
+FIT_BOUNDS = {"drag_lin": (0.5, 1.5), "att_kappa2": (5.0, 60.0), "motor_tau_s": (0.02, 0.1),
+              "xy_vel_p": (1.2, 5.0), "xy_vel_i": (0.0, 3.0), "xy_vel_d": (0.1, 2.0),
+              "z_vel_p": (2.0, 15.0), "z_vel_i": (0.2, 3.0)}
 
 
 def fit_params(recs: list[Recording] | None = None, start: QuadParams | None = None,
-               maxfev: int = 100, log=None):
-    """Fit :data:`FIT_FIELDS` to the recordings (scipy Nelder-Mead in log space).
+               maxfev: int = 100, log=None, fields=FIT_FIELDS):
+    """Fit ``fields`` (default :data:`FIT_FIELDS`) to the recordings (Nelder-Mead, log space).
 
     For each candidate the common wind is solved by linear least squares (variable
     projection, :func:`fit_common_wind`); the cost is sum(RMS_f^2) + 4 max(RMS_f)^2 over the
@@ -332,12 +339,14 @@ def fit_params(recs: list[Recording] | None = None, start: QuadParams | None = N
 
     recs = recs if recs is not None else load_all()
     start = start if start is not None else QuadParams()
-    x0 = np.array([getattr(start, f) for f in FIT_FIELDS], float)
-    lo, hi = np.array(FIT_LO), np.array(FIT_HI)
+    fields = tuple(fields)
+    x0 = np.array([getattr(start, f) for f in fields], float)
+    lo = np.array([FIT_BOUNDS[f][0] for f in fields])
+    hi = np.array([FIT_BOUNDS[f][1] for f in fields])
 
     def make(z):
         x = np.clip(x0 * np.exp(z), lo, hi)
-        return dataclasses.replace(start, **dict(zip(FIT_FIELDS, map(float, x))))
+        return dataclasses.replace(start, **dict(zip(fields, map(float, x))))
 
     def rms_of(P):
         base, S = wind_sensitivities(recs, P)
@@ -353,7 +362,7 @@ def fit_params(recs: list[Recording] | None = None, start: QuadParams | None = N
             log(f"{c:.4f} {np.round(r, 3)}")
         return c
 
-    nz = len(FIT_FIELDS)
+    nz = len(fields)
     res = minimize(cost, np.zeros(nz), method="Nelder-Mead",
                    options=dict(maxfev=maxfev, initial_simplex=np.vstack([np.zeros(nz), 0.3 * np.eye(nz)])))
     best = make(res.x)
@@ -370,11 +379,19 @@ def _main(argv=None) -> int:
                     help="print a freshly fitted common wind profile (for PX4_SIH_WIND_KNOTS)")
     ap.add_argument("--fit-params", type=int, metavar="MAXFEV", default=0,
                     help="fit FIT_FIELDS with scipy (MAXFEV evaluations) and print them")
+    ap.add_argument("--fields", default=",".join(FIT_FIELDS),
+                    help=f"comma-separated QuadParams fields to fit, from {sorted(FIT_BOUNDS)}")
     args = ap.parse_args(argv)
     try:
         if args.fit_params:
-            best, rms = fit_params(load_all(args.data), maxfev=args.fit_params, log=print)
-            print({f: round(getattr(best, f), 3) for f in FIT_FIELDS}, np.round(rms, 3))
+            fields = [f.strip() for f in args.fields.split(",") if f.strip()]
+            bad = [f for f in fields if f not in FIT_BOUNDS]
+            if bad:
+                print(f"error: --fields: unknown field {bad[0]!r}")
+                return 2
+            best, rms = fit_params(load_all(args.data), start=QuadParams(**PX4_GAINS),
+                                   maxfev=args.fit_params, log=print, fields=fields)
+            print({f: round(getattr(best, f), 3) for f in fields}, np.round(rms, 3))
             return 0
         if args.fit_wind:
             k = fit_common_wind(load_all(args.data))
@@ -393,11 +410,11 @@ def _main(argv=None) -> int:
 # Common wind profile fitted on the four recordings with the default QuadParams
 # (``python -m sitl_mock.physics.fidelity --fit-wind``); rows = WIND_KNOTS_T, NED m/s.
 PX4_SIH_WIND_KNOTS = np.array([
-    [-0.790, -0.181, 0.0], [-0.751, -0.152, 0.0], [-0.634, -0.064, 0.0], [-0.442, 0.079, 0.0],
-    [-0.174, 0.253, 0.0], [0.006, 0.320, 0.0], [0.048, 0.238, 0.0], [-0.012, 0.146, 0.0],
-    [-0.045, 0.222, 0.0], [0.081, 0.346, 0.0], [0.354, 0.643, 0.0], [0.505, 1.044, 0.0],
-    [0.516, 1.454, 0.0], [0.502, 1.811, 0.0], [0.491, 1.934, 0.0], [0.495, 1.906, 0.0],
-    [0.498, 1.892, 0.0],
+    [-0.627, -0.166, 0.0], [-0.595, -0.141, 0.0], [-0.501, -0.065, 0.0], [-0.346, 0.061, 0.0],
+    [-0.129, 0.225, 0.0], [0.031, 0.305, 0.0], [0.095, 0.248, 0.0], [0.036, 0.165, 0.0],
+    [-0.033, 0.230, 0.0], [0.054, 0.344, 0.0], [0.340, 0.606, 0.0], [0.489, 0.962, 0.0],
+    [0.493, 1.331, 0.0], [0.487, 1.682, 0.0], [0.487, 1.816, 0.0], [0.498, 1.794, 0.0],
+    [0.502, 1.781, 0.0],
 ])
 
 

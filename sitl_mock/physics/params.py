@@ -87,9 +87,9 @@ class QuadParams(_ParamsBase):
     - ``thrust_max_n`` [4 x SIH_T_MAX] total thrust at normalised thrust 1 (N).
       Hover thrust (normalised) is ``mass_kg * g / thrust_max_n`` = 0.49 by default.
     - ``torque_max_xy_nm``, ``torque_max_z_nm`` torque limits |tau| per body axis (N m).
-    - ``motor_tau_s`` [SIH_T_TAU] first-order lag of the thrust and torques (s).
+    - ``motor_tau_s`` [SIH_T_TAU] first-order lag of the thrust and torques (s); SIH default, confirmed by the fit (0.049).
     - ``drag_lin`` [SIH_KDV] linear drag force per airspeed, F = -drag_lin (v - wind)
-      (N/(m/s)); SIH default 1.0, which the fit confirmed.
+      (N/(m/s)); fitted (SIH default 1.0).
     - ``drag_ang`` [SIH_KDW] angular drag torque per body rate (N m/(rad/s)).
 
     Attitude loop (thesis 2.23) generalised to SO(3) with a quaternion error:
@@ -105,9 +105,9 @@ class QuadParams(_ParamsBase):
 
     - ``xy_p`` [MPC_XY_P] horizontal position gain (1/s); ``z_p`` [MPC_Z_P].
     - ``xy_vel_p``, ``xy_vel_i``, ``xy_vel_d`` [MPC_XY_VEL_P_ACC, _I_ACC, _D_ACC]
-      horizontal velocity PID (1/s, 1/s^2, 1); fitted (PX4 defaults 1.8, 0.4, 0.2).
-    - ``z_vel_p``, ``z_vel_i``, ``z_vel_d`` [MPC_Z_VEL_P_ACC, _I_ACC, _D_ACC]; p and i
-      fitted (PX4 defaults 4, 2, 0).
+      horizontal velocity PID (1/s, 1/s^2, 1); PX4 defaults 1.8, 0.4, 0.2.
+    - ``z_vel_p``, ``z_vel_i``, ``z_vel_d`` [MPC_Z_VEL_P_ACC, _I_ACC, _D_ACC]; PX4 defaults
+      4, 2, 0.
     - ``xy_vel_max`` [MPC_XY_VEL_MAX] horizontal speed limit (m/s).
     - ``z_vel_max_up`` [MPC_Z_VEL_MAX_UP], ``z_vel_max_dn`` [MPC_Z_VEL_MAX_DN] (m/s).
     - ``acc_hor_max`` [MPC_ACC_HOR_MAX] limit on the horizontal acceleration *setpoint*
@@ -132,18 +132,18 @@ class QuadParams(_ParamsBase):
     torque_max_xy_nm: float = 2.0
     torque_max_z_nm: float = 0.2
     motor_tau_s: float = 0.05
-    drag_lin: float = 1.0
+    drag_lin: float = 1.07
     drag_ang: float = 0.025
-    att_kappa2: float = 15.34
+    att_kappa2: float = 16.21
     rate_max_xy: float = _deg(220.0)
     rate_max_z: float = _deg(200.0)
     xy_p: float = 0.95
     z_p: float = 1.0
-    xy_vel_p: float = 1.904
-    xy_vel_i: float = 0.354
-    xy_vel_d: float = 0.357
-    z_vel_p: float = 4.945
-    z_vel_i: float = 0.973
+    xy_vel_p: float = 1.8
+    xy_vel_i: float = 0.4
+    xy_vel_d: float = 0.2
+    z_vel_p: float = 4.0
+    z_vel_i: float = 2.0
     z_vel_d: float = 0.0
     xy_vel_max: float = 12.0
     z_vel_max_up: float = 3.0
