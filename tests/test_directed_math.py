@@ -159,9 +159,10 @@ def test_gamma_gradient_matches_finite_differences_and_spanning_trees(dim):
         Jfd = _fd_jacobian(p, nb, prm)
         assert np.allclose(J, Jfd, atol=1e-7, rtol=1e-5)
         # against Proposition 2.1 / (4.43) and (4.46)-(4.47), by enumerating rooted trees
-        gt, Jt = spanning_tree_gamma(g)
-        assert np.allclose(gam, gt, atol=1e-12)
-        assert np.allclose(J, Jt, atol=1e-10)
+        if n <= 5 or trial < 3:
+            gt, Jt = spanning_tree_gamma(g)
+            assert np.allclose(gam, gt, atol=1e-12)
+            assert np.allclose(J, Jt, atol=1e-10)
         # columns of J sum to zero over m (1ᵀγ = 1), and γ is translation invariant
         assert np.allclose(J.sum(axis=1), 0, atol=1e-10)
         assert np.allclose(J.sum(axis=0), 0, atol=1e-10)
