@@ -356,33 +356,14 @@ class MockFleet:
         return v
 
     # ------------------------------------------------------------------ snapshot
-    def snapshot(self) -> Snapshot:
-        """Fleet state now (cached per sim time)."""
+    def snapshot(self) -> "_LazySnapshot":
+        """Fleet state now (see ``telemetry.Snapshot`` for the fields); each field is computed on
+        first use and cached for this sim time, so a tick that only sends ATTITUDE only pays
+        for the attitude."""
         if self._snap is not None and self._snap_t == self.t:
             return self._snap
-        pos_w = self.world_pos()
-        vel = self._field("vel_ned")
-        if self.noise is not None:
-            pos_w, vel = self.noise.apply(pos_w, vel)
-        lat, lon, alt = reproject(pos_w, self.home)
-        landed = self.landed()
-        armed = self.ap.armed
-        ls = np.where(landed, px4.LANDED_ON_GROUND, px4.LANDED_IN_AIR)
-        ls = np.where(~landed & (self.ap.mode == px4.TAKEOFF), px4.LANDED_TAKEOFF, ls)
-        ls = np.where(~landed & (self.ap.mode == px4.LAND), px4.LANDED_LANDING, ls)
-        drops = self.links["api"].rx_bad + self.links["gcs"].rx_bad
-        S = Snapshot(
-            t=self.t, unix0=self.unix0, pos=pos_w - self.spawn, vel=vel, acc=self._field("acc_ned"),
-            quat=self._field("quat"), omega=self._field("omega"), euler=self._field("euler"),
-            lat=lat, lon=lon, alt=alt, rel_alt=alt - self.home_alt,
-            home_lat=self.home_lat, home_lon=self.home_lon, home_alt=self.home_alt,
-            landed_state=ls.astype(np.uint8), battery=self._field("battery_remaining"),
-            thrust=self._field("thrust"), armed=armed.copy(), mode=self.ap.mode.copy(),
-            failsafe=self.ap.failsafe.copy(), mav_type=self.mav_type,
-            sp_pos=self.sp_world["pos"] - self.spawn, sp_vel=self.sp_world["vel"],
-            sp_acc=self.sp_world["acc"], sp_yaw=self.sp_yaw, sp_yaw_rate=self.sp_yaw_rate, drops=drops)
-        self._snap, self._snap_t = S, self.t
-        return S
+        self._snap, self._snap_t = _LazySnapshot(self), self.t
+        return self._snap
 
     # ------------------------------------------------------------------ public API
     def start(self) -> "MockFleet":
@@ -623,7 +604,10 @@ class MockFleet:
         active = ~self.muted
         for kind, st in self.streams.items():
             ob = self.links[kind].outbox
+            nxt = st.next_any
             for name in PRODUCERS:
+                if nxt[name] > self.t + 1e-9:
+                    continue
                 rows = st.due_rows(name, self.t, active)
                 if rows.size == 0:
                     continue
@@ -634,3 +618,59 @@ class MockFleet:
     def _flush(self) -> None:
         for L in self.links.values():
             L.flush(self.t, self.muted)
+
+
+class _LazySnapshot:
+    """A :class:`~sitl_mock.endpoint.telemetry.Snapshot` whose fields are computed on demand."""
+
+    def __init__(self, fleet: MockFleet):
+        self._f = fleet
+        self.t = fleet.t
+        self.unix0 = fleet.unix0
+        self.home_lat, self.home_lon, self.home_alt = fleet.home_lat, fleet.home_lon, fleet.home_alt
+        self.mav_type = fleet.mav_type
+
+    boot_ms = Snapshot.boot_ms
+    usec = Snapshot.usec
+
+    def _posvel(self):
+        f = self._f
+        pos_w, vel = f.world_pos(), f._field("vel_ned")
+        if f.noise is not None:
+            pos_w, vel = f.noise.apply(pos_w, vel)
+        self.pos_w, self.vel = pos_w, vel
+        self.pos = pos_w - f.spawn
+
+    def _geo(self):
+        self.lat, self.lon, self.alt = reproject(self.pos_w, self._f.home)
+        self.rel_alt = self.alt - self.home_alt
+
+    def __getattr__(self, name):  # only called for fields not computed yet
+        f = self._f
+        if name in ("pos", "vel", "pos_w"):
+            self._posvel()
+        elif name in ("lat", "lon", "alt", "rel_alt"):
+            self._geo()
+        elif name in ("acc", "quat", "omega", "euler", "thrust"):
+            setattr(self, name, f._field({"acc": "acc_ned"}.get(name, name)))
+        elif name == "battery":
+            self.battery = f._field("battery_remaining")
+        elif name == "landed_state":
+            landed, mode = f.landed(), f.ap.mode
+            ls = np.where(landed, px4.LANDED_ON_GROUND, px4.LANDED_IN_AIR)
+            ls = np.where(~landed & (mode == px4.TAKEOFF), px4.LANDED_TAKEOFF, ls)
+            ls = np.where(~landed & (mode == px4.LAND), px4.LANDED_LANDING, ls)
+            self.landed_state = ls.astype(np.uint8)
+        elif name in ("armed", "mode", "failsafe"):
+            setattr(self, name, getattr(f.ap, name).copy())
+        elif name == "sp_pos":
+            self.sp_pos = f.sp_world["pos"] - f.spawn
+        elif name in ("sp_vel", "sp_acc"):
+            setattr(self, name, f.sp_world[name[3:]])
+        elif name in ("sp_yaw", "sp_yaw_rate"):
+            setattr(self, name, getattr(f, name))
+        elif name == "drops":
+            self.drops = f.links["api"].rx_bad + f.links["gcs"].rx_bad
+        else:
+            raise AttributeError(name)
+        return self.__dict__[name]
