@@ -11,7 +11,8 @@ ground station), then times on the same file:
    message decoded, as pymavlink replays a tlog);
 2. ``TlogReader`` alone (framing + CRC of every packet, decoding of the replay messages);
 3. the whole ``fleetctl replay`` pipeline without figures: both passes, origins, per-vehicle
-   statistics and fleet metrics on a 10 Hz time base (min separation, λ2, velocity spread).
+   statistics and fleet metrics on a 10 Hz time base (min separation, λ2, velocity spread);
+4. the peak RSS of a replay process on this file and on a 10x shorter one (bounded memory).
 
 Prints messages per second for each and the ratio to mavutil; ``--json FILE`` saves them.
 """
@@ -22,6 +23,7 @@ import argparse
 import json
 import os
 import platform
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -101,12 +103,25 @@ def main(argv=None) -> int:
     n_p, t_p, s = bench_replay(path)
     results["replay"] = {"messages": n_p, "s": t_p, "msg_per_s": n_p / t_p,
                          "ticks": s.get("ticks"), "vehicles": s.get("n_vehicles")}
+    # peak memory of a replay process on this file vs on a 10x shorter one (streaming)
+    results["peak_rss_mb"] = {}
+    short = out / f"bench_{args.vehicles}v_{args.messages // 10}.tlog"
+    if not short.exists():
+        make_log(short, args.messages // 10, args.vehicles)
+    for f in (short, path):
+        code = ("import resource, sys; sys.path.insert(0, %r); from fleetctl.logs.replay import replay; "
+                "replay(%r, radius=5.0, figures=False); "
+                "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)") % (str(HERE.parent), str(f))
+        rss_kb = int(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()[-1])
+        results["peak_rss_mb"][f.name] = rss_kb / 1024
     print(f"{'':28s} {'messages':>10s} {'time [s]':>9s} {'msg/s':>12s} {'vs mavutil':>10s}")
     for key, label in (("mavutil", "pymavlink mavutil"), ("reader", "fleetctl TlogReader"),
                        ("replay", "fleetctl replay (+metrics)")):
         r = results[key]
         print(f"{label:28s} {r['messages']:>10d} {r['s']:>9.2f} {r['msg_per_s']:>12,.0f} "
               f"{r['msg_per_s'] / results['mavutil']['msg_per_s']:>9.1f}x")
+    for name, mb in results["peak_rss_mb"].items():
+        print(f"peak RSS of a replay process on {name} ({(out / name).stat().st_size / 1e6:.1f} MB): {mb:.0f} MB")
     if n_m != n_r:
         print(f"note: message counts differ (mavutil {n_m}, fleetctl {n_r})")
     if args.json:

@@ -202,7 +202,7 @@ def replay(path, *, out=None, mission=None, radius: float | None = None, tick_dt
         r, mass, bounds, dim = _fleet_params(mission, len(sysids), radius)
         t0 = scan.t_first
         acc = FleetAccumulator(sysids, tick_dt=tick_dt, radius=r, mass=mass, input_bound=bounds, dim=dim,
-                               cap=cap, t0=t0)
+                               cap=cap, tick_cap=min(4000, cap), t0=t0)
         if reevaluate and header is None:
             from fleetctl.logs.reevaluate import TlogReevaluator
 
@@ -234,7 +234,7 @@ def replay(path, *, out=None, mission=None, radius: float | None = None, tick_dt
             dim = 3
         t0 = float(first.pos["t"][0]) if first is not None and first.pos.size else 0.0
         acc = FleetAccumulator(list(range(N)), tick_dt=tick_dt, radius=r, mass=mass, input_bound=bounds,
-                               dim=dim, cap=cap, t0=t0)
+                               dim=dim, cap=cap, tick_cap=min(4000, cap), t0=t0)
         for tel in ([first] if first is not None else []):
             acc.add(tel)
         for tel in chunks:
@@ -252,7 +252,7 @@ def replay(path, *, out=None, mission=None, radius: float | None = None, tick_dt
         r, mass, bounds, dim = _fleet_params(mission, 1, radius)
         t0 = min([a["t"][0] for a in (tel.pos, tel.mode, tel.att, tel.sp) if a.size], default=0.0)
         acc = FleetAccumulator(sysids, tick_dt=tick_dt, radius=r, mass=mass, input_bound=bounds, dim=dim,
-                               cap=cap, t0=t0)
+                               cap=cap, tick_cap=min(4000, cap), t0=t0)
         acc.add(tel)
         summary["ulog"] = info.to_dict()
         summary["skipped"] = {"file_corruption": info.file_corruption, "dropouts": info.dropouts,
