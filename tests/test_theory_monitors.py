@@ -201,3 +201,21 @@ def test_monitor_matches_a_naive_reference_on_random_runs():
         assert abs(s["min_pair_distance"] - dmin) < 1e-12
         assert abs(s["max_input_ratio"] - ratio) < 1e-12
         assert (s["breach_ticks"]["separation"] > 0) == (dmin < 0.4)
+
+
+def test_from_controller_digraph_watches_separation_and_inputs_only():
+    from fleetctl.laws import build_controller
+    from fleetctl.mission import mission_from_dict
+
+    m = mission_from_dict({"name": "dg", "law": "consensus-digraph", "dim": 2, "duration": 1.0,
+                           "agents": {"count": 3, "input_bound": 1.0},
+                           "graph": {"edges": [[1, 2], [2, 3], [3, 1]]}})
+    ctrl = build_controller(m)
+    mon = Monitor.from_controller(ctrl, m)
+    p = line(3)
+    s0 = st(p)
+    topo = ctrl.init_topology(s0)
+    assert mon.update(s0, topo, ctrl.inputs(s0, topo, None)) == []
+    u = np.array([[2.0, 0.0], [0.0, 0.0], [0.0, 0.0]])
+    assert [b.kind for b in mon.update(st(p, 0.1), topo, u)] == ["input_bound"]
+    assert mon.summary()["max_energy_increase"] is None

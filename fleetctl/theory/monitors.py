@@ -155,8 +155,9 @@ class Monitor:
         """Monitor for a controller from :func:`fleetctl.laws.build_controller`.
 
         Uses ``ctrl.input_bounds``, ``ctrl.energy`` (with ``ctrl.leader(t)``), the mission's
-        ``flight.min_separation`` and, for ``consensus-digraph``, no edge/connectivity checks
-        (the graph is fixed). Keyword ``overrides`` win.
+        ``flight.min_separation``, the flocking law's obstacles and, for ``consensus-digraph``,
+        no edge/connectivity/energy checks (fixed graph, no energy function in Section 3.1).
+        Keyword ``overrides`` win.
         """
         law = getattr(ctrl, "law", None) or (mission.model.law if mission is not None else None)
         n = int(np.asarray(ctrl.mass).shape[0]) if getattr(ctrl, "mass", None) is not None else mission.n_agents
@@ -175,8 +176,9 @@ class Monitor:
         fp = getattr(ctrl, "fparams", None)
         if fp is not None:
             kw["spheres"], kw["walls"] = tuple(fp.spheres), tuple(fp.walls)
-        if law == "consensus-digraph":
+        if law == "consensus-digraph":  # fixed graph, and Section 3.1 has no energy function
             kw["check_connectivity"] = False
+            kw["energy"] = None
         kw.update(overrides)
         return cls(n, **kw)
 
