@@ -215,7 +215,8 @@ def test_from_controller_digraph_watches_separation_and_inputs_only():
     p = line(3)
     s0 = st(p)
     topo = ctrl.init_topology(s0)
-    assert mon.update(s0, topo, ctrl.inputs(s0, topo, None)) == []
+    u0 = ctrl.inputs(s0, topo, None)
+    assert mon.update(s0, topo, 0.4 * u0 / np.abs(u0).max()) == []
     u = np.array([[2.0, 0.0], [0.0, 0.0], [0.0, 0.0]])
     assert [b.kind for b in mon.update(st(p, 0.1), topo, u)] == ["input_bound"]
     assert mon.summary()["max_energy_increase"] is None
