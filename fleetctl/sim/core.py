@@ -98,16 +98,28 @@ def _edge_keys(topo) -> np.ndarray:
     return np.sort(nb.dst.astype(np.int64) * nb.n_agents + nb.src.astype(np.int64))
 
 
+_DENSE_MAX = 128
+
+
 def _min_pair(p: np.ndarray) -> float:
     """Smallest pairwise distance [m]: dense for small fleets (a KD-tree costs more there)."""
     N = p.shape[0]
     if N < 2:
         return math.inf
-    if N <= 128:
+    if N <= _DENSE_MAX:
         iu, ju = _triu(N)
         d = p[iu] - p[ju]
         return float(np.sqrt(np.einsum("ij,ij->i", d, d).min()))
     return metrics.min_pair_distance(p)
+
+
+def _min_edge(p: np.ndarray, topo) -> float:
+    """Smallest distance [m] over the edges of the topology in force."""
+    nb = topo.neighbours
+    if nb.n_edges == 0:
+        return math.inf
+    d = p[nb.dst] - p[nb.src]
+    return float(np.sqrt(np.einsum("ij,ij->i", d, d).min()))
 
 
 _TRIU: dict[int, tuple[np.ndarray, np.ndarray]] = {}
@@ -239,6 +251,7 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
         return u, ua / mass[:, None], clamped
 
     spheres, walls = _obstacles(mission)
+    proximity = mission.model.law != "consensus-digraph"
     directed = bool(mission.model.law in ("consensus-digraph", "flocking-directed")
                     or mission.directed_sensing)
 
@@ -328,7 +341,13 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
             else:
                 topo = new
         E = E_end
-        min_pair = min(min_pair, _min_pair(p))
+        if N <= _DENSE_MAX or not proximity or (k + 1) % k_rec == 0 or k + 1 == steps:
+            min_pair = min(min_pair, _min_pair(p))
+        else:
+            # large proximity-graph fleets: every pair closer than r − ε is an edge after the
+            # hysteresis update (Definition 3.2), so the edge minimum is exact where it matters
+            # (near collisions); all pairs are measured at every recorded sample as well
+            min_pair = min(min_pair, _min_edge(p, topo))
         if clearance is not None:
             clearance = min(clearance, _obstacle_clearance(p, spheres, walls))
         u_start, a_start, c_start = accel(t1, p, v, a_prev, topo)
