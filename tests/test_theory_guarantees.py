@@ -84,16 +84,24 @@ def flocking_case(rng, *, leader=False, obstacle=False, vmax=0.05):
         m["leader"] = {"position": (p[k] + rng.uniform(-0.1, 0.1, dim)).tolist(), "velocity": v0.tolist(),
                        "informed": [k + 1], "gain": 1.0}
     if obstacle:
-        # a sphere whose surface is 1-1.8 m from the agent farthest along -x (in range r)
+        # a sphere or a wall whose surface is 1-1.8 m from the agent farthest along -x (in range r)
         i = int(np.argmin(p[:, 0]))
-        c = p[i].copy()
-        rad = 1.0
-        c[0] -= rad + rng.uniform(1.0, 1.8)
-        m["obstacles"] = [{"sphere": {"center": c.tolist(), "radius": rad}}]
+        gap = rng.uniform(1.0, 1.8)
+        if rng.uniform() < 0.5:
+            c = p[i].copy()
+            rad = 1.0
+            c[0] -= rad + gap
+            m["obstacles"] = [{"sphere": {"center": c.tolist(), "radius": rad}}]
+        else:
+            y = p[i].copy()
+            y[0] -= gap
+            nrm = np.zeros(dim)
+            nrm[0] = 1.0
+            m["obstacles"] = [{"wall": {"point": y.tolist(), "normal": nrm.tolist()}}]
     return mission_from_dict(m)
 
 
-@pytest.mark.parametrize("kind,cases", [("4.1", 5), ("4.2", 3), ("4.3", 3)])
+@pytest.mark.parametrize("kind,cases", [("4.1", 5), ("4.2", 3), ("4.3", 4)])
 def test_flocking_guarantees(kind, cases):
     rng = np.random.default_rng({"4.1": 11, "4.2": 12, "4.3": 13}[kind])
     done = tried = 0
