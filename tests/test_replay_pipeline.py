@@ -46,10 +46,11 @@ def test_reconstruction_matches_ground_truth(fleet):
         tr = res.acc.tracks[k + 1]
         assert v["samples"] == 12 * 30 or abs(v["samples"] - 360) <= 1
         # path length: chords of the 30 Hz samples vs the arc length of the truth
-        ts = np.linspace(tr.t_first - truth.t0, tr.t_last - truth.t0, 4001)
-        arc = np.trapezoid([_speed(truth, k, t) for t in ts], ts)
+        ts = np.linspace(tr.t_first - truth.t0, tr.t_last - truth.t0, 1201)
+        speeds = np.array([_speed(truth, k, t) for t in ts])
+        arc = np.trapezoid(speeds, ts)
         assert v["path_length_m"] == pytest.approx(arc, rel=5e-3)
-        assert v["max_speed_m_s"] == pytest.approx(max(_speed(truth, k, t) for t in ts), rel=0.02)
+        assert v["max_speed_m_s"] == pytest.approx(speeds.max(), rel=0.02)
         assert v["modes"] == ["POSCTL", "OFFBOARD", "AUTO.LAND"]
         assert v["armed_ever"]
         assert v["setpoints_received"] > 0
@@ -204,3 +205,38 @@ def test_time_base_alignment_with_uneven_rates(tmp_path):
     assert s["max_velocity_spread"] == pytest.approx(0.0, abs=1e-12)
     assert s["connected_throughout"] is True
     assert not math.isnan(s["min_lambda2"])
+
+
+def test_ground_station_log_without_local_positions(fleet, tmp_path):
+    """A QGroundControl/MAVProxy-style log: no LOCAL_POSITION_NED (positions from
+    GLOBAL_POSITION_INT), a gimbal's heartbeat on a vehicle's sysid, MAVProxy's own heartbeat."""
+    import struct
+
+    from pymavlink.dialects.v20 import common as mavlink
+
+    from fleetctl.logs.tlog_reader import TlogReader
+
+    path, truth = fleet
+    recs = []
+    for b in TlogReader(path, messages=()).batches():
+        recs += [(int(b.ts_us[k]), int(b.msgid[k]), b.packet(k)) for k in range(len(b))]
+    gimbal = mavlink.MAVLink(None, srcSystem=2, srcComponent=154)
+    proxy = mavlink.MAVLink(None, srcSystem=255, srcComponent=230)
+    out = bytearray()
+    for k, (ts, mid, pkt) in enumerate(recs):
+        if mid == 32:  # LOCAL_POSITION_NED
+            continue
+        out += struct.pack(">Q", ts) + pkt
+        if k % 200 == 0:
+            out += struct.pack(">Q", ts) + gimbal.heartbeat_encode(26, 8, 0, 0, 4, 3).pack(gimbal)
+            out += struct.pack(">Q", ts) + proxy.heartbeat_encode(6, 8, 0, 0, 4, 3).pack(proxy)
+    p = tmp_path / "qgc.tlog"
+    p.write_bytes(bytes(out))
+    s = replay(p, radius=2.5, figures=False).summary
+    assert [v["sysid"] for v in s["vehicles"]] == [1, 2, 3, 4]
+    assert all(o["source"] == "global_position_int" for o in s["origins"].values())
+    for v in s["vehicles"]:
+        assert v["samples"] == pytest.approx(12 * 10, abs=2)   # GLOBAL_POSITION_INT at 10 Hz
+        assert v["modes"] == ["POSCTL", "OFFBOARD", "AUTO.LAND"]  # no "custom:0" from the gimbal
+    assert s["min_pair_distance"] == pytest.approx(SPACING, abs=0.05)
+    assert s["connected_throughout"] is True

@@ -177,7 +177,7 @@ def replay(path, *, out=None, mission=None, radius: float | None = None, tick_dt
         if header is not None:
             hv = header["vehicles"]
             order = [int(v.get("sysid", k + 1)) for k, v in enumerate(hv)]
-            if len(set(order)) == len(order) and set(order) <= set(sysids) | set(order):
+            if len(set(order)) == len(order):
                 sysids = order + [s for s in sysids if s not in order]
                 for v in hv:
                     if v.get("origin_enu") is not None:
@@ -193,6 +193,7 @@ def replay(path, *, out=None, mission=None, radius: float | None = None, tick_dt
             ref = GeoPoint(*map(float, origin))
         elif header is not None and header.get("reference"):
             ref = GeoPoint(*map(float, header["reference"]))
+        ref = ref or scan.default_ref()
         org = origins_enu(scan, ref=ref, fallback=fallback)
         if src:  # the record's origins are what run used: prefer them
             org.update(fallback)
@@ -211,7 +212,7 @@ def replay(path, *, out=None, mission=None, radius: float | None = None, tick_dt
         from fleetctl.logs.tlog_reader import TlogReader
 
         reader = TlogReader(inp.tlog, chunk_bytes=chunk_bytes)
-        for tel, _batch in tlog_telemetry(inp.tlog, scan, org, reader=reader):
+        for tel, _batch in tlog_telemetry(inp.tlog, scan, org, reader=reader, ref=ref):
             acc.add(tel)
             if reev is not None:
                 reev.add(tel)

@@ -1,7 +1,8 @@
 """tlog -> :class:`~fleetctl.logs.telemetry.Telemetry`, in two streaming passes.
 
 Pass 1 (:func:`scan_tlog`) finds the vehicles (systems whose HEARTBEAT names a real autopilot,
-or that send LOCAL_POSITION_NED) and each one's local-frame origin (GPS_GLOBAL_ORIGIN, else
+or that send LOCAL_POSITION_NED; vehicles without LOCAL_POSITION_NED are placed by their
+GLOBAL_POSITION_INT) and each one's local-frame origin (GPS_GLOBAL_ORIGIN, else
 HOME_POSITION, else the mean (within 1 m of the median) over the first 200 pairs of GLOBAL_POSITION_INT and the
 latest LOCAL_POSITION_NED before it, carried to the fix's time_boot_ms with its velocity), with ``fleetctl.link.frames`` (the project's only
 ENU/NED/geodetic code). The mission frame's reference point is the origin of the lowest sysid
@@ -52,6 +53,16 @@ class TlogScan:
     n_records: int
     stats: SkipStats
     gcs: list[int] = field(default_factory=list)
+    gps_only: list[int] = field(default_factory=list)
+    first_fix: dict = field(default_factory=dict)
+
+    def default_ref(self) -> frames.GeoPoint | None:
+        """The mission frame's geodetic origin when none is given (as ``fleetctl run``): the
+        local origin of the lowest sysid that has one, else the first GPS fix of a vehicle."""
+        if self.origins:
+            return self.origins[min(self.origins)]
+        fixes = {s: g for s, g in self.first_fix.items() if s in self.vehicles}
+        return fixes[min(fixes)] if fixes else None
 
 
 def scan_tlog(path, chunk_bytes: int = 4 << 20) -> TlogScan:
@@ -64,6 +75,7 @@ def scan_tlog(path, chunk_bytes: int = 4 << 20) -> TlogScan:
     home: dict[int, frames.GeoPoint] = {}
     pairs: dict[int, list[frames.GeoPoint]] = {}
     lp_last: dict[int, np.ndarray] = {}
+    first_fix: dict[int, frames.GeoPoint] = {}
     t_first, t_last, n = np.inf, -np.inf, 0
     for b in reader.batches():
         n += len(b)
@@ -94,6 +106,9 @@ def scan_tlog(path, chunk_bytes: int = 4 << 20) -> TlogScan:
         gp = m.get("GLOBAL_POSITION_INT")
         if gp is not None:
             for s in np.unique(gp["sysid"]).tolist():
+                if s not in first_fix:
+                    r0 = gp[gp["sysid"] == s][0]
+                    first_fix[s] = frames.GeoPoint.from_e7(int(r0["lat"]), int(r0["lon"]), int(r0["alt"]))
                 if len(pairs.setdefault(s, [])) >= N_PAIRS:
                     continue
                 gs = gp[gp["sysid"] == s]
@@ -136,16 +151,19 @@ def scan_tlog(path, chunk_bytes: int = 4 << 20) -> TlogScan:
             near = np.abs(P[:, :2] - med[:2]).max(1) < 1e-5
             est = P[near].mean(0) if near.any() else med
             origins[s], source[s] = frames.GeoPoint(*map(float, est)), "global_local_pairs"
+    gps_only = [s for s in vehicles if s not in lpos_sys and s in first_fix]
+    for s in gps_only:
+        source[s] = "global_position_int"
     return TlogScan(vehicles, origins, source, autopilot, float(t_first), float(t_last), n, reader.stats,
-                    sorted(gcs))
+                    sorted(gcs), gps_only, first_fix)
 
 
 def origins_enu(scan: TlogScan, ref: frames.GeoPoint | None = None, fallback: dict | None = None) -> dict:
     """sysid -> origin (3,) [m; mission ENU]. Vehicles without a geodetic origin use
     ``fallback[sysid]`` (e.g. the mission's ``flight.origins``) or zero."""
     fallback = fallback or {}
-    if ref is None and scan.origins:
-        ref = scan.origins[min(scan.origins)]
+    if ref is None:
+        ref = scan.default_ref()
     out = {}
     for s in scan.vehicles:
         if s in scan.origins and ref is not None:
@@ -155,11 +173,23 @@ def origins_enu(scan: TlogScan, ref: frames.GeoPoint | None = None, fallback: di
     return out
 
 
-def batch_to_telemetry(b: Batch, origin: dict, autopilot: dict, vehicles: set) -> Telemetry:
-    """Convert one decoded :class:`Batch` to mission-frame :class:`Telemetry`."""
+def batch_to_telemetry(b: Batch, origin: dict, autopilot: dict, vehicles: set, gps_only=(), ref=None) -> Telemetry:
+    """Convert one decoded :class:`Batch` to mission-frame :class:`Telemetry`.
+
+    Vehicles in ``gps_only`` (no LOCAL_POSITION_NED in the log, e.g. a ground station's link at
+    low rates) get their positions from GLOBAL_POSITION_INT projected from ``ref``.
+    """
     tel = Telemetry()
     m = b.messages
     lp = m.get("LOCAL_POSITION_NED")
+    gp = m.get("GLOBAL_POSITION_INT")
+    if gps_only and ref is not None and gp is not None and gp.size:
+        gp = gp[np.isin(gp["sysid"], list(gps_only))]
+        gpos = np.empty(gp.size, POS)
+        gpos["t"], gpos["vid"] = gp["t"], gp["sysid"]
+        gpos["p"] = frames.ned_to_enu(frames.geo_to_ned(ref, gp["lat"] * 1e-7, gp["lon"] * 1e-7, gp["alt"] * 1e-3)).reshape(-1, 3)
+        gpos["v"] = frames.ned_to_enu(np.stack([gp["vx"], gp["vy"], gp["vz"]], 1).astype(float) * 0.01)
+        tel.pos = gpos
     if lp is not None and lp.size:
         keep = np.isin(lp["sysid"], list(vehicles))
         lp = lp[keep]
@@ -171,6 +201,10 @@ def batch_to_telemetry(b: Batch, origin: dict, autopilot: dict, vehicles: set) -
         org = np.array([origin.get(int(s), np.zeros(3)) for s in lp["sysid"]]).reshape(-1, 3)
         pos["p"] = frames.local_to_mission(ned, org)
         pos["v"] = frames.ned_to_enu(vned)
+        if tel.pos.size:
+            from fleetctl.logs.telemetry import concat
+
+            pos = concat([tel.pos, pos], POS)
         tel.pos = pos
     at = m.get("ATTITUDE")
     if at is not None and at.size:
@@ -181,7 +215,9 @@ def batch_to_telemetry(b: Batch, origin: dict, autopilot: dict, vehicles: set) -
         tel.att = a
     hb = m.get("HEARTBEAT")
     if hb is not None and hb.size:
-        hb = hb[np.isin(hb["sysid"], list(vehicles)) & (hb["type"] != MAV_TYPE_GCS)]
+        # the autopilot's heartbeats only (not a gimbal's or a companion computer's)
+        hb = hb[np.isin(hb["sysid"], list(vehicles)) & (hb["type"] != MAV_TYPE_GCS)
+                & (hb["autopilot"] != MAV_AUTOPILOT_INVALID)]
         md = np.empty(hb.size, MODE)
         md["t"], md["vid"] = hb["t"], hb["sysid"]
         md["mode"] = [px4_mode_name(cm, autopilot.get(int(s), ap)) for cm, s, ap in
@@ -209,9 +245,11 @@ def batch_to_telemetry(b: Batch, origin: dict, autopilot: dict, vehicles: set) -
 
 
 def tlog_telemetry(path, scan: TlogScan, origin: dict, chunk_bytes: int = 4 << 20,
-                   reader: TlogReader | None = None) -> Iterator[tuple[Telemetry, Batch]]:
-    """Pass 2: yield (mission-frame Telemetry, raw Batch) per chunk."""
+                   reader: TlogReader | None = None, ref=None) -> Iterator[tuple[Telemetry, Batch]]:
+    """Pass 2: yield (mission-frame Telemetry, raw Batch) per chunk. ``ref``: the mission frame's
+    geodetic origin (default :meth:`TlogScan.default_ref`), for GPS-only vehicles."""
     reader = reader or TlogReader(path, chunk_bytes=chunk_bytes)
     vehicles = set(scan.vehicles)
+    ref = ref or scan.default_ref()
     for b in reader.batches():
-        yield batch_to_telemetry(b, origin, scan.autopilot, vehicles), b
+        yield batch_to_telemetry(b, origin, scan.autopilot, vehicles, scan.gps_only, ref), b
