@@ -155,3 +155,21 @@ def test_check_digraph_reports_the_gain_condition(tmp_path, mission_dict):
     d = json.loads(res.stdout)
     assert res.exit_code == 1 and d["gain_condition"]["holds"] is False
     assert d["gain_condition"]["value"] == pytest.approx(0.001)
+
+
+def test_sim_fails_cleanly_when_redrawing_never_meets_the_conditions(tmp_path):
+    d = {"name": "never", "law": "consensus-proximity", "dim": 2, "duration": 1.0,
+         "agents": {"count": 15, "sensing_radius": 5.0,
+                    "initial": {"position": {"box": [[0, 10], [0, 10]]}, "resample_until_valid": True,
+                                "max_draws": 5}},
+         "hysteresis": 1.0, "potential": {"psi_max": 100.0}}
+    m = tmp_path / "never.yaml"
+    m.write_text(yaml.safe_dump(d))
+    out = tmp_path / "out"
+    res = runner.invoke(app, ["sim", str(m), "--out", str(out)])
+    assert res.exit_code == 2
+    lines = res.output.strip().splitlines()
+    assert len(lines) == 1 and "never held after 5 draws" in lines[0] and "(3.38)" in lines[0]
+    assert not out.exists()
+    res = runner.invoke(app, ["check", str(m), "--json"])  # check reports instead of failing
+    assert res.exit_code == 1 and json.loads(res.stdout)["initial_state"]["draws"] == 5
