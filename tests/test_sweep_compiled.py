@@ -73,3 +73,22 @@ def test_unsupported_missions_are_refused(mission_dict):
     assert not supports(m)
     with pytest.raises(ValueError):
         simulate_summary(m)
+
+
+def test_fast_tanh_matches_numpy_everywhere():
+    from numba import njit
+
+    from fleetctl.campaign.compiled import _tanh
+
+    @njit
+    def apply(x, out):
+        for i in range(x.shape[0]):
+            out[i] = _tanh(x[i])
+
+    x = np.concatenate([np.linspace(-40, 40, 400001), np.logspace(-300, 1.5, 2000),
+                        -np.logspace(-300, 1.5, 2000), [0.0, 0.625, -0.625, 22.0, -22.0]])
+    out = np.empty_like(x)
+    apply(x, out)
+    ref = np.tanh(x)
+    assert np.all(np.abs(out - ref) <= 1e-15 * np.maximum(np.abs(ref), 1e-300) + 1e-300)
+    assert np.array_equal(np.sign(out), np.sign(ref))

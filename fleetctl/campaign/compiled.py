@@ -44,6 +44,22 @@ def supports(mission) -> bool:
 
 
 # ----------------------------------------------------------------------------------- kernels
+@njit(cache=True, inline="always")
+def _tanh(x):
+    """tanh(x) to within 4e-16 relative of numpy's (Cephes rational for |x| < 0.625, else
+    1 − 2/(e^{2|x|} + 1)); about twice as fast as the libm call numba makes for math.tanh."""
+    z = abs(x)
+    if z < 0.625:
+        s = x * x
+        P = (-9.64399179425052238628e-1 * s - 9.92877231001918586564e1) * s - 1.61468768441708447952e3
+        Q = ((s + 1.12811678491632931402e2) * s + 2.23548839060100448583e3) * s + 4.84406305325125486048e3
+        return x + x * s * P / Q
+    if z > 22.0:
+        return 1.0 if x > 0 else -1.0
+    y = 1.0 - 2.0 / (math.exp(2.0 * z) + 1.0)
+    return y if x > 0 else -y
+
+
 @njit(cache=True)
 def _phi(s, r, d, psi_max):
     if s < 0.0:
@@ -167,15 +183,15 @@ def _accel(p, v, ea, eb, ne, kappa, mass, ub, has_ub, r, d, psi_max, vg, inv_vs,
         s = math.sqrt(s2)
         f = _phi(s, r, d, psi_max) / max(s, 1e-12)
         for c in range(n):
-            g = f * (p[a, c] - p[b, c]) + vg * math.tanh((v[a, c] - v[b, c]) * inv_vs)
+            g = f * (p[a, c] - p[b, c]) + vg * _tanh((v[a, c] - v[b, c]) * inv_vs)
             u[a, c] -= kappa[a] * g
             u[b, c] += kappa[b] * g
     if has_leader:
         for i in range(N):
             if h[i] != 0.0:
                 for c in range(n):
-                    u[i, c] -= h[i] * (xg * math.tanh((p[i, c] - lp[c]) * inv_xs)
-                                       + ng * math.tanh((v[i, c] - lv[c]) * inv_vs))
+                    u[i, c] -= h[i] * (xg * _tanh((p[i, c] - lp[c]) * inv_xs)
+                                       + ng * _tanh((v[i, c] - lv[c]) * inv_vs))
     clamped = False
     for i in range(N):
         scale = 1.0

@@ -1,0 +1,75 @@
+"""Simulation speed in agent-steps per second for the flocking law (4.4): the campaign's compiled
+whole-run loop (fleetctl.campaign.compiled) beside ``fleetctl sim``'s reference integrator
+(fleetctl.sim.simulate), on the same lattice-like states, in the same run, one core.
+
+    python benchmarks/bench_core_speed.py [--sizes 10,100,1000,10000] [--steps 200]
+
+Agents start on a square lattice at the desired distance d = r/2 (about 8 neighbours within r)
+with small random velocities; RK4, hysteresis updated every step, as in the thesis's examples.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+
+import numpy as np
+
+from fleetctl.campaign.compiled import simulate_summary
+from fleetctl.mission import mission_from_dict
+from fleetctl.sim import simulate
+from fleetctl.state import FleetState
+
+
+def lattice_mission(N: int, steps: int, dt: float = 0.01):
+    side = int(np.ceil(np.sqrt(N)))
+    r, d = 2.0, 1.0
+    xy = np.array([(d * (k % side), d * (k // side)) for k in range(N)], float)
+    rng = np.random.default_rng(N)
+    v = rng.uniform(-0.2, 0.2, (N, 2))
+    m = mission_from_dict({
+        "name": f"lattice{N}", "law": "flocking", "dim": 2, "duration": steps * dt, "dt": dt, "seed": 1,
+        "agents": {"count": N, "input_bound": 2.0, "sensing_radius": r,
+                   "initial": {"position": xy.tolist(), "velocity": v.tolist()}},
+        "hysteresis": 0.1, "gains": {"degree_bound": 12},
+        "potential": {"desired_distance": d, "psi_max": 1.0},
+    })
+    return m, FleetState(t=0.0, p=xy, v=v)
+
+
+def nocheck(mission, state):
+    class _R:
+        conditions: list = []
+        all_hold = True
+
+        def to_dict(self):
+            return {}
+    return _R()
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--sizes", default="10,100,1000,10000")
+    ap.add_argument("--steps", type=int, default=200)
+    args = ap.parse_args()
+    print(f"machine: {platform.machine()} {os.cpu_count()} cores, python {platform.python_version()}")
+    warm, st = lattice_mission(10, 2)
+    simulate_summary(warm, state=st, check=nocheck)
+    print(f"{'N':>6} {'compiled agent-steps/s':>24} {'reference agent-steps/s':>24} {'speed-up':>9}")
+    for N in (int(x) for x in args.sizes.split(",")):
+        m, st = lattice_mission(N, args.steps)
+        t0 = time.perf_counter()
+        simulate_summary(m, state=st, check=nocheck)
+        fast = N * args.steps / (time.perf_counter() - t0)
+        ref_steps = max(10, min(args.steps, 200_000 // N))
+        m2, st2 = lattice_mission(N, ref_steps)
+        t0 = time.perf_counter()
+        simulate(m2, state=st2, check=nocheck, record_every=ref_steps)
+        ref = N * ref_steps / (time.perf_counter() - t0)
+        print(f"{N:>6} {fast:>24,.0f} {ref:>24,.0f} {fast / ref:>8.1f}x")
+
+
+if __name__ == "__main__":
+    main()
