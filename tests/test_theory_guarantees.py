@@ -98,6 +98,7 @@ def flocking_case(rng, *, leader=False, obstacle=False, vmax=0.05):
             nrm = np.zeros(dim)
             nrm[0] = 1.0
             m["obstacles"] = [{"wall": {"point": y.tolist(), "normal": nrm.tolist()}}]
+        m["duration"] = 20.0
     return mission_from_dict(m)
 
 
