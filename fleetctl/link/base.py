@@ -10,6 +10,7 @@ Backends: :class:`fleetctl.link.mavlink.MavlinkFleetLink` (pymavlink, real PX4 a
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import NamedTuple, Protocol
 
@@ -62,8 +63,8 @@ class Telemetry:
     heartbeat_t: float = -np.inf
     heartbeat_wall: float = -np.inf
     last_rx_t: float = -np.inf
-    pos_ned: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
-    vel_ned: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    pos_ned: tuple = (float("nan"),) * 3   # (north, east, down) [m], local frame
+    vel_ned: tuple = (float("nan"),) * 3   # [m/s]
     pos_t: float = -np.inf
     pos_boot_ms: int = -1
     yaw: float = float("nan")
@@ -90,7 +91,8 @@ class Telemetry:
 
     @property
     def position_valid(self) -> bool:
-        return bool(np.isfinite(self.pos_ned).all())
+        x, y, z = self.pos_ned
+        return math.isfinite(x) and math.isfinite(y) and math.isfinite(z)
 
     @property
     def armable(self) -> bool | None:

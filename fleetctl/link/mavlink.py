@@ -59,9 +59,9 @@ def default_stream_rates(rate_hz: float = 20.0) -> dict[int, float]:
     lp = max(30.0, 1.5 * rate_hz)
     return {
         mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: lp,
-        mavlink.MAVLINK_MSG_ID_ATTITUDE: 5.0,
-        mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 2.0,
-        mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 2.0,
+        mavlink.MAVLINK_MSG_ID_ATTITUDE: 1.0,
+        mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 1.0,
+        mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
         mavlink.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
         mavlink.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
         mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
@@ -265,23 +265,87 @@ class MavlinkFleetLink:
         self.pump(0.0)
 
     def _drain(self, lk: _Link) -> None:
-        try:
-            chunks = lk.transport.recv()
-        except LinkError:
-            raise
+        chunks = lk.transport.recv()
+        fast = self.signing_key is None and not lk.transport.stream
+        now = self.clock.now()
         for data, addr in chunks:
             self.rx_bytes += len(data)
             mav = lk.parser_for(addr)
-            try:
-                msgs = mav.parse_buffer(data)
-            except mavlink.MAVError:
+            if not fast:
+                self._parse(lk, mav, data, addr, False)
                 continue
-            if not msgs:
-                continue
-            for m in msgs:
-                self._handle(lk, m, addr)
+            for pkt, counted in self._fast(lk, data, addr, now):
+                self._parse(lk, mav, pkt, addr, counted)
 
-    def _handle(self, lk: _Link, m, addr) -> None:
+    def _parse(self, lk: _Link, mav, data: bytes, addr, counted: bool) -> None:
+        try:
+            msgs = mav.parse_buffer(data)
+        except mavlink.MAVError:
+            return
+        for m in msgs or ():
+            self._handle(lk, m, addr, counted)
+
+    def _fast(self, lk: _Link, data: bytes, addr, now: float) -> list:
+        """Fast path for whole-packet datagrams (UDP, unsigned links).
+
+        Splits the datagram into MAVLink 2 packets by their headers and counts every packet of
+        a known vehicle (sequence gaps = loss, telemetry age). Packets of messages the link does
+        not use are only logged (no decode: PX4 streams ~350 msg/s per vehicle until the rates
+        are turned down); LOCAL_POSITION_NED, the 30 Hz bulk, is CRC-checked and unpacked with
+        one struct call; the rest is returned as ``[(packet, counted)]`` for pymavlink (from the
+        first byte that is not a MAVLink 2 packet on, everything goes to pymavlink).
+        """
+        i, L = 0, len(data)
+        out = []
+        while i < L:
+            if data[i] != 0xFD or i + 12 > L:
+                out.append((data[i:], False))
+                break
+            plen = data[i + 1]
+            n = 12 + plen + (13 if data[i + 2] & 1 else 0)
+            if i + n > L:
+                out.append((data[i:], False))
+                break
+            pkt = data[i:i + n]
+            i += n
+            msgid = pkt[7] | (pkt[8] << 8) | (pkt[9] << 16)
+            tel = self.vehicles.get(VehicleKey(lk.index, pkt[5]))
+            if tel is None or (pkt[6] != tel.compid and msgid != _ACK):
+                if msgid == 0:  # a HEARTBEAT may introduce a new vehicle
+                    out.append((pkt, False))
+                continue
+            if msgid == _LPN:
+                if _crc(pkt[1:10 + plen] + _LPN_CRC_EXTRA) != (pkt[10 + plen] | (pkt[11 + plen] << 8)):
+                    continue
+            tel.last_rx_t = now
+            if addr is not None:
+                tel.addr = addr
+            seq = pkt[4]
+            if tel.last_seq >= 0:
+                gap = (seq - tel.last_seq - 1) % 256
+                if gap < 128:
+                    tel.rx_lost += gap
+            tel.last_seq = seq
+            tel.rx_packets += 1
+            if msgid == _LPN:
+                body = pkt[10:10 + plen]
+                if plen < 28:
+                    body = body + bytes(28 - plen)
+                ms, x, y, z, vx, vy, vz = _LPN_STRUCT.unpack_from(body)
+                if self.tlog is not None:
+                    self.tlog.write(pkt)
+                tel.pos_ned = (x, y, z)
+                tel.vel_ned = (vx, vy, vz)
+                tel.pos_t = now
+                tel.pos_boot_ms = ms
+                self._boot(tel, ms)
+            elif msgid in _HANDLERS:
+                out.append((pkt, True))
+            elif self.tlog is not None:
+                self.tlog.write(pkt)
+        return out
+
+    def _handle(self, lk: _Link, m, addr, fast_counted: bool = False) -> None:
         mid = m.get_msgId()
         if mid < 0:  # BAD_DATA / bad signature
             if m.get_type() == "BAD_DATA" and getattr(m, "reason", "").startswith("Invalid signature"):
@@ -306,13 +370,14 @@ class MavlinkFleetLink:
             tel.addr = addr
         now = self.clock.now()
         tel.last_rx_t = now
-        seq = m.get_seq()
-        if tel.last_seq >= 0:
-            gap = (seq - tel.last_seq - 1) % 256
-            if gap < 128:  # larger gaps are reordering/restarts, not loss
-                tel.rx_lost += gap
-        tel.last_seq = seq
-        tel.rx_packets += 1
+        if not fast_counted:
+            seq = m.get_seq()
+            if tel.last_seq >= 0:
+                gap = (seq - tel.last_seq - 1) % 256
+                if gap < 128:  # larger gaps are reordering/restarts, not loss
+                    tel.rx_lost += gap
+            tel.last_seq = seq
+            tel.rx_packets += 1
         h = _HANDLERS.get(mid)
         if h is not None:
             h(self, tel, m, now)
@@ -331,8 +396,8 @@ class MavlinkFleetLink:
         tel.heartbeat_wall = time.monotonic()
 
     def _on_local(self, tel: Telemetry, m, now: float) -> None:
-        tel.pos_ned = np.array([m.x, m.y, m.z])
-        tel.vel_ned = np.array([m.vx, m.vy, m.vz])
+        tel.pos_ned = (m.x, m.y, m.z)
+        tel.vel_ned = (m.vx, m.vy, m.vz)
         tel.pos_t = now
         tel.pos_boot_ms = m.time_boot_ms
         self._boot(tel, m.time_boot_ms)
@@ -340,7 +405,7 @@ class MavlinkFleetLink:
     def _on_global(self, tel: Telemetry, m, now: float) -> None:
         tel.global_pos = (m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3, m.relative_alt * 1e-3)
         if tel.position_valid and abs(m.time_boot_ms - tel.pos_boot_ms) <= 5 and (m.lat or m.lon):
-            tel.global_local_pair = (m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3, tel.pos_ned.copy())
+            tel.global_local_pair = (m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3, np.array(tel.pos_ned))
         self._boot(tel, m.time_boot_ms)
 
     def _on_origin(self, tel: Telemetry, m, now: float) -> None:
@@ -510,40 +575,98 @@ class MavlinkFleetLink:
         """SET_POSITION_TARGET_LOCAL_NED to each vehicle in its own local frame (NED).
 
         ``pos``, ``vel``, ``acc``: (N, 3) arrays aligned with ``keys`` or None (ignored axes);
-        NaN entries are ignored per axis. ``yaw`` (N,) [rad NED] or None (PX4 keeps its heading).
-        Masks match MAVSDK's: position 2552-style, velocity 2503-style, acceleration 3135.
+        NaN entries are ignored per axis (type_mask bits). ``yaw`` (N,) [rad NED] or None (PX4
+        keeps its heading); yaw rate is always ignored. E.g. velocity only = mask 3527 (MAVSDK's
+        2503 with yaw ignored), acceleration only = 3135.
+
+        Unsigned links: packets are built with one struct call per vehicle (the masks and
+        values for all vehicles are computed with numpy), byte-for-byte what pymavlink packs
+        (tested); signed links go through pymavlink.
         """
         n = len(keys)
+        if n == 0:
+            return
         tbm = int((time.monotonic() - self._t0) * 1000) & 0xFFFFFFFF
+        vals = np.zeros((n, 10))
+        mask = np.full(n, _IGN_YAW_RATE, dtype=np.int64)
+        for col, arr, bits in ((0, pos, (1, 2, 4)), (3, vel, (8, 16, 32)), (6, acc, (64, 128, 256))):
+            if arr is None:
+                mask |= bits[0] | bits[1] | bits[2]
+                continue
+            a = np.asarray(arr, dtype=float).reshape(n, 3)
+            nan = np.isnan(a)
+            vals[:, col:col + 3] = np.where(nan, 0.0, a)
+            for j in range(3):
+                mask[nan[:, j]] |= bits[j]
+        if yaw is None:
+            mask |= _IGN_YAW
+        else:
+            y = np.asarray(yaw, dtype=float).reshape(n)
+            mask[np.isnan(y)] |= _IGN_YAW
+            vals[:, 9] = np.where(np.isnan(y), 0.0, y)
+        rows = vals.tolist()
+        masks = mask.tolist()
+        vs = self.vehicles
+        tlog = self.tlog
         for i in range(n):
             k = keys[i]
-            mask = 0
-            vals = []
-            for arr, ign in ((pos, (1, 2, 4)), (vel, (8, 16, 32)), (acc, (64, 128, 256))):
-                if arr is None:
-                    mask |= ign[0] | ign[1] | ign[2]
-                    vals.extend((0.0, 0.0, 0.0))
-                    continue
-                row = arr[i]
-                for j in range(3):
-                    x = float(row[j])
-                    if math.isnan(x):
-                        mask |= ign[j]
-                        vals.append(0.0)
-                    else:
-                        vals.append(x)
-            y = 0.0
-            if yaw is None or math.isnan(float(yaw[i])):
-                mask |= _IGN_YAW
-            else:
-                y = float(yaw[i])
-            mask |= _IGN_YAW_RATE
-            t = self.vehicles[k]
+            t = vs[k]
             lk = self.links[k.link]
-            msg = lk.mav.set_position_target_local_ned_encode(
-                tbm, k.sysid, t.compid, mavlink.MAV_FRAME_LOCAL_NED, mask, *vals, y, 0.0)
-            self.send_to(k, msg)
+            if self.signing_key is not None:
+                msg = lk.mav.set_position_target_local_ned_encode(
+                    tbm, k.sysid, t.compid, mavlink.MAV_FRAME_LOCAL_NED, masks[i], *rows[i], 0.0)
+                self.send_to(k, msg)
+                continue
+            buf = pack_sptln(lk.mav, tbm, rows[i], masks[i], k.sysid, t.compid)
+            lk.transport.send(buf, t.addr)
+            self.tx_packets += 1
+            t.tx_packets += 1
+            if tlog is not None:
+                tlog.write(buf)
 
+
+_SPTLN = mavlink.MAVLink_set_position_target_local_ned_message
+_SPTLN_STRUCT = _SPTLN.unpacker  # "<IfffffffffffHBBB", 53 bytes
+_SPTLN_EXTRA = bytes([_SPTLN.crc_extra])
+_HDR = __import__("struct").Struct("<BBBBBBBHB")
+
+
+def pack_sptln(mav, time_boot_ms: int, row, type_mask: int, target_system: int, target_component: int) -> bytes:
+    """One unsigned MAVLink 2 SET_POSITION_TARGET_LOCAL_NED (frame LOCAL_NED) from ``mav``'s
+    identity and sequence (advanced by one), as pymavlink would pack it.
+
+    ``row``: [x, y, z, vx, vy, vz, afx, afy, afz, yaw] (NED m, m/s, m/s², rad).
+    """
+    payload = _SPTLN_STRUCT.pack(time_boot_ms, *row, 0.0, type_mask, target_system, target_component,
+                                 mavlink.MAV_FRAME_LOCAL_NED)
+    # MAVLink 2 trailing-zero truncation (at least one byte stays)
+    end = len(payload)
+    while end > 1 and payload[end - 1] == 0:
+        end -= 1
+    payload = payload[:end]
+    hdr = _HDR.pack(0xFD, end, 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, 84, 0)
+    mav.seq = (mav.seq + 1) % 256
+    crc = _crc(hdr[1:] + payload + _SPTLN_EXTRA)
+    return hdr + payload + bytes((crc & 0xFF, crc >> 8))
+
+
+_LPN = mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED
+
+
+def _crc(buf: bytes) -> int:
+    """X.25 / CRC-16/MCRF4XX of ``buf`` (MAVLink checksum; the C implementation pymavlink uses)."""
+    return _MCRF(buf, 0xFFFF)
+
+
+try:
+    from pymavlink.dialects.v20.common import mcrf4xx as _MCRF  # fastcrc, when installed
+except ImportError:  # pragma: no cover - pure-Python fallback
+    def _MCRF(buf, crc):
+        c = mavlink.x25crc(buf)
+        return c.crc
+_ACK = mavlink.MAVLINK_MSG_ID_COMMAND_ACK
+_LPN_CRC_EXTRA = bytes([mavlink.MAVLink_local_position_ned_message.crc_extra])
+_LPN_STRUCT = mavlink.MAVLink_local_position_ned_message.unpacker  # "<Iffffff", 28 bytes
 
 _HANDLERS = {
     mavlink.MAVLINK_MSG_ID_HEARTBEAT: MavlinkFleetLink._on_heartbeat,

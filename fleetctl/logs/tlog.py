@@ -55,7 +55,7 @@ class TlogWriter:
         self._buf.append(bytes(packet))
         self.packets += 1
         self.bytes += 8 + len(packet)
-        if time.monotonic() - self._last_flush >= self.flush_s:
+        if self.packets & 0xFF == 0 and time.monotonic() - self._last_flush >= self.flush_s:
             self.flush()
 
     def maybe_flush(self) -> None:

@@ -79,6 +79,8 @@ class RunOptions:
         formup: ``auto`` (when the mission gives positions) or ``skip``.
         mock_params: PX4 parameters for the mock we start (e.g. {"COM_OF_LOSS_T": 1.0}).
         mock_args: extra ``python -m sitl_mock`` arguments (e.g. ["--loss", "0.2"]).
+        streams: ``tuned`` (SET_MESSAGE_INTERVAL: what the loop needs up, the rest down) or
+            ``px4`` (leave PX4's ~350 msg/s onboard rates; the benchmark's baseline).
     """
 
     connect: list = field(default_factory=list)
@@ -94,6 +96,7 @@ class RunOptions:
     formup: str = "auto"
     mock_params: dict = field(default_factory=dict)
     mock_args: list = field(default_factory=list)
+    streams: str = "tuned"
     takeoff_timeout_s: float = 60.0
     land_timeout_s: float = 60.0
 
@@ -289,7 +292,10 @@ class Flight:
             self.event("extra vehicles ignored", detail=[self.name(k) for k in keys[self.N:]])
         self.keys = keys = keys[: self.N]
         self.sysids = [k.sysid for k in keys]
-        link.request_streams(keys, default_stream_rates(self.rate))
+        if o.streams == "tuned":
+            link.request_streams(keys, default_stream_rates(self.rate))
+        else:  # PX4's own onboard rates (benchmark baseline): only make sure positions stream
+            link.request_streams(keys, {32: 30.0})
         link.request_message(keys, 49)    # GPS_GLOBAL_ORIGIN
         link.request_message(keys, 242)   # HOME_POSITION
         need_origin = self.fl.origins is None
@@ -579,6 +585,8 @@ class Flight:
                      e0=None, e_last=None, e_min=None, e_inc=0.0, min_sigma=None, late_setpoints=0)
         self.stats = stats
         hist_t, hist_p = [], []
+        # per-phase wall time [s]: drain, state+watchdog, law, monitors, send, view
+        ph = self.phase_s = [0.0] * 6
         kz, vz_max = 1.2, 1.5
         leash = 1.0
         policy_hit = None
@@ -591,6 +599,7 @@ class Flight:
             self._check_mock()
             w0 = time.perf_counter()
             self.link.drain()
+            ph[0] += time.perf_counter() - w0
             now = self.now()
             t = now - self.t0
             if self.interrupt.count:
@@ -642,6 +651,8 @@ class Flight:
             p = frames.flatten(self.p3[idx], dim)
             v = frames.flatten(self.v3[idx], dim)
             state = FleetState(t, p, v, a_prev[idx])
+            w1 = time.perf_counter()
+            ph[1] += w1 - w0
             new_topo = ctrl.update_topology(topo, state)
             if new_topo is not topo:
                 stats["switches"] += 1
@@ -655,6 +666,8 @@ class Flight:
                 if over.any():
                     stats["clamp"] += 1
                     u[over] *= (b_a[over] / un[over])[:, None]
+            w2 = time.perf_counter()
+            ph[2] += w2 - w1
             breaches = self.monitor.update(state, topo, u)
             # physical separation (3-D: 2-D missions may fly in altitude layers)
             if len(idx) >= 2:
@@ -664,6 +677,8 @@ class Flight:
                     breaches.append(_SepBreach(t, dphys, fl.min_separation))
                 self._sep_active = dphys < fl.min_separation
             acc = u / m_a[:, None]
+            w3 = time.perf_counter()
+            ph[3] += w3 - w2
             # setpoints
             if fl.setpoint_mode == "velocity":
                 v_cmd[idx] = v_cmd[idx] + acc * dt
@@ -691,6 +706,7 @@ class Flight:
                 stats["late_setpoints"] += 1
                 self.event("setpoint stream gap", detail=f"{gap:.2f} s between setpoints", show=False)
             lat = time.perf_counter() - w0
+            ph[4] += time.perf_counter() - w3
             tick_lat.append(lat)
             tick_dt.append(dt)
             # fleet metrics from flown telemetry
@@ -740,7 +756,9 @@ class Flight:
                 what = trig[0] if isinstance(trig[0], str) else trig[0].kind
                 policy_hit = (fl.on_breach, f"safety breach: {what}")
                 break
+            w5 = time.perf_counter()
             self._view(t, idx, u, b_a, topo, ages, lat, tick_dt)
+            ph[5] += time.perf_counter() - w5
         stats["min_pair"] = min(stats["min_pair"], self.monitor.min_distance)
         self.tick_lat = np.asarray(tick_lat)
         self.tick_dt = np.asarray(tick_dt)
@@ -921,6 +939,9 @@ class Flight:
                 "period_s_mean": float(tdt[1:].mean()) if len(tdt) > 1 else None,
                 "period_s_std": float(tdt[1:].std()) if len(tdt) > 1 else None,
                 "late_setpoints": s.get("late_setpoints", 0),
+                "phase_ms_mean": (None if not len(lat) else dict(zip(
+                    ("drain", "state", "law", "monitors", "send", "view"),
+                    [round(1e3 * x / len(lat), 3) for x in getattr(self, "phase_s", [0.0] * 6)]))),
             },
             "monitors": mon,
             "lost_vehicles": self.lost_sysids,

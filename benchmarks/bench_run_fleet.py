@@ -1,0 +1,102 @@
+"""Largest fleet for which ``fleetctl run`` holds its 20 Hz loop with p99 tick latency < 10 ms
+while the mock runs on the same machine.
+
+For each fleet size N: start ``python -m sitl_mock --vehicles N`` (a separate process, real
+time, PX4 port layout on free ports), fly a flocking mission of N agents on a grid (spawned at
+their mission positions, so no form-up) for ``--duration`` seconds with ``fleetctl run``
+(in this process, live view off), and read the loop statistics of its summary:
+
+* tick latency = wall time from the loop waking up (telemetry already drained while idle) to
+  the last setpoint sent: drain + state + law + guard + monitors + N setpoints + record;
+* loop rate = 1 / mean period on the run clock; jitter = period standard deviation.
+
+Baseline in the same run: the same flight without stream tuning (``streams="px4"``: PX4's
+onboard rates, ~350 messages/s per vehicle, all parsed by pymavlink), which is what a
+ground station that does not send SET_MESSAGE_INTERVAL gets.
+
+    python benchmarks/bench_run_fleet.py --sizes 10,50,100,150 --duration 15 [--json out.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+from fleetctl.mission import mission_from_dict
+from fleetctl.runtime.flight import RunOptions, run_mission
+
+
+def grid_mission(n: int, duration: float) -> dict:
+    k = int(math.ceil(math.sqrt(n)))
+    pos = [[2.0 * (i % k), 2.0 * (i // k)] for i in range(n)]
+    rng = np.random.default_rng(n)
+    vel = (rng.uniform(-0.2, 0.2, (n, 2)) + [0.2, 0.1]).round(3).tolist()
+    return {"name": f"bench-grid-{n}", "law": "flocking", "dim": 2, "duration": duration,
+            "agents": {"count": n, "input_bound": 1.0, "sensing_radius": 3.0,
+                       "initial": {"position": pos, "velocity": vel}},
+            "hysteresis": 0.2, "potential": {"desired_distance": 2.0},
+            "flight": {"altitude": 3.0, "on_breach": "continue", "on_lost": "continue"}}
+
+
+def one(n: int, duration: float, streams: str) -> dict:
+    m = mission_from_dict(grid_mission(n, duration), source=f"<bench {n}>")
+    out = tempfile.mkdtemp(prefix=f"bench_run_{n}_")
+    opts = RunOptions(out=out, live="off", force=True, streams=streams, wait_s=60, takeoff_timeout_s=120,
+                      land_timeout_s=120)
+    t0 = time.monotonic()
+    res = run_mission(m, opts)
+    s = res.summary
+    lp = s["loop"]
+    rate = 1.0 / lp["period_s_mean"] if lp["period_s_mean"] else float("nan")
+    row = {"n": n, "streams": streams, "exit": res.exit, "ticks": lp["ticks"], "rate_hz": rate,
+           "jitter_ms": 1e3 * (lp["period_s_std"] or float("nan")),
+           "tick_p50_ms": lp["tick_latency_ms_p50"], "tick_p99_ms": lp["tick_latency_ms_p99"],
+           "tick_max_ms": lp["tick_latency_ms_max"], "late_setpoints": lp["late_setpoints"],
+           "lost": len(s["lost_vehicles"]),
+           "rx_loss": float(np.mean([x["loss_ratio"] for x in s["links"]])),
+           "wall_s": time.monotonic() - t0, "phase_ms_mean": lp.get("phase_ms_mean")}
+    row["holds"] = bool(row["rate_hz"] >= 19.5 and (row["tick_p99_ms"] or 1e9) < 10.0 and row["lost"] == 0
+                        and row["exit"] == "success")
+    return row
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", default="10,50,100,150")
+    ap.add_argument("--duration", type=float, default=15.0)
+    ap.add_argument("--baseline", default="10,50,100", help="sizes flown also without stream tuning")
+    ap.add_argument("--json", default=None)
+    a = ap.parse_args(argv)
+    sizes = [int(x) for x in a.sizes.split(",") if x]
+    base = [int(x) for x in a.baseline.split(",") if x]
+    lscpu = subprocess.run(["lscpu"], capture_output=True, text=True).stdout.splitlines()[:12]
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cpus, load {os.getloadavg()}")
+    rows = []
+    hdr = f"{'N':>5} {'streams':>7} {'exit':>8} {'rate Hz':>8} {'jit ms':>7} {'p50 ms':>7} {'p99 ms':>7} {'max ms':>7} {'lost':>4} {'holds':>5}"
+    print(hdr)
+    for n in sizes:
+        for streams in (["tuned", "px4"] if n in base else ["tuned"]):
+            r = one(n, a.duration, streams)
+            rows.append(r)
+            print(f"{r['n']:>5} {r['streams']:>7} {r['exit']:>8} {r['rate_hz']:8.2f} {r['jitter_ms']:7.2f} "
+                  f"{r['tick_p50_ms']:7.2f} {r['tick_p99_ms']:7.2f} {r['tick_max_ms']:7.2f} {r['lost']:>4} "
+                  f"{str(r['holds']):>5}  {r['phase_ms_mean']}", flush=True)
+    ok = [r["n"] for r in rows if r["streams"] == "tuned" and r["holds"]]
+    print(f"largest fleet holding 20 Hz with p99 tick < 10 ms: {max(ok) if ok else 'none'}")
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump({"rows": rows, "lscpu": lscpu, "load": os.getloadavg()}, f, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
