@@ -275,3 +275,29 @@ def test_leader_gain_outside_range_is_a_failed_condition_not_a_crash():
     r = check_mission(flocking_mission(eps=1.0, positions=pos, velocity=[[0, 0]] * n, n=n, leader=lead))
     assert not r.all_hold and r.theorem == "4.2"
     assert "agent 1" in r.condition("h_i").detail
+
+
+def test_xi_is_the_linearisation_of_the_flown_law():
+    """Ξ = M⁻¹L used by (3.14) equals −(1/κ1) ∂(u/m)/∂p of the controller that sim/run use."""
+    from fleetctl.laws import build_controller
+
+    rng = np.random.default_rng(4)
+    for _ in range(5):
+        n = 5
+        A = _random_st_digraph(rng, n)
+        j_, i_ = np.nonzero(A.T)
+        edges = [[int(j) + 1, int(i) + 1] for j, i in zip(j_, i_)]
+        w = [float(A[i, j]) for j, i in zip(j_, i_)]
+        mass = rng.uniform(0.5, 4.0, n).tolist()
+        m = mission_from_dict({"name": "lin", "law": "consensus-digraph", "dim": 1, "duration": 1.0,
+                               "agents": {"count": n, "mass": mass},
+                               "graph": {"edges": edges, "weights": w}, "gains": {"kappa1": 2.0, "kappa2": 1.0}})
+        ctrl = build_controller(m)
+        z = np.zeros((n, 1))
+        topo = ctrl.init_topology(FleetState(t=0.0, p=z, v=z))
+        J = np.empty((n, n))
+        for k in range(n):
+            e = np.zeros((n, 1))
+            e[k] = 1.0
+            J[:, k] = ctrl.inputs(FleetState(t=0.0, p=e, v=z), topo, None)[:, 0] / np.asarray(mass)
+        np.testing.assert_allclose(-J / 2.0, spectra.xi_matrix(A, np.asarray(mass)), atol=1e-12)
