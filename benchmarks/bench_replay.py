@@ -32,6 +32,9 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
 
+CPU: dict = {}  # process CPU seconds per benchmark (less sensitive to a loaded machine)
+
+
 def make_log(path: Path, messages: int, vehicles: int) -> int:
     from fleetctl.logs.synth import write_synthetic_tlog
 
@@ -45,6 +48,7 @@ def bench_mavutil(path: Path) -> tuple[int, float]:
     from pymavlink import mavutil
 
     t = time.perf_counter()
+    c = time.process_time()
     m = mavutil.mavlink_connection(str(path))
     n = 0
     while True:
@@ -52,6 +56,7 @@ def bench_mavutil(path: Path) -> tuple[int, float]:
         if msg is None:
             break
         n += 1
+    CPU["mavutil"] = time.process_time() - c
     return n, time.perf_counter() - t
 
 
@@ -59,10 +64,12 @@ def bench_reader(path: Path) -> tuple[int, float]:
     from fleetctl.logs.tlog_reader import TlogReader
 
     t = time.perf_counter()
+    c = time.process_time()
     r = TlogReader(path)
     n = 0
     for b in r.batches():
         n += len(b)
+    CPU["reader"] = time.process_time() - c
     return n, time.perf_counter() - t
 
 
@@ -70,8 +77,10 @@ def bench_replay(path: Path) -> tuple[int, float, dict]:
     from fleetctl.logs.replay import replay
 
     t = time.perf_counter()
+    c = time.process_time()
     res = replay(path, out=None, radius=5.0, tick_dt=0.1, figures=False)
     dt = time.perf_counter() - t
+    CPU["replay"] = time.process_time() - c
     return res.summary["skipped"]["packets_ok"], dt, res.summary
 
 
@@ -114,12 +123,15 @@ def main(argv=None) -> int:
                 "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)") % (str(HERE.parent), str(f))
         rss_kb = int(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()[-1])
         results["peak_rss_mb"][f.name] = rss_kb / 1024
-    print(f"{'':28s} {'messages':>10s} {'time [s]':>9s} {'msg/s':>12s} {'vs mavutil':>10s}")
+    for key in ("mavutil", "reader", "replay"):
+        results[key]["cpu_s"] = CPU[key]
+        results[key]["msg_per_cpu_s"] = results[key]["messages"] / CPU[key]
+    print(f"{'':28s} {'messages':>10s} {'time [s]':>9s} {'msg/s':>12s} {'vs mavutil':>10s} {'CPU [s]':>8s} {'msg/CPU-s':>12s}")
     for key, label in (("mavutil", "pymavlink mavutil"), ("reader", "fleetctl TlogReader"),
                        ("replay", "fleetctl replay (+metrics)")):
         r = results[key]
         print(f"{label:28s} {r['messages']:>10d} {r['s']:>9.2f} {r['msg_per_s']:>12,.0f} "
-              f"{r['msg_per_s'] / results['mavutil']['msg_per_s']:>9.1f}x")
+              f"{r['msg_per_s'] / results['mavutil']['msg_per_s']:>9.1f}x {r['cpu_s']:>8.2f} {r['msg_per_cpu_s']:>12,.0f}")
     for name, mb in results["peak_rss_mb"].items():
         print(f"peak RSS of a replay process on {name} ({(out / name).stat().st_size / 1e6:.1f} MB): {mb:.0f} MB")
     if n_m != n_r:
