@@ -21,9 +21,9 @@ What is watched (the guarantees of Theorems 3.4-3.6 and 4.1-4.4, and plain safet
   4.2, 4.4 and (3.39), (3.46), (3.53)); the reference restarts at every topology switch.
 
 Cost: one KD-tree query, the law's energy, O(N + E) numpy per tick and a connected-components
-pass only when the topology changed; measured about 1.5 ms per tick for 100 vehicles and 11 ms
-for 1000 on one core of the 2-core CI machine (benchmarks/bench_monitors.py), i.e. ~3 % of a
-20 Hz tick at N = 100.
+pass only when the topology changed; measured 0.6-2 ms per tick for 100 vehicles and 8-11 ms
+for 1000 on one core of the (loaded) 2-core CI machine (benchmarks/bench_monitors.py), i.e. at
+most ~4 % of a 20 Hz tick at N = 100.
 """
 
 from __future__ import annotations
