@@ -456,3 +456,41 @@ def test_rover_batched_equals_per_vehicle():
     for i, s in enumerate(singles):
         np.testing.assert_array_equal(big.pos_ned[i], s.pos_ned[0])
         np.testing.assert_array_equal(big.vel_ned[i], s.vel_ned[0])
+
+
+# ------------------------------------------------------------------ robustness (property)
+
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_component = st.one_of(st.just(np.nan), st.floats(-1e4, 1e4), st.sampled_from([np.inf, -np.inf, 0.0]))
+
+
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.tuples(*[_component] * 11), min_size=8, max_size=8), st.booleans())
+def test_any_setpoint_mix_keeps_state_finite_tilt_limited_and_above_ground(rows, rover):
+    """Whatever mix of unset (NaN), huge, infinite or ordinary values arrives per axis, the
+    bank stays finite, within its tilt limit and never below its ground."""
+    n = len(rows)
+    arr = np.array(rows, dtype=float)
+    if rover:
+        bank = RoverBank(n)
+    else:
+        bank = QuadBank(n, spawn_ned=np.zeros((n, 3)))
+        bank.armed[:] = True
+        warm = Setpoints.empty(n)
+        warm.pos[:] = (0.0, 0.0, -5.0)
+        run(bank, warm, 2.0)
+    bank.armed[:] = True
+    sp = Setpoints(arr[:, 0:3].copy(), arr[:, 3:6].copy(), arr[:, 6:9].copy(),
+                   arr[:, 9].copy(), arr[:, 10].copy())
+    worst_tilt = 0.0
+    for _ in range(int(1.0 / DT)):
+        bank.step(DT, sp)
+        if not rover:
+            worst_tilt = max(worst_tilt, float(bank.tilt.max()))
+    for name in ("pos_ned", "vel_ned", "acc_ned", "quat", "omega", "thrust"):
+        assert np.all(np.isfinite(getattr(bank, name))), name
+    assert np.all(bank.pos_ned[:, 2] <= 1e-12)
+    if not rover:
+        assert worst_tilt <= QuadParams().tilt_max_rad + math.radians(1.0)

@@ -75,3 +75,38 @@ def wrap_pi(a):
 @njit(**_JIT)
 def clamp(v, lo, hi):
     return lo if v < lo else (hi if v > hi else v)
+
+
+@njit(**_JIT)
+def qmul(aw, ax, ay, az, bw, bx, by, bz):
+    """Hamilton product a (x) b."""
+    return (aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw)
+
+
+@njit(**_JIT)
+def quat_between(sx, sy, sz, tx, ty, tz):
+    """Shortest rotation (w, x, y, z) taking unit vector s onto unit vector t."""
+    cx = sy * tz - sz * ty
+    cy = sz * tx - sx * tz
+    cz = sx * ty - sy * tx
+    d = sx * tx + sy * ty + sz * tz
+    if d < -1.0 + 1e-9:
+        # opposite vectors: 180 deg about any axis orthogonal to s
+        ax_, ay_, az_ = abs(sx), abs(sy), abs(sz)
+        if ax_ <= ay_ and ax_ <= az_:
+            ox, oy, oz = 1.0, 0.0, 0.0
+        elif ay_ <= az_:
+            ox, oy, oz = 0.0, 1.0, 0.0
+        else:
+            ox, oy, oz = 0.0, 0.0, 1.0
+        cx = sy * oz - sz * oy
+        cy = sz * ox - sx * oz
+        cz = sx * oy - sy * ox
+        n = math.sqrt(cx * cx + cy * cy + cz * cz)
+        return 0.0, cx / n, cy / n, cz / n
+    w = 1.0 + d
+    n = math.sqrt(w * w + cx * cx + cy * cy + cz * cz)
+    return w / n, cx / n, cy / n, cz / n

@@ -100,6 +100,8 @@ class QuadParams(_ParamsBase):
       time documented in docs/mock_fidelity.md).
     - ``rate_max_xy`` [MC_ROLLRATE_MAX, MC_PITCHRATE_MAX] body roll/pitch rate limit (rad/s).
     - ``rate_max_z`` [MC_YAWRATE_MAX] yaw rate limit (rad/s).
+    - ``yaw_weight`` [MC_YAW_P / MC_ROLL_P = 2.8 / 6.5] share of the yaw error used next to the
+      tilt error (PX4's reduced-attitude priority: tilt first).
 
     Position / velocity controller (PX4 mc_pos_control ``PositionControl``):
 
@@ -155,13 +157,14 @@ class QuadParams(_ParamsBase):
     thr_xy_marg: float = 0.3
     vel_d_lp_hz: float = 5.0
     battery_endurance_s: float = 1200.0
+    yaw_weight: float = 0.43
 
     _kernel_fields = (
         "mass_kg", "ixx", "iyy", "izz", "thrust_max_n", "torque_max_xy_nm", "torque_max_z_nm",
         "motor_tau_s", "drag_lin", "drag_ang", "att_kappa2", "rate_max_xy", "rate_max_z",
         "xy_p", "z_p", "xy_vel_p", "xy_vel_i", "xy_vel_d", "z_vel_p", "z_vel_i", "z_vel_d",
         "xy_vel_max", "z_vel_max_up", "z_vel_max_dn", "acc_hor_max", "tilt_max_rad",
-        "thr_min", "thr_max", "thr_xy_marg", "vel_d_lp_hz", "battery_endurance_s",
+        "thr_min", "thr_max", "thr_xy_marg", "vel_d_lp_hz", "battery_endurance_s", "yaw_weight",
     )
 
     def hover_thrust(self) -> np.ndarray | float:

@@ -16,7 +16,9 @@ Per vehicle and per physics step ``dt`` (250 Hz by default), in this order:
    ``z_b = (-a_x, -a_y, g)/|.|`` (horizontal and vertical decoupled as PX4's MPC_ACC_DECOUPLE),
    tilted at most ``tilt_max_rad``; collective thrust ``T = h (1 - a_z/g) / cos(tilt)`` with h
    the hover thrust (2.26); yaw from the yaw setpoint (PX4 ``bodyzToAttitude``).
-4. **Attitude loop** (thesis 2.23 on SO(3)): ``rate_sp = (kappa1/kappa2) e_q + omega_ff``
+4. **Attitude loop** (thesis 2.23 on SO(3)): the error quaternion is PX4's (tilt first: the
+   reduced attitude that only turns the thrust axis, then ``yaw_weight`` of the remaining yaw,
+   MC_YAW_P/MC_ROLL_P), ``rate_sp = (kappa1/kappa2) e_q + omega_ff``
    limited per axis to the rate limits, ``alpha = kappa2 (rate_sp - omega)``, i.e.
    ``alpha = kappa1 e - kappa2 (omega - omega_ff)`` while unsaturated, with
    ``kappa1 = kappa2^2/4`` (critically damped (2.24)); torques ``tau = J alpha + omega x J omega``
@@ -41,7 +43,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ._math import _JIT, clamp, quat_to_rot, quat_yaw, rot_to_quat, wrap_pi
+from ._math import _JIT, clamp, qmul, quat_between, quat_to_rot, quat_yaw, rot_to_quat, wrap_pi
 from .params import QuadParams
 from .setpoints import Setpoints
 
@@ -52,8 +54,8 @@ G = 9.80665  # m/s^2, PX4's CONSTANTS_ONE_G
 # Row indices into the packed parameter array; must follow QuadParams._kernel_fields.
 (MASS, IXX, IYY, IZZ, TMAX, TQXY, TQZ, MTAU, KDV, KDW, KAP2, RMXY, RMZ,
  XYP, ZP, XYVP, XYVI, XYVD, ZVP, ZVI, ZVD, XYVMAX, ZVUP, ZVDN, ACCH, TILT,
- THRMIN, THRMAX, THRMARG, VDLP, BATEND) = range(31)
-assert len(QuadParams._kernel_fields) == 31
+ THRMIN, THRMAX, THRMARG, VDLP, BATEND, YAWW) = range(32)
+assert len(QuadParams._kernel_fields) == 32
 
 
 @njit(**_JIT)
@@ -87,7 +89,7 @@ def quad_step_kernel(dt, P, pos, vel, acc, quat, omega, act, vel_int, veld, yaw_
                      sp_pos, sp_vel, sp_acc, sp_yaw, sp_yaw_rate, wind):
     """Advance every vehicle of the bank by ``dt`` seconds, in place.
 
-    Shapes: P (31, n); pos, vel, acc, omega, vel_int, veld, wind, sp_pos, sp_vel, sp_acc (n, 3);
+    Shapes: P (32, n); pos, vel, acc, omega, vel_int, veld, wind, sp_pos, sp_vel, sp_acc (n, 3);
     quat (n, 4) wxyz body FRD -> NED; act (n, 4) = actual [thrust N, tau_x, tau_y, tau_z N m];
     yaw_hold, battery, ground, thr_sp_out, sp_yaw, sp_yaw_rate (n,); landed, armed (n,) bool.
     """
@@ -256,7 +258,17 @@ def quad_step_kernel(dt, P, pos, vel, acc, quat, omega, act, vel_int, veld, yaw_
             Rsp[0, 2], Rsp[1, 2], Rsp[2, 2] = zx, zy, zz
             dw, dx, dy, dz = rot_to_quat(Rsp)
             # ---------------- attitude loop (2.23) on SO(3) ----------------
-            # q_err = conj(q) * q_sp, expressed in body axes
+            # PX4 AttitudeControl: tilt first (reduced attitude), yaw weighted by yaw_weight,
+            # so a large yaw error never disturbs the thrust direction.
+            rw, rx_, ry_, rz_ = quat_between(R[0, 2], R[1, 2], R[2, 2], zx, zy, zz)
+            rw, rx_, ry_, rz_ = qmul(rw, rx_, ry_, rz_, qw, qx, qy, qz)  # reduced desired attitude
+            mw, mx, my, mz = qmul(rw, -rx_, -ry_, -rz_, dw, dx, dy, dz)  # remaining yaw about z_d
+            if mw < 0.0:
+                mw, mx, my, mz = -mw, -mx, -my, -mz
+            yw = clamp(P[YAWW, i], 0.0, 1.0)
+            half = yw * math.atan2(mz, mw)
+            dw, dx, dy, dz = qmul(rw, rx_, ry_, rz_, math.cos(half), 0.0, 0.0, math.sin(half))
+            # q_err = conj(q) * q_d, expressed in body axes
             ew = qw * dw + qx * dx + qy * dy + qz * dz
             ex = qw * dx - qx * dw - qy * dz + qz * dy
             ey = qw * dy + qx * dz - qy * dw - qz * dx
