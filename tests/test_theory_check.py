@@ -80,7 +80,7 @@ def _random_st_digraph(rng, n):
     return A
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=150, deadline=None, derandomize=True)
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(3, 9), factor=st.sampled_from([0.9, 1.1]))
 def test_gain_threshold_is_the_hurwitz_boundary_of_theta(seed, n, factor):
     """(3.14) is necessary and sufficient: Θ = [[0, I], [−κ1Ξ, −κ2Ξ]] has all non-zero eigenvalues
