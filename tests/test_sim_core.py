@@ -235,3 +235,31 @@ def test_leader_tracking_error_uses_informed_agents_and_offsets():
     assert res.summary["leader_velocity_error_final"] < 1e-3
     assert res.leader_p.shape == (res.t.shape[0], 2)
     assert res.leader_p[-1] == pytest.approx([5.0, 0.0])
+
+
+def test_automatic_recording_stride_bounds_memory():
+    from fleetctl.sim import auto_record_every
+
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        steps = int(rng.integers(1, 10**7))
+        N = int(rng.integers(1, 100001))
+        dim = int(rng.integers(1, 4))
+        k = auto_record_every(steps, N, dim)
+        frames = len(range(0, steps, k)) + 1
+        assert frames <= 20001
+        assert frames * 3 * N * dim * 8 <= 256 * 2**20 or frames == 2  # within budget
+        if k > 1:  # and not needlessly coarse
+            prev = len(range(0, steps, k - 1)) + 1
+            assert prev > 20001 or prev * 3 * N * dim * 8 > 256 * 2**20
+
+
+def test_bad_duration_and_stride_are_usage_errors():
+    from fleetctl.errors import UsageError
+
+    mis = _mission(n=1, duration=0.1)
+    st = _state([[0.0, 0.0]], [[0.0, 0.0]])
+    with pytest.raises(UsageError):
+        simulate(mis, controller=Spring([1.0]), state=st, duration=-1.0, check=_no_check)
+    with pytest.raises(UsageError):
+        simulate(mis, controller=Spring([1.0]), state=st, record_every=-2, check=_no_check)

@@ -86,11 +86,11 @@ class SimResult:
 
 
 def auto_record_every(steps: int, n_agents: int, dim: int) -> int:
-    """Recording stride keeping p, v, u under ~256 MiB and at most 20,000 frames."""
+    """Recording stride so that the frames (every k-th step plus the final state) keep p, v, u
+    under ~256 MiB and number at most 20,001 (at least the first and last frames are kept)."""
     per_frame = 3 * n_agents * dim * 8
-    k_mem = math.ceil((steps + 1) * per_frame / _RECORD_BYTES)
-    k_frames = math.ceil((steps + 1) / _MAX_FRAMES)
-    return max(1, k_mem, k_frames)
+    max_frames = int(min(_MAX_FRAMES + 1, max(2, _RECORD_BYTES // per_frame)))
+    return max(1, math.ceil(steps / (max_frames - 1)))
 
 
 def _edge_keys(topo) -> np.ndarray:
