@@ -17,9 +17,9 @@ for _ in range(250): bank.step(1 / 250, sp)
 
 from .disturbances import TelemetryNoise, Wind
 from .params import ParamError, QuadParams, RoverParams
-from .quad import G, QuadBank
+from .quad import PHYSICS_HZ, G, QuadBank
 from .rover import RoverBank
 from .setpoints import Setpoints
 
 __all__ = ["QuadParams", "QuadBank", "RoverParams", "RoverBank", "Setpoints", "Wind",
-           "TelemetryNoise", "ParamError", "G"]
+           "TelemetryNoise", "ParamError", "G", "PHYSICS_HZ"]

@@ -47,9 +47,10 @@ from ._math import _JIT, clamp, qmul, quat_between, quat_to_rot, quat_yaw, rot_t
 from .params import QuadParams
 from .setpoints import Setpoints
 
-__all__ = ["QuadBank", "G"]
+__all__ = ["QuadBank", "G", "PHYSICS_HZ"]
 
 G = 9.80665  # m/s^2, PX4's CONSTANTS_ONE_G
+PHYSICS_HZ = 250.0  # default physics rate (Hz): call bank.step(1 / PHYSICS_HZ, sp)
 
 # Row indices into the packed parameter array; must follow QuadParams._kernel_fields.
 (MASS, IXX, IYY, IZZ, TMAX, TQXY, TQZ, MTAU, KDV, KDW, KAP2, RMXY, RMZ,
