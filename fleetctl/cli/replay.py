@@ -116,10 +116,10 @@ def register(app: typer.Typer) -> None:
     @handle_errors
     def replay_cmd(
         log: Path = typer.Argument(..., help=".tlog, .ulg, record.jsonl or a run directory"),
-        out: Optional[Path] = typer.Option(None, "--out", help="output directory [default: runs/replay_<log name>]"),
+        out: Optional[Path] = typer.Option(None, "--out", help="output directory (default: runs/replay_LOGNAME)"),
         mission: Optional[Path] = typer.Option(None, "--mission", help="mission YAML (radii, bounds, law for --reevaluate); default: the record's"),
-        radius: Optional[float] = typer.Option(None, "--radius", help="sensing radius r [m] for connectivity (overrides the mission's)"),
-        tick: Optional[float] = typer.Option(None, "--tick", help="fleet time-base step [s] (default 1/mission rate, else 0.1)"),
+        radius: Optional[float] = typer.Option(None, "--radius", help="sensing radius r in metres for connectivity (overrides the mission's)"),
+        tick: Optional[float] = typer.Option(None, "--tick", help="fleet time-base step in seconds (default 1/mission rate, else 0.1)"),
         origin: Optional[str] = typer.Option(None, "--origin", help="LAT,LON,ALT of the mission frame's origin, as given to `fleetctl run --origin` (tlog without record)"),
         reevaluate: bool = typer.Option(False, "--reevaluate", help="run the mission's law on the logged states; compare with what was sent"),
         animate: bool = typer.Option(False, "--animate", help="also write an animation of the fleet with its graph edges"),

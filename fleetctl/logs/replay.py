@@ -263,6 +263,18 @@ def replay(path, *, out=None, mission=None, radius: float | None = None, tick_dt
                               + (f"; missing topics: {', '.join(info.missing)}" if info.missing else "")}
         sysid_of = None
 
+    notes = []
+    if mission is not None and mission.n_agents != len(sysids):
+        notes.append(f"the mission has {mission.n_agents} agents, the log {len(sysids)} vehicles: "
+                     "masses and input bounds not used")
+    if inp.kind == "tlog":
+        unplaced = [s for s, o in summary["origins"].items() if o["source"] == "none"]
+        if unplaced and len(sysids) > 1:
+            notes.append(f"no local origin for sysid {', '.join(unplaced)} (no GPS origin, record or "
+                         "flight.origins): placed at the mission origin, fleet metrics may be wrong")
+    summary["notes"] = notes
+    for n_ in notes:
+        note(n_)
     usable = any(tr.samples or tr.n_mode_msgs or tr.att.n for tr in acc.tracks.values())
     if not usable:
         raise ReplayError(f"{inp.path}: nothing usable found ({summary['skipped']['line']})")

@@ -174,6 +174,16 @@ def origins_enu(scan: TlogScan, ref: frames.GeoPoint | None = None, fallback: di
 
 
 def batch_to_telemetry(b: Batch, origin: dict, autopilot: dict, vehicles: set, gps_only=(), ref=None) -> Telemetry:
+    tel = _batch_to_telemetry(b, origin, autopilot, vehicles, gps_only, ref)
+    # records are in arrival order; a ground station's clock may step back a little
+    for name in ("pos", "att", "mode", "sp"):
+        a = getattr(tel, name)
+        if a.size > 1 and (np.diff(a["t"]) < 0).any():
+            setattr(tel, name, a[np.argsort(a["t"], kind="stable")])
+    return tel
+
+
+def _batch_to_telemetry(b: Batch, origin: dict, autopilot: dict, vehicles: set, gps_only=(), ref=None) -> Telemetry:
     """Convert one decoded :class:`Batch` to mission-frame :class:`Telemetry`.
 
     Vehicles in ``gps_only`` (no LOCAL_POSITION_NED in the log, e.g. a ground station's link at
