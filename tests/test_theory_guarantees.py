@@ -20,8 +20,7 @@ from fleetctl.graph import is_connected, proximity_neighbours
 from fleetctl.laws import build_controller
 from fleetctl.mission import mission_from_dict
 from fleetctl.sim import simulate
-from fleetctl.state import FleetState
-from fleetctl.theory import Monitor, check_mission, spectra
+from fleetctl.theory import Monitor, check_mission, monitor_trajectory, spectra
 
 E_TOL = 1e-9  # relative tolerance on energy increases (RK4 round-off)
 
@@ -46,15 +45,7 @@ def tree_positions(rng, n, d, r, dim, jitter=0.05):
 
 def replay_monitor(mission, res, **kw) -> Monitor:
     """Feed a recorded (record_every=1) simulation through the runtime monitor."""
-    ctrl = build_controller(mission)
-    mon = Monitor.from_controller(ctrl, mission, min_separation=0.0, **kw)
-    st = FleetState(t=float(res.t[0]), p=res.p[0], v=res.v[0])
-    topo = ctrl.init_topology(st)
-    for k in range(res.t.shape[0]):
-        st = FleetState(t=float(res.t[k]), p=res.p[k], v=res.v[k])
-        topo = ctrl.update_topology(topo, st) if k else topo
-        mon.update(st, topo, res.u[k])
-    return mon
+    return monitor_trajectory(mission, res.t, res.p, res.v, res.u, min_separation=0.0, **kw)
 
 
 def assert_energy_non_increasing(res):

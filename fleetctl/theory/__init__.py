@@ -7,9 +7,9 @@ non-increase between topology switches). See ``docs/theory.md``.
 """
 
 from fleetctl.theory.check import check_mission
-from fleetctl.theory.monitors import Breach, Monitor
+from fleetctl.theory.monitors import Breach, Monitor, monitor_trajectory
 from fleetctl.theory.report import CheckReport, Condition
 
-__all__ = ["CheckReport", "Condition", "check_mission", "Monitor", "Breach"]
+__all__ = ["CheckReport", "Condition", "check_mission", "Monitor", "Breach", "monitor_trajectory"]
 
 

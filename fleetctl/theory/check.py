@@ -35,7 +35,7 @@ from dataclasses import replace
 import numpy as np
 
 from fleetctl.errors import MissionError
-from fleetctl.graph import is_connected, is_strongly_connected, proximity_neighbours
+from fleetctl.graph import is_strongly_connected, proximity_neighbours
 from fleetctl.state import FleetState
 from fleetctl.theory import spectra
 from fleetctl.theory.monitors import fast_connected

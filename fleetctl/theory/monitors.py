@@ -346,3 +346,33 @@ class Monitor:
             "switches": self.switches,
             "breaches": [b.to_dict() for b in self.breaches],
         }
+
+
+def monitor_trajectory(mission, t, p, v, u=None, *, controller=None, **overrides) -> Monitor:
+    """Replay a recorded trajectory through a :class:`Monitor` (replay re-evaluation, tests).
+
+    Args:
+        mission: the validated mission the trajectory flew.
+        t: (T,) times [s]; p, v: (T, N, n) positions [m] / velocities [m/s] (mission frame);
+            u: (T, N, n) inputs [N] or None.
+        controller: a Controller (default ``build_controller(mission)``).
+        overrides: keyword overrides for :meth:`Monitor.from_controller`.
+
+    The topology is rebuilt sample by sample with the law's hysteresis process
+    (``init_topology`` at the first sample, ``update_topology`` after), so the samples should
+    be consecutive control ticks or integration steps. Returns the monitor (``.summary()``).
+    """
+    if controller is None:
+        from fleetctl.laws import build_controller
+
+        controller = build_controller(mission)
+    from fleetctl.state import FleetState
+
+    mon = Monitor.from_controller(controller, mission, **overrides)
+    t = np.asarray(t, float)
+    topo = None
+    for k in range(t.shape[0]):
+        st = FleetState(t=float(t[k]), p=np.asarray(p[k], float), v=np.asarray(v[k], float))
+        topo = controller.init_topology(st) if topo is None else controller.update_topology(topo, st)
+        mon.update(st, topo, None if u is None else u[k])
+    return mon
