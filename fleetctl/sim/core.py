@@ -252,6 +252,7 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
 
     spheres, walls = _obstacles(mission)
     proximity = mission.model.law != "consensus-digraph"
+    k_full = max(k_rec, 20)  # all-pairs distance stride for large proximity fleets
     directed = bool(mission.model.law in ("consensus-digraph", "flocking-directed")
                     or mission.directed_sensing)
 
@@ -341,12 +342,12 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
             else:
                 topo = new
         E = E_end
-        if N <= _DENSE_MAX or not proximity or (k + 1) % k_rec == 0 or k + 1 == steps:
+        if N <= _DENSE_MAX or not proximity or (k + 1) % k_full == 0 or k + 1 == steps:
             min_pair = min(min_pair, _min_pair(p))
         else:
             # large proximity-graph fleets: every pair closer than r − ε is an edge after the
             # hysteresis update (Definition 3.2), so the edge minimum is exact where it matters
-            # (near collisions); all pairs are measured at every recorded sample as well
+            # (near collisions); all pairs are measured every k_full steps as well
             min_pair = min(min_pair, _min_edge(p, topo))
         if clearance is not None:
             clearance = min(clearance, _obstacle_clearance(p, spheres, walls))
