@@ -263,3 +263,16 @@ def test_bad_duration_and_stride_are_usage_errors():
         simulate(mis, controller=Spring([1.0]), state=st, duration=-1.0, check=_no_check)
     with pytest.raises(UsageError):
         simulate(mis, controller=Spring([1.0]), state=st, record_every=-2, check=_no_check)
+
+
+def test_divergence_is_a_clear_error():
+    from fleetctl.sim import SimulationDiverged
+
+    class Blowup(Spring):
+        def inputs(self, state, topo, leader):
+            return 1e200 * np.ones_like(state.p) * (1 + np.abs(state.v))
+
+    mis = _mission(n=2, duration=5.0, dt=0.1)
+    with pytest.raises(SimulationDiverged) as ei, np.errstate(over="ignore", invalid="ignore"):
+        simulate(mis, controller=Blowup([1, 1]), state=_state([[0, 0], [1, 1]], np.zeros((2, 2))), check=_no_check)
+    assert "diverged at t =" in str(ei.value) and ei.value.exit_code == 1

@@ -12,6 +12,7 @@ import math
 from pathlib import Path
 from typing import Optional
 
+import numpy as np
 import typer
 from rich.table import Table
 
@@ -81,7 +82,9 @@ def run_sim(mission_path: Path, out: Optional[Path], duration: Optional[float], 
         def progress(done: int, total: int) -> None:
             bar.update(task, completed=done, total=total)
 
-        result = simulate(mission, seed=seed, duration=duration, progress=progress, record_every=record_every)
+        # overflow on a diverging run ends in SimulationDiverged (one line), not in warnings
+        with np.errstate(over="ignore", invalid="ignore"):
+            result = simulate(mission, seed=seed, duration=duration, progress=progress, record_every=record_every)
     write_outputs(result, out, plots=plots)
     console.print(summary_table(result.summary, f"{mission.model.name} ({mission.model.law}, N = {result.summary['n_agents']})"))
     console.print(f"outputs in [bold]{out}[/]")

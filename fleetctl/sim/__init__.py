@@ -5,7 +5,7 @@
 the figures atomically.
 """
 
-from fleetctl.sim.core import SimResult, auto_record_every, simulate
+from fleetctl.sim.core import SimResult, SimulationDiverged, auto_record_every, simulate
 from fleetctl.sim.output import write_outputs
 
-__all__ = ["SimResult", "auto_record_every", "simulate", "write_outputs"]
+__all__ = ["SimResult", "SimulationDiverged", "auto_record_every", "simulate", "write_outputs"]

@@ -32,9 +32,17 @@ import numpy as np
 
 from fleetctl import metrics
 from fleetctl.graph import is_connected, is_strongly_connected
+from fleetctl.errors import FleetctlError
 from fleetctl.state import FleetState
 
-__all__ = ["simulate", "SimResult", "auto_record_every"]
+__all__ = ["simulate", "SimResult", "auto_record_every", "SimulationDiverged"]
+
+
+class SimulationDiverged(FleetctlError):
+    """The state became non-finite (e.g. consensus gains below the (3.14) threshold over a long
+    duration); nothing is written. Exit code 1."""
+
+    exit_code = 1
 
 # budget of recorded samples: (T, N, n) float64 arrays p, v, u together stay under this
 _RECORD_BYTES = 256 * 2**20
@@ -317,6 +325,10 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
         v = v + (h / 6.0) * (a1 + 2 * a2 + 2 * a3 + a4)
         if c1 or c2 or c3 or c4:
             clamp_steps += 1
+        if not (np.isfinite(p).all() and np.isfinite(v).all()):
+            raise SimulationDiverged(
+                f"{mission.source}: simulation diverged at t = {t + h:.6g} s (non-finite positions or "
+                f"velocities); see fleetctl check for the theorem conditions")
         a_prev = a1
         t1 = t + h if k == steps - 1 else (k + 1) * dt
         st1 = FleetState(t=t1, p=p, v=v, a=a_prev)
