@@ -99,9 +99,21 @@ def run_replay(log: Path, out: Optional[Path], mission_path: Optional[Path], rad
         mission = load_mission(mission_path)
     if out is None:
         out = Path("runs") / f"replay_{Path(log).stem or Path(log).name}"
-    res = replay(log, out=out, mission=mission, radius=radius, tick_dt=tick, origin=parse_origin(origin), animate=animate,
-                 animate_format=animate_format, reevaluate=reevaluate, figures=figures,
-                 log=lambda s: err_console.print(f"warning: {s}"))
+    from rich.progress import BarColumn, DownloadColumn, Progress, TextColumn, TimeRemainingColumn
+
+    with Progress(TextColumn("[bold]replay[/] {task.description}"), BarColumn(), DownloadColumn(),
+                  TimeRemainingColumn(), console=err_console, transient=True,
+                  disable=not err_console.is_terminal) as bar:
+        tasks: dict = {}
+
+        def progress(phase: str, done: int, total: int) -> None:
+            if phase not in tasks:
+                tasks[phase] = bar.add_task(phase, total=total)
+            bar.update(tasks[phase], completed=done)
+
+        res = replay(log, out=out, mission=mission, radius=radius, tick_dt=tick, origin=parse_origin(origin),
+                     animate=animate, animate_format=animate_format, reevaluate=reevaluate, figures=figures,
+                     log=lambda s: err_console.print(f"warning: {s}"), progress=progress)
     s = res.summary
     line = s.get("skipped", {}).get("line", "")
     if line:

@@ -115,7 +115,7 @@ def _fleet_params(mission, n: int, radius):
 
 def replay(path, *, out=None, mission=None, radius: float | None = None, tick_dt: float | None = None,
            origin=None, animate: bool = False, reevaluate: bool = False, figures: bool = True, cap: int = 20000,
-           chunk_bytes: int = 4 << 20, animate_format: str = "gif", log=None) -> ReplayResult:
+           chunk_bytes: int = 4 << 20, animate_format: str = "gif", log=None, progress=None) -> ReplayResult:
     """Replay a log (see module docstring) and return a :class:`ReplayResult`.
 
     Args:
@@ -132,6 +132,7 @@ def replay(path, *, out=None, mission=None, radius: float | None = None, tick_dt
         animate: also write ``fleet.gif`` (or mp4) of the fleet with its graph edges.
         reevaluate: run the mission's law on the logged states (needs a mission).
         figures: write the PNG figures.
+        log: ``log(str)`` for warnings; progress: ``progress(phase, done, total)`` (tlog bytes).
     Raises:
         ReplayError (exit 2) when nothing usable was found.
     """
@@ -169,7 +170,8 @@ def replay(path, *, out=None, mission=None, radius: float | None = None, tick_dt
     if inp.kind == "tlog":
         from fleetctl.logs.tlog_source import origins_enu, scan_tlog, tlog_telemetry
 
-        scan = scan_tlog(inp.tlog, chunk_bytes=chunk_bytes)
+        scan = scan_tlog(inp.tlog, chunk_bytes=chunk_bytes,
+                         progress=None if progress is None else (lambda d, t: progress("scan", d, t)))
         if not scan.vehicles:
             raise ReplayError(f"{inp.tlog}: nothing usable: no vehicle found ({scan.stats.line()})")
         sysids = list(scan.vehicles)
@@ -213,6 +215,8 @@ def replay(path, *, out=None, mission=None, radius: float | None = None, tick_dt
 
         reader = TlogReader(inp.tlog, chunk_bytes=chunk_bytes)
         for tel, _batch in tlog_telemetry(inp.tlog, scan, org, reader=reader, ref=ref):
+            if progress is not None:
+                progress("replay", reader.bytes_read, reader.stats.bytes_total)
             acc.add(tel)
             if reev is not None:
                 reev.add(tel)

@@ -353,6 +353,7 @@ class TlogReader:
             full = np.dtype(dt.descr + [("t", "<f8"), ("sysid", "u1"), ("compid", "u1")])
             self._decode.append((name, mid, dt, full))
         self.stats = SkipStats()
+        self.bytes_read = 0  # file position after the last read (for progress bars)
 
     def batches(self) -> Iterator[Batch]:
         """Yield one :class:`Batch` per chunk, in file order. Updates :attr:`stats`."""
@@ -367,6 +368,7 @@ class TlogReader:
             eof = False
             while not eof:
                 data = f.read(self.chunk_bytes)
+                self.bytes_read = f.tell()
                 eof = len(data) < self.chunk_bytes
                 if eof:  # confirm: a short read may not be the end on odd filesystems
                     more = f.read(1)

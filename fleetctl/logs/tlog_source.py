@@ -65,8 +65,8 @@ class TlogScan:
         return fixes[min(fixes)] if fixes else None
 
 
-def scan_tlog(path, chunk_bytes: int = 4 << 20) -> TlogScan:
-    """Pass 1 over a tlog (see module docstring)."""
+def scan_tlog(path, chunk_bytes: int = 4 << 20, progress=None) -> TlogScan:
+    """Pass 1 over a tlog (see module docstring). ``progress(bytes_done, bytes_total)``."""
     reader = TlogReader(path, SCAN_MESSAGES, chunk_bytes=chunk_bytes)
     autopilot: dict[int, int] = {}
     gcs: set[int] = set()
@@ -78,6 +78,8 @@ def scan_tlog(path, chunk_bytes: int = 4 << 20) -> TlogScan:
     first_fix: dict[int, frames.GeoPoint] = {}
     t_first, t_last, n = np.inf, -np.inf, 0
     for b in reader.batches():
+        if progress is not None:
+            progress(reader.bytes_read, reader.stats.bytes_total)
         n += len(b)
         t_first = min(t_first, b.ts_us[0] * 1e-6)
         t_last = max(t_last, b.ts_us[-1] * 1e-6)
