@@ -276,3 +276,12 @@ def test_divergence_is_a_clear_error():
     with pytest.raises(SimulationDiverged) as ei, np.errstate(over="ignore", invalid="ignore"):
         simulate(mis, controller=Blowup([1, 1]), state=_state([[0, 0], [1, 1]], np.zeros((2, 2))), check=_no_check)
     assert "diverged at t =" in str(ei.value) and ei.value.exit_code == 1
+
+
+def test_check_false_skips_the_theorem_conditions():
+    mis = _mission(n=2, duration=0.1)
+    st = _state([[0.0, 0.0], [0.5, 0.0]], np.zeros((2, 2)))
+    r = simulate(mis, controller=Spring([1, 1]), state=st, check=False)
+    assert r.summary["theorem_conditions"] is None
+    r = simulate(mis, controller=Spring([1, 1]), state=st, check=_no_check)
+    assert r.summary["theorem_conditions"]["all_hold"] is True

@@ -177,7 +177,9 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
         state: explicit initial FleetState (default: drawn by
             :func:`fleetctl.mission.sampling.initial_state`, resampled if the mission asks).
         check: ``check(mission, state) -> CheckReport`` (default
-            ``fleetctl.theory.check_mission``), for resampling and ``theorem_conditions``.
+            ``fleetctl.theory.check_mission``), for resampling and ``theorem_conditions``;
+            ``False`` skips ``theorem_conditions`` (null) to save time in campaigns (resampling
+            still uses the default checker).
 
     Returns:
         :class:`SimResult`; ``summary`` holds ``mission, law, n_agents, dim, duration_s, dt,
@@ -214,7 +216,8 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
     if state is None:
         from fleetctl.mission.sampling import initial_state
 
-        state, n_draws = initial_state(mission, np.random.default_rng(seed), check=check)
+        state, n_draws = initial_state(mission, np.random.default_rng(seed),
+                                       check=None if check is False else check)
     N, n = state.p.shape
     mass = np.asarray(getattr(ctrl, "mass", mission.mass), float).reshape(N)
     bounds = getattr(ctrl, "input_bounds", None)
@@ -386,7 +389,8 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
     try:
         if check is None:
             from fleetctl.theory import check_mission as check
-        theorem = check(mission, FleetState(t=0.0, p=np.array(state.p), v=np.array(state.v), a=state.a)).to_dict()
+        if check is not False:
+            theorem = check(mission, FleetState(t=0.0, p=np.array(state.p), v=np.array(state.v), a=state.a)).to_dict()
     except ImportError:
         theorem = None
     has_energy = bool(np.isfinite(e_rec).all())
