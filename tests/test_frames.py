@@ -65,8 +65,9 @@ def test_origin_recovery_from_global_and_local(ref, origin_ned, local):
     p_mission = frames.local_to_mission(local, oenu)
     p_true = frames.ned_to_enu(frames.geo_to_ned(ref, glat, glon, galt))
     # origins are applied as translations: exact up to the projection's curvature term
-    # |origin|·|local|/R (2.7 mm for 130 m x 130 m), documented in frames.py
-    tol = 1e-3 + 1.5 * np.linalg.norm(origin_ned[:2]) * np.linalg.norm(local[:2]) / frames.EARTH_RADIUS
+    # (1.5 + tan|lat|)·|origin|·|local|/R, documented in frames.py
+    curv = 1.5 + abs(np.tan(np.radians(ref.lat)))  # meridian convergence grows with latitude
+    tol = 1e-3 + curv * np.linalg.norm(origin_ned[:2]) * np.linalg.norm(local[:2]) / frames.EARTH_RADIUS
     assert np.linalg.norm(p_mission - p_true) <= tol
 
 

@@ -17,8 +17,9 @@ Conventions
   (``PX4-Autopilot/src/lib/geo/geo.cpp``, ``MapProjection::project``/``reproject``, Earth radius
   6 371 000 m), so offsets agree with what the autopilot computes to the millimetre over a field.
 - Origins are applied as translations (what PX4 multi-vehicle setups do); the error against a
-  full geodetic round trip is below |origin_enu|·|p_local|/R, e.g. 2.7 mm for a vehicle 130 m
-  from its origin whose origin is 130 m from the reference.
+  full geodetic round trip is below (1.5 + tan|lat|)·|origin_enu|·|p_local|/R (meridian
+  convergence), e.g. about 7 mm at 47° N for a vehicle 130 m from its origin whose origin is
+  130 m from the reference (tested over random cases up to 70° latitude).
 - 2-D missions (dim = 2) fly at a fixed altitude per vehicle: :func:`lift` appends z,
   :func:`flatten` drops it. 1-D missions use the east axis.
 

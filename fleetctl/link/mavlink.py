@@ -608,6 +608,7 @@ class MavlinkFleetLink:
         masks = mask.tolist()
         vs = self.vehicles
         tlog = self.tlog
+        t_wall = time.time()
         for i in range(n):
             k = keys[i]
             t = vs[k]
@@ -622,7 +623,7 @@ class MavlinkFleetLink:
             self.tx_packets += 1
             t.tx_packets += 1
             if tlog is not None:
-                tlog.write(buf)
+                tlog.write(buf, t_wall)
 
 
 _SPTLN = mavlink.MAVLink_set_position_target_local_ned_message

@@ -59,6 +59,7 @@ class RecordWriter:
         self._last_flush = 0.0
         self.ticks = 0
         self.ended = False
+        self._pending: list[dict] = []
 
     def open(self) -> "RecordWriter":
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -66,12 +67,21 @@ class RecordWriter:
         self._last_flush = time.monotonic()
         return self
 
+    def _write(self, obj: dict) -> None:
+        self._f.write(json.dumps(_clean(obj), separators=(",", ":"), allow_nan=False) + "\n")
+
     def _line(self, obj: dict, force_flush: bool = False) -> None:
         if self._f is None:
             return
-        self._f.write(json.dumps(_clean(obj), separators=(",", ":"), allow_nan=False) + "\n")
+        self._drain_pending()
+        self._write(obj)
         if force_flush or time.monotonic() - self._last_flush >= self.flush_s:
             self.flush()
+
+    def _drain_pending(self) -> None:
+        for obj in self._pending:
+            self._write(obj)
+        self._pending.clear()
 
     def header(self, *, mission: dict, mission_path: str, vehicles: list[dict], setpoint_mode: str,
                rate_hz: float, **extra) -> None:
@@ -81,12 +91,18 @@ class RecordWriter:
                     "setpoint_mode": setpoint_mode, "rate_hz": rate_hz, **extra}, force_flush=True)
 
     def tick(self, *, t: float, p, v, u, setpoint, alive, telemetry_age_s, **extra) -> None:
-        """One control tick; arrays (N, n) in the mission frame, ``alive`` (N,) bool."""
+        """One control tick; arrays (N, n) in the mission frame, ``alive`` (N,) bool.
+
+        Encoding is deferred to :meth:`maybe_flush` (called by the run loop when idle), so the
+        control tick only stores the arrays; pass arrays the caller will not modify."""
+        if self._f is None:
+            return
         self.ticks += 1
-        self._line({"kind": "tick", "t": t, "p": np.asarray(p, float), "v": np.asarray(v, float),
+        self._pending.append({"kind": "tick", "t": t, "p": np.asarray(p, float), "v": np.asarray(v, float),
                     "u": np.asarray(u, float), "setpoint": np.asarray(setpoint, float),
                     "alive": [bool(a) for a in alive], "telemetry_age_s": np.asarray(telemetry_age_s, float),
                     **extra})
+
 
     def event(self, t: float, what: str, vehicle: int | None = None, detail=None) -> None:
         self._line({"kind": "event", "t": t, "what": what, "vehicle": vehicle, "detail": detail},
@@ -104,6 +120,7 @@ class RecordWriter:
 
     def flush(self) -> None:
         if self._f is not None:
+            self._drain_pending()
             self._f.flush()
             self._last_flush = time.monotonic()
 

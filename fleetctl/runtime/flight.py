@@ -577,7 +577,7 @@ class Flight:
         self.event("outer loop started", detail={"clock_t0": self.t0, "rate_hz": self.rate}, show=False)
         t_next = self.t0
         last_t = 0.0
-        tick_lat, tick_dt = [], []
+        tick_lat, tick_dt, tick_work = [], [], []
         last_send = self.now()
         self._sep_active = False
         stats = dict(min_pair=math.inf, min_phys=math.inf, min_clear=math.inf, clamp=0, edges_lost=0, edges_added=0, switches=0,
@@ -668,17 +668,8 @@ class Flight:
                     u[over] *= (b_a[over] / un[over])[:, None]
             w2 = time.perf_counter()
             ph[2] += w2 - w1
-            breaches = self.monitor.update(state, topo, u)
-            # physical separation (3-D: 2-D missions may fly in altitude layers)
-            if len(idx) >= 2:
-                dphys = metrics.min_pair_distance(self.p3[idx])
-                stats["min_phys"] = min(stats["min_phys"], dphys)
-                if dphys < fl.min_separation and not self._sep_active:
-                    breaches.append(_SepBreach(t, dphys, fl.min_separation))
-                self._sep_active = dphys < fl.min_separation
             acc = u / m_a[:, None]
-            w3 = time.perf_counter()
-            ph[3] += w3 - w2
+            w3 = w2
             # setpoints
             if fl.setpoint_mode == "velocity":
                 v_cmd[idx] = v_cmd[idx] + acc * dt
@@ -705,10 +696,21 @@ class Flight:
             if gap > 0.5:  # half of PX4's default COM_OF_LOSS_T
                 stats["late_setpoints"] += 1
                 self.event("setpoint stream gap", detail=f"{gap:.2f} s between setpoints", show=False)
-            lat = time.perf_counter() - w0
-            ph[4] += time.perf_counter() - w3
+            w4 = time.perf_counter()
+            lat = w4 - w0          # tick latency: wake-up -> last setpoint sent
+            ph[4] += w4 - w3
             tick_lat.append(lat)
             tick_dt.append(dt)
+            # runtime monitors of the theorem invariants (their policy acts after this tick)
+            breaches = self.monitor.update(state, topo, u)
+            # physical separation (3-D: 2-D missions may fly in altitude layers)
+            if len(idx) >= 2:
+                dphys = metrics.min_pair_distance(self.p3[idx])
+                stats["min_phys"] = min(stats["min_phys"], dphys)
+                if dphys < fl.min_separation and not self._sep_active:
+                    breaches.append(_SepBreach(t, dphys, fl.min_separation))
+                self._sep_active = dphys < fl.min_separation
+            ph[3] += time.perf_counter() - w4
             # fleet metrics from flown telemetry
             pa = frames.flatten(self.p3[idx], dim)
             if obs:
@@ -757,10 +759,13 @@ class Flight:
                 policy_hit = (fl.on_breach, f"safety breach: {what}")
                 break
             w5 = time.perf_counter()
+            tick_work.append(w5 - w0)
+            self.rec.maybe_flush()
             self._view(t, idx, u, b_a, topo, ages, lat, tick_dt)
             ph[5] += time.perf_counter() - w5
         stats["min_pair"] = min(stats["min_pair"], self.monitor.min_distance)
         self.tick_lat = np.asarray(tick_lat)
+        self.tick_work = np.asarray(tick_work)
         self.tick_dt = np.asarray(tick_dt)
         self.hist_t, self.hist_p = np.asarray(hist_t), np.asarray(hist_p) if hist_p else np.zeros((0, N, dim))
         self.final_topo = topo
@@ -936,11 +941,13 @@ class Flight:
                 "tick_latency_ms_p50": float(np.percentile(lat, 50) * 1e3) if len(lat) else None,
                 "tick_latency_ms_p99": float(np.percentile(lat, 99) * 1e3) if len(lat) else None,
                 "tick_latency_ms_max": float(lat.max() * 1e3) if len(lat) else None,
+                "tick_work_ms_p99": (float(np.percentile(self.tick_work, 99) * 1e3)
+                                     if len(getattr(self, "tick_work", [])) else None),
                 "period_s_mean": float(tdt[1:].mean()) if len(tdt) > 1 else None,
                 "period_s_std": float(tdt[1:].std()) if len(tdt) > 1 else None,
                 "late_setpoints": s.get("late_setpoints", 0),
                 "phase_ms_mean": (None if not len(lat) else dict(zip(
-                    ("drain", "state", "law", "monitors", "send", "view"),
+                    ("drain", "state", "law", "monitors_record", "send", "view"),
                     [round(1e3 * x / len(lat), 3) for x in getattr(self, "phase_s", [0.0] * 6)]))),
             },
             "monitors": mon,
