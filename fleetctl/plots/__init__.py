@@ -110,6 +110,7 @@ def _config(ax, p2, v2, edges, colors, mission, title, leader=None):
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
+    ax.margins(0.08)  # keep the velocity arrows of the outermost agents inside the axes
     ax.autoscale_view()
 
 
