@@ -7,6 +7,10 @@
 # fleetctl check: the energy bound (4.14) fails for a hover start, because the initial velocity
 # mismatch with the cruising leader (1 m/s) alone exceeds V̂; it is a sufficient condition and
 # the simulated fleet keeps every initial edge (see README).
+# Every vehicle knows the virtual leader (informed, h_i = 0.5) and follows mainly its VELOCITY
+# (leader_velocity_gain 1, leader_position_gain 0.02): spacing comes from the APF, so the fleet
+# cruises as a block instead of being dragged by a few informed vehicles (which, with the weak
+# per-edge forces the input bounds allow, loses edges and nearly collides).
 name: flock_12
 description: "12 quadrotors: leader-followers flocking on a 3 x 4 grid at 3 m, cruising east at 1 m/s"
 law: flocking
@@ -26,12 +30,12 @@ agents:
     velocity: [[0, 0], [0, 0], [0, 0], [0, 0], [0, 0], [0, 0], [0, 0], [0, 0], [0, 0], [0, 0], [0, 0], [0, 0]]
 hysteresis: 3.0
 potential: {kind: flocking, desired_distance: 3.0, psi_max: 1.0}
-gains: {velocity_gain: 1.0, leader_position_gain: 0.5, leader_velocity_gain: 0.5}
+gains: {velocity_gain: 1.0, leader_position_gain: 0.02, leader_velocity_gain: 1.0}
 leader:
   position: [10.0, 4.5]
   velocity: [1.0, 0.0]
   acceleration: {kind: none}
-  informed: [2, 3]
+  informed: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12]
   gain: 0.5
 flight:
   rate_hz: 20

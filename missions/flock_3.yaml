@@ -7,6 +7,10 @@
 # The virtual leader starts at the formation centre and cruises east at 1 m/s for 40 s.
 # fleetctl check: the energy bound (4.14) fails for a hover start (the 1 m/s velocity mismatch
 # with the leader alone exceeds V̂); it is sufficient, not necessary (see README).
+# Every vehicle knows the virtual leader (informed, h_i = 0.5) and follows mainly its VELOCITY
+# (leader_velocity_gain 1, leader_position_gain 0.02): spacing comes from the APF, so the fleet
+# cruises as a block instead of being dragged by a few informed vehicles (which, with the weak
+# per-edge forces the input bounds allow, loses edges and nearly collides).
 name: flock_3
 description: "3 quadrotors: leader-followers flocking at 3 m spacing, cruising east at 1 m/s"
 law: flocking
@@ -26,12 +30,12 @@ agents:
     velocity: [[0.0, 0.0], [0.0, 0.0], [0.0, 0.0]]
 hysteresis: 3.0
 potential: {kind: flocking, desired_distance: 3.0, psi_max: 1.0}
-gains: {velocity_gain: 1.0, leader_position_gain: 0.5, leader_velocity_gain: 0.5}
+gains: {velocity_gain: 1.0, leader_position_gain: 0.02, leader_velocity_gain: 1.0}
 leader:
   position: [1.5, 0.866]
   velocity: [1.0, 0.0]
   acceleration: {kind: none}
-  informed: [3]
+  informed: [1, 2, 3]
   gain: 0.5
 flight:
   rate_hz: 20
