@@ -96,8 +96,8 @@ def register(app: typer.Typer) -> None:
     @handle_errors
     def sim(
         mission: Path = typer.Argument(..., help="mission YAML file"),
-        out: Optional[Path] = typer.Option(None, "--out", help="output directory [default: runs/<mission file name>]"),
-        duration: Optional[float] = typer.Option(None, "--duration", help="simulated time [s] (default: the mission's)"),
+        out: Optional[Path] = typer.Option(None, "--out", help="output directory (default: runs/MISSION-FILE-STEM)"),
+        duration: Optional[float] = typer.Option(None, "--duration", help="simulated time in seconds (default: the mission's)"),
         seed: Optional[int] = typer.Option(None, "--seed", help="seed of the initial-condition draw (default: the mission's)"),
         no_plots: bool = typer.Option(False, "--no-plots", help="skip the figures"),
         record_every: Optional[int] = typer.Option(None, "--record-every", help="keep every k-th step in trajectory.npz (default: automatic, bounded memory)"),
