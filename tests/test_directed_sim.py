@@ -47,6 +47,10 @@ def test_mission_check_and_short_sim(path):
                 "final_velocity_spread", "energy_initial", "energy_final"):
         assert key in s
     assert s["strongly_connected_throughout"] is True
+    assert s["strongly_connected_samples"] == 1.0 and s["gamma_min_min"] > 0 and s["alpha_min"] > 0
+    series = np.array(s["energy_series"], dtype=float)
+    assert series.shape[1] == 2 and series[0, 0] == 0.0 and series[-1, 0] == pytest.approx(1.0)
+    assert series[0, 1] == pytest.approx(s["energy_initial"])
     assert s["min_pair_distance"] >= m.model.flight.min_separation
     assert np.all(np.isfinite(res.energy))
     # the collective energy (4.57) does not grow (Lemma 4.7 in practice; integration error only)

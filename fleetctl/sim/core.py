@@ -432,6 +432,12 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
         "leader_velocity_error_final": vel_err,
         "theorem_conditions": theorem,
     }
+    if mission.model.law == "flocking-directed":  # issue 6: γ̃, α(t), energy series, drift
+        from types import SimpleNamespace
+
+        from fleetctl.theory.directed import directed_summary
+
+        summary.update(directed_summary(SimpleNamespace(t=t_rec, p=p_rec, v=v_rec, energy=e_rec), mission))
     summary["wall_s"] = time.perf_counter() - wall0
     return SimResult(
         t=t_rec, p=p_rec, v=v_rec, u=u_rec, energy=e_rec, sigma=s_rec, n_edges=ne_rec,

@@ -122,10 +122,12 @@ def directed_monitor(mission_or_params, p: np.ndarray, v: np.ndarray) -> dict:
     return out
 
 
-def directed_summary(result, mission=None, max_points: int = 60) -> dict:
-    """Extra summary keys for a ``flocking-directed`` :class:`~fleetctl.sim.SimResult`.
+def directed_summary(result, mission=None, max_points: int = 60, max_samples: int = 200) -> dict:
+    """Extra summary keys for a ``flocking-directed`` :class:`~fleetctl.sim.SimResult` (or any
+    object with ``t`` (T,), ``p``/``v`` (T, N, n), ``energy`` (T,)).
 
-    Evaluated on the recorded samples: ``strongly_connected_samples`` (fraction of samples at
+    Evaluated on up to ``max_samples`` evenly spaced recorded samples:
+    ``strongly_connected_samples`` (fraction of samples at
     which D(p) was strongly connected), ``gamma_min_min`` (smallest γ_i seen), ``alpha_min``
     (smallest α(t), Lemma 2.9), ``energy_series`` (``[[t, V], ...]`` of (4.57), at most
     ``max_points`` points), ``centroid_speed_initial``/``_final`` [m/s] (non-reciprocal edges
@@ -137,7 +139,8 @@ def directed_summary(result, mission=None, max_points: int = 60) -> dict:
     sc = 0
     gmin = math.inf
     amin = math.inf
-    for k in range(T):
+    ks = np.unique(np.linspace(0, T - 1, min(T, max_samples)).round().astype(int))
+    for k in ks:
         p = result.p[k]
         nb = proximity_neighbours(p, prm.radius)
         g = weighted_digraph(p, nb, prm)
@@ -156,7 +159,7 @@ def directed_summary(result, mission=None, max_points: int = 60) -> dict:
               for k in idx]
     vbar = result.v.mean(axis=1)
     return {
-        "strongly_connected_samples": sc / T,
+        "strongly_connected_samples": sc / len(ks),
         "gamma_min_min": gmin,
         "alpha_min": amin,
         "energy_series": energy,
