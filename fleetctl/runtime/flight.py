@@ -565,7 +565,18 @@ class Flight:
         measured = self._check(state)
         if measured is not None:
             self.event("theorem check on the measured state", detail={"all_hold": measured.get("all_hold")}, show=False)
-        topo = ctrl.init_topology(state)
+        # initial neighbour sets: when the fleet formed up at the mission's positions (within
+        # the form-up tolerance), those of the mission's positions, so that centimetre errors
+        # (control, 1e-7 deg origin quantisation) cannot flip pairs that sit exactly at r; the
+        # hysteresis then runs on the measured states
+        err = float(np.max(np.linalg.norm(p - self.target_p, axis=1)))
+        if self.mission.model.agents.initial.position is not None and err < 0.5:
+            topo = ctrl.init_topology(FleetState(0.0, self.target_p.copy(), v, state.a))
+            self.ideal_p0 = self.target_p.copy()
+            self.event("initial graph from the mission positions", detail={"max_position_error_m": round(err, 4)},
+                       show=False)
+        else:
+            topo = ctrl.init_topology(state)
         # velocity mode starts the commanded velocity at the mission's initial velocities (the
         # vehicles start from hover; the leash lets them accelerate there within a second)
         v_cmd = self.target_v.copy() if self.fl.setpoint_mode == "velocity" else v.copy()
@@ -588,7 +599,7 @@ class Flight:
         # per-phase wall time [s]: drain, state+watchdog, law, monitors, send, view
         ph = self.phase_s = [0.0] * 6
         kz, vz_max = 1.2, 1.5
-        leash = 1.0
+        leash = float(getattr(fl, "velocity_leash", 0.3))
         policy_hit = None
         prev_edges = None
         while True:
@@ -973,7 +984,9 @@ class Flight:
         try:
             from fleetctl.sim import simulate
 
-            st = FleetState(0.0, self.hist_p[0], getattr(self, "v_start", np.zeros_like(self.hist_p[0])))
+            p0 = getattr(self, "ideal_p0", None)
+            p0 = self.hist_p[0] if p0 is None else p0
+            st = FleetState(0.0, p0, getattr(self, "v_start", np.zeros_like(self.hist_p[0])))
             dur = float(self.hist_t[-1])
             res = simulate(self.mission, duration=max(dur, self.mission.model.dt * 2), state=st,
                            record_every=1)
@@ -984,7 +997,7 @@ class Flight:
                 d.append(np.linalg.norm(self.hist_p[k] - res.p[j], axis=1))
             d = np.asarray(d)
             self.ideal = {"distance_rms_m": float(np.sqrt(np.mean(d ** 2))), "distance_max_m": float(d.max()),
-                          "distance_final_m": float(d[-1].max()), "note": "flown vs fleetctl sim from the flown t=0 positions and the commanded initial velocities"}
+                          "distance_final_m": float(d[-1].max()), "note": "flown vs fleetctl sim from the same initial state (mission positions when formed up there, else flown t=0 positions; commanded initial velocities)"}
         except Exception as e:  # informative only
             self.ideal = {"error": f"{type(e).__name__}: {e}"}
 
