@@ -296,3 +296,65 @@ def test_mode_names():
     assert mode_name((6 << 16)) == "OFFBOARD"
     assert mode_name((4 << 16) | (3 << 24)) == "HOLD"
     assert mode_name((4 << 16) | (6 << 24)) == "LAND"
+
+
+def test_fast_path_multi_packet_datagrams_loss_and_crc(udp_ports, tmp_path):
+    """PX4 and the mock pack several messages per datagram. The fast path must split them,
+    decode LOCAL_POSITION_NED (ignoring a corrupted one), skip unused messages without losing
+    them from the tlog, and count sequence gaps as loss."""
+    (port,) = udp_ports(1)
+    tlog = TlogWriter(tmp_path / "f.tlog").open()
+    link = MavlinkFleetLink([f"udpin://127.0.0.1:{port}"], tlog=tlog).open()
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    mav = mavlink.MAVLink(None, srcSystem=7, srcComponent=1)
+
+    def pk(msg):
+        b = msg.pack(mav)
+        mav.seq = (mav.seq + 1) % 256
+        return b
+
+    try:
+        s.sendto(pk(mav.heartbeat_encode(2, 12, 1, 0, 3)), ("127.0.0.1", port))
+        link.pump(0.2)
+        key = (0, 7)
+        assert key in link.vehicles
+        good = pk(mav.local_position_ned_encode(1000, 1.5, -2.5, -3.0, 0.1, 0.0, -0.2))
+        unused = pk(mav.highres_imu_encode(1, *([0.0] * 13), 0))
+        bad = bytearray(pk(mav.local_position_ned_encode(1010, 99.0, 99.0, 99.0, 0, 0, 0)))
+        bad[-1] ^= 0xFF  # corrupt the CRC
+        mav.seq = (mav.seq + 3) % 256  # three packets lost on the way
+        ack = pk(mav.command_ack_encode(400, 0))
+        s.sendto(good + unused + bytes(bad) + ack, ("127.0.0.1", port))
+        link.pump(0.2)
+        t = link.vehicles[key]
+        assert np.allclose(t.pos_ned, (1.5, -2.5, -3.0)) and np.allclose(t.vel_ned, (0.1, 0.0, -0.2), atol=1e-6)
+        assert t.acks[400][0] == 0
+        # received: heartbeat, good LPN, HIGHRES_IMU, ACK; lost: 3 in transit + the corrupted one
+        assert t.rx_lost == 4 and t.rx_packets == 4
+    finally:
+        link.close()
+        s.close()
+        tlog.close()
+    from pymavlink import mavutil
+
+    m = mavutil.mavlink_connection(str(tmp_path / "f.tlog"))
+    types = []
+    while (msg := m.recv_match()) is not None:
+        types.append(msg.get_type())
+    assert types.count("LOCAL_POSITION_NED") == 1 and "HIGHRES_IMU" in types and "COMMAND_ACK" in types
+
+
+def test_packed_setpoints_are_pymavlink_bytes():
+    from fleetctl.link.mavlink import pack_sptln
+
+    a = mavlink.MAVLink(None, srcSystem=245, srcComponent=190)
+    b = mavlink.MAVLink(None, srcSystem=245, srcComponent=190)
+    rng = np.random.default_rng(1)
+    for k in range(300):
+        row = rng.normal(size=10).tolist()
+        if k % 3 == 0:
+            row[6:] = [0.0] * 4   # trailing zeros: MAVLink 2 truncation
+        mask = int(rng.integers(0, 4096))
+        ref = a.set_position_target_local_ned_encode(k * 7, 1 + k % 250, 1, 1, mask, *row, 0.0).pack(a)
+        a.seq = (a.seq + 1) % 256
+        assert pack_sptln(b, k * 7, row, mask, 1 + k % 250, 1) == ref
