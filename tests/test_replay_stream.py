@@ -106,3 +106,34 @@ def test_stream_rejects_bad_speed_and_link(tmp_path):
 
     with pytest.raises(LinkError, match="unknown link form"):
         stream_tlog(src, "carrier-pigeon://x", 1.0)
+
+
+def test_cli_stream(tmp_path, udp_ports):
+    from typer.testing import CliRunner
+
+    from fleetctl.cli import app
+
+    src = tmp_path / "run"
+    src.mkdir()
+    truth = write_synthetic_tlog(src / "flight.tlog", n_vehicles=2, duration=2.0)
+    (port,) = udp_ports(1)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+    sock.bind(("127.0.0.1", port))
+    sock.settimeout(2.0)
+    try:
+        r = CliRunner().invoke(app, ["replay", str(src), "--stream", f"udpout://127.0.0.1:{port}", "--speed", "20"])
+        assert r.exit_code == 0, r.output
+        assert f"sent {truth.n_messages} packets" in r.stdout
+        got = 0
+        try:
+            while True:
+                sock.recvfrom(65535)
+                got += 1
+        except socket.timeout:
+            pass
+        assert got == truth.n_messages
+    finally:
+        sock.close()
+    r = CliRunner().invoke(app, ["replay", str(src / "flight.tlog"), "--stream", "udpout://127.0.0.1:1", "--speed", "-2"])
+    assert r.exit_code == 2 and "--speed" in r.stderr
