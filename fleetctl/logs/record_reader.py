@@ -11,7 +11,6 @@ record's ``setpoint_mode`` is ``velocity``.
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
@@ -183,7 +182,3 @@ class RecordSource:
                 yield flush()
         if pos_rows:
             yield flush()
-
-
-def is_finite_number(x) -> bool:
-    return isinstance(x, (int, float)) and math.isfinite(x)
