@@ -430,7 +430,7 @@ class Flight:
         self.final_z = final_z
         xy_err = np.linalg.norm(self.p3[:, :2] - frames.lift(self.target_p, self.dim, 0)[:, :2], axis=1)
         self.movers = np.nonzero(xy_err > 0.5)[0] if self.has_formup else np.zeros(0, dtype=int)
-        gap = 1.0 + self.fl.min_separation
+        gap = self.fl.layer_gap + self.fl.min_separation
         base = float(final_z.max()) + gap
         self.layer = final_z.copy()
         for j, i in enumerate(self.movers):
@@ -513,7 +513,7 @@ class Flight:
         if not len(self.movers):
             return
         self.phase = "form-up"
-        self.formup_speed = 2.0
+        self.formup_speed = float(self.fl.formup_speed)
         tgt = frames.lift(self.target_p, self.dim, 0.0)
         N = self.N
 
@@ -573,8 +573,8 @@ class Flight:
         if self.mission.model.agents.initial.position is not None and err < 0.5:
             topo = ctrl.init_topology(FleetState(0.0, self.target_p.copy(), v, state.a))
             self.ideal_p0 = self.target_p.copy()
-            self.event("initial graph from the mission positions", detail={"max_position_error_m": round(err, 4)},
-                       show=False)
+            self.event("initial graph from the mission positions",
+                       detail={"max_position_error_m": round(err, 4), "p0": self.target_p.round(6).tolist()}, show=False)
         else:
             topo = ctrl.init_topology(state)
         # velocity mode starts the commanded velocity at the mission's initial velocities (the
@@ -599,7 +599,7 @@ class Flight:
         # per-phase wall time [s]: drain, state+watchdog, law, monitors, send, view
         ph = self.phase_s = [0.0] * 6
         kz, vz_max = 1.2, 1.5
-        leash = float(getattr(fl, "velocity_leash", 0.3))
+        leash = float(fl.velocity_leash)
         policy_hit = None
         prev_edges = None
         while True:
