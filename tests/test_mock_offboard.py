@@ -168,3 +168,20 @@ def test_arming_rules_and_return():
         wait_for(lambda: f.truth(0)["landed"] and not f.truth(0)["armed"], 60, "returned and landed")
         p = f.truth(0)["local_position_ned"]
         assert np.hypot(p[0], p[1]) < 1.5
+
+
+def test_rover_follows_offboard_velocity_and_refuses_takeoff():
+    cfg = MockConfig(n_quads=0, n_rovers=1, speed=2.0).with_free_ports()
+    with MockFleet(cfg) as f, GroundStation(f.api_port(0)) as gs:
+        hb = gs.wait_heartbeat()
+        assert hb is not None and hb.type == 10  # MAV_TYPE_GROUND_ROVER
+        assert gs.command(22).result == 2  # DENIED: rovers do not take off
+        assert gs.command(400, 1).result == 0
+        with Streamer(gs, lambda g: g.velocity_ned(0.0, 1.0, 0.0, 0.0)):
+            time.sleep(0.3)
+            assert gs.set_mode(6).result == 0
+            p0 = f.truth(0)["local_position_ned"].copy()
+            f.wait_sim_time(f.sim_time + 4.0)
+            p1 = f.truth(0)["local_position_ned"]
+        assert p1[1] - p0[1] > 2.5 and abs(p1[2]) < 1e-9  # east on the ground
+        assert 0.8 < f.truth(0)["velocity_ned"][1] < 1.2

@@ -178,3 +178,33 @@ def test_taken_port_is_reported_and_nothing_left_bound():
         s.close()
     finally:
         blocker.close()
+
+
+def test_api_link_streams_at_px4_onboard_rates_and_answers_timesync():
+    cfg = MockConfig(n_quads=1, speed=1.0).with_free_ports()
+    expected = {"ATTITUDE": 100, "ATTITUDE_QUATERNION": 50, "GLOBAL_POSITION_INT": 50,
+                "HIGHRES_IMU": 50, "LOCAL_POSITION_NED": 30, "ODOMETRY": 30, "ALTITUDE": 10,
+                "POSITION_TARGET_LOCAL_NED": 10}
+    with MockFleet(cfg) as f, GroundStation(cfg.api_port(0)) as gs:
+        assert gs.wait_heartbeat() is not None
+        t0 = f.sim_time + 0.2
+        t1 = t0 + 2.0
+        f.wait_sim_time(t1 + 0.3)
+        time.sleep(0.3)
+        counts = dict.fromkeys(expected, 0)
+        end = time.monotonic() + 10.0
+        while time.monotonic() < end:
+            m = gs.recv(list(expected), timeout=0.5)
+            if m is None:
+                break
+            ts = m.time_boot_ms / 1e3 if hasattr(m, "time_boot_ms") else m.time_usec / 1e6
+            if ts >= t1 + 0.2:
+                break  # everything stamped inside the window has been read (in order)
+            if t0 <= ts < t1:
+                counts[m.get_type()] += 1
+        for name, hz in expected.items():  # counted on message timestamps (sim time)
+            assert abs(counts[name] / 2.0 - hz) <= max(0.1 * hz, 1.0), (name, counts[name])
+        # TIMESYNC request (tc1 = 0) is answered with our ts1 and the vehicle's sim time in ns
+        gs.mav.timesync_send(0, 987654321)
+        r = gs.recv("TIMESYNC", cond=lambda m: m.ts1 == 987654321)
+        assert r is not None and abs(r.tc1 / 1e9 - f.sim_time) < 1.0

@@ -264,8 +264,11 @@ class Handler:
     def _on_timesync(self, link, i, msg):
         if msg.tc1 != 0:
             return
-        link.outbox.add_one(layout("TIMESYNC"), i, tc1=int(self.F.t * 1e9), ts1=msg.ts1,
-                            target_system=msg.get_srcSystem(), target_component=msg.get_srcComponent())
+        lay = layout("TIMESYNC")
+        extra = {}
+        if "target_system" in lay.dtype.names:  # MAVLink versions with the target extension
+            extra = dict(target_system=msg.get_srcSystem(), target_component=msg.get_srcComponent())
+        link.outbox.add_one(lay, i, tc1=int(self.F.t * 1e9), ts1=msg.ts1, **extra)
 
     def _on_mission_request_list(self, link, i, msg):
         if not self._for_me(i, msg.target_system, msg.target_component):
