@@ -23,8 +23,7 @@ FLOCK = {
 
 @pytest.fixture(scope="module")
 def flown(tmp_path_factory):
-    sitl_mock = pytest.importorskip("sitl_mock")  # noqa: F841 - the mock is part of this repo
-    from sitl_mock import MockConfig, MockFleet
+    from sitl_mock import MockConfig, MockFleet  # part of this repo: an import error is a failure
 
     from fleetctl.runtime.flight import RunOptions, run_mission
 
