@@ -173,3 +173,37 @@ def test_sim_fails_cleanly_when_redrawing_never_meets_the_conditions(tmp_path):
     assert not out.exists()
     res = runner.invoke(app, ["check", str(m), "--json"])  # check reports instead of failing
     assert res.exit_code == 1 and json.loads(res.stdout)["initial_state"]["draws"] == 5
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["sim", "m.yaml", "--duration", "abc"], "Invalid value for '--duration'"),
+    (["sim"], "Missing argument"),
+    (["sim", "m.yaml", "--bogus"], "No such option: --bogus"),
+    (["nosuchcmd"], "No such command"),
+])
+def test_entry_point_prints_usage_errors_on_one_line(monkeypatch, capsys, argv, needle):
+    from fleetctl.cli import main
+
+    monkeypatch.setattr("sys.argv", ["fleetctl", *argv])
+    with pytest.raises(SystemExit) as ei:
+        main()
+    assert ei.value.code == 2
+    out = capsys.readouterr()
+    lines = [ln for ln in (out.out + out.err).splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: ") and needle in lines[0], lines
+
+
+def test_entry_point_keeps_command_exit_codes(monkeypatch, capsys, tmp_path):
+    from fleetctl.cli import main
+
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    bad = _flock(tmp_path / "a", hysteresis=0.1, name="eps_small")
+    good = _flock(tmp_path / "b")
+    for argv, code in ((["check", str(bad), "--json"], 1), (["check", str(good), "--json"], 0),
+                       (["--help"], 0), ([], 2)):
+        monkeypatch.setattr("sys.argv", ["fleetctl", *argv])
+        with pytest.raises(SystemExit) as ei:
+            main()
+        assert (ei.value.code or 0) == code, argv
+    capsys.readouterr()

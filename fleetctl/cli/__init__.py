@@ -45,8 +45,35 @@ for _name in COMMANDS:
 
 
 def main() -> None:
-    """Console-script entry point."""
-    app()
+    """Console-script entry point.
+
+    Command-line usage errors (bad option value, missing argument, unknown option) are printed on
+    ONE line, ``error: <what>`` plus where to get help, with click's exit code (2), like every
+    other user error of fleetctl; help screens and command exit codes are unchanged.
+    """
+    import sys
+
+    # typer vendors its own click, so the usage errors are recognised by their interface
+    # (ClickException: exit_code + format_message), not by an import of a private module
+    try:
+        rv = app(standalone_mode=False)
+    except Exception as e:
+        name = type(e).__name__
+        if name == "NoArgsIsHelpError":
+            e.show()
+            sys.exit(e.exit_code)
+        if name == "Abort":
+            sys.exit(130)
+        if not (hasattr(e, "format_message") and isinstance(getattr(e, "exit_code", None), int)):
+            raise
+        from fleetctl.cli.common import err_console
+
+        ctx = getattr(e, "ctx", None)
+        where = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
+        msg = " ".join(e.format_message().split())
+        err_console.print(f"[bold red]error:[/] {msg}{where}", markup=True, highlight=False)
+        sys.exit(e.exit_code)
+    sys.exit(rv if isinstance(rv, int) else 0)
 
 
 if __name__ == "__main__":  # pragma: no cover
