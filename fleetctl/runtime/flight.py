@@ -240,6 +240,10 @@ class Flight:
     # ------------------------------------------------------------------ 1. preflight
     def open(self):
         o = self.opts
+        kinds = self.mission.model.agents.kind
+        if "rover" in (kinds if isinstance(kinds, list) else [kinds]):
+            raise MissionError("fleetctl run flies multicopters only; rovers are not supported yet",
+                               file=str(self.mission.source), field="agents.kind")
         out = Path(o.out) if o.out else Path.cwd() / "runs" / time.strftime("%Y%m%d-%H%M%S")
         self.out = out
         out.mkdir(parents=True, exist_ok=True)
