@@ -75,7 +75,13 @@ def test_every_command_is_acked_and_requests_work(fleet2):
                 break
         rate = count / ((m.time_boot_ms - t0) / 1000.0)
         assert 4.0 <= rate <= 6.0
+        assert gs.command(510, 32).result == 0  # GET_MESSAGE_INTERVAL
+        mi = gs.recv("MESSAGE_INTERVAL", cond=lambda m: m.message_id == 32)
+        assert mi is not None and mi.interval_us == 200000
         assert gs.command(511, 32, -1).result == 0  # off
+        gs.mav.mission_request_list_send(1, 1)  # ground stations ask for the mission on connect
+        mc = gs.recv("MISSION_COUNT")
+        assert mc is not None and mc.count == 0 and mc.target_system == 245
         assert gs.command(511, 99999, 1000).result != 0  # unknown message: refused, but acked
         # a command for another system is not ours: no ack
         gs.mav.command_long_send(77, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
