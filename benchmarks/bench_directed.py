@@ -29,18 +29,19 @@ def config(rng, n, spacing=0.9):
 
 
 def best(f, reps):
+    """Smallest CPU time of ``reps`` calls [s] (process time: robust on a loaded machine)."""
     ts = []
     for _ in range(reps):
-        t = time.perf_counter()
+        t = time.process_time()
         f()
-        ts.append(time.perf_counter() - t)
+        ts.append(time.process_time() - t)
     return min(ts)
 
 
 def main() -> None:
     rng = np.random.default_rng(0)
     print(f"{'N':>5} {'E':>6} {'exact ∇γ [ms]':>14} {'finite diff [ms]':>17} {'trees [ms]':>11} {'(4.53) [ms]':>12}")
-    for n in (5, 6, 7, 12, 25, 50, 100):
+    for n in (5, 6, 7, 12, 25, 50, 100, 200):
         p, r = config(rng, n)
         prm = DirectedParams(radius=r, rho=0.6 * r)
         nb = proximity_neighbours(p, r)
@@ -59,7 +60,7 @@ def main() -> None:
                     left_eigvec(weighted_digraph(pp, nb, prm).laplacian())
                     left_eigvec(weighted_digraph(pm, nb, prm).laplacian())
 
-        t_fd = best(fd, 3 if n <= 50 else 1)
+        t_fd = best(fd, 3 if n <= 50 else 1) if n <= 100 else float("nan")
         t_tree = best(lambda: spanning_tree_gamma(g), 1) if n <= 6 else float("nan")
         v = rng.normal(size=p.shape)
         t_u = best(lambda: directed_inputs(p, v, nb, prm), reps)

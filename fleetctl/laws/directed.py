@@ -229,7 +229,7 @@ def evaluate(p: np.ndarray, nb: Neighbours, params: DirectedParams, jacobian: bo
     """γ, μ_ij, ψ_ij, φ_ij, ϕ_ij and ∇_{p_i}μ_ij (4.49) on every edge with a_ij > 0.
 
     ``jacobian=False`` skips ∇γ (grad_mu is None): enough for the energy (4.57).
-    ``full_jacobian=True`` also fills ``J`` (N, N, n) (otherwise None; O(E N n))."""
+    ``full_jacobian=True`` also fills ``J`` (N, N, n) (otherwise None)."""
     g = _positive(weighted_digraph(p, nb, params))
     n = g.n_agents
     i, j = g.dst, g.src
@@ -254,10 +254,16 @@ def evaluate(p: np.ndarray, nb: Neighbours, params: DirectedParams, jacobian: bo
     L = g.laplacian()
     G = group_inverse(L, gamma)
     E = i.shape[0]
-    # only ∇_{p_i}γ_i and ∇_{p_i}γ_j for the edges (j -> i) are needed (4.49)
-    pairs = gamma_gradient_pairs(g, np.concatenate([i, i]), np.concatenate([i, j]), gamma, G)
-    grad_mu = dmu_i[:, None] * pairs[:E] + dmu_j[:, None] * pairs[E:]
-    J = gamma_jacobian(g, gamma, G)[1] if full_jacobian else None
+    # only ∇_{p_i}γ_i and ∇_{p_i}γ_j for the edges (j -> i) are needed (4.49); the dense full
+    # Jacobian (BLAS) is faster until its E·N·n entries get large, then only the pairs
+    if full_jacobian or E * n * p.shape[1] <= 2_000_000:
+        J = gamma_jacobian(g, gamma, G)[1]
+        grad_mu = dmu_i[:, None] * J[i, i] + dmu_j[:, None] * J[i, j]
+        J = J if full_jacobian else None
+    else:
+        pairs = gamma_gradient_pairs(g, np.concatenate([i, i]), np.concatenate([i, j]), gamma, G)
+        grad_mu = dmu_i[:, None] * pairs[:E] + dmu_j[:, None] * pairs[E:]
+        J = None
     return DirectedEval(g, gamma, J, mu, psi, phi, varphi, grad_mu, False)
 
 
