@@ -50,6 +50,7 @@ class VehicleClock:
         self._wall = None        # wall time of that observation
         self._anchor = None      # (vt, wall) a while ago, for the rate estimate
         self._last = 0.0
+        self._measured = False
 
     @property
     def started(self) -> bool:
@@ -67,7 +68,9 @@ class VehicleClock:
             if dw >= 1.0:
                 rate = dvt / dw
                 if rate > 0:
-                    self.speed = 0.7 * self.speed + 0.3 * rate
+                    # the first measurement replaces the hint; then a moving average
+                    self.speed = rate if not self._measured else 0.5 * self.speed + 0.5 * rate
+                    self._measured = True
                 self._anchor = (vehicle_time_s, w)
         self._vt, self._wall = vehicle_time_s, w
 

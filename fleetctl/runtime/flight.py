@@ -558,7 +558,7 @@ class Flight:
         self.undirected = mission.model.law in ("consensus-proximity", "flocking") and not mission.directed_sensing
         self.alive = np.ones(N, dtype=bool)
         self.active_idx = np.arange(N)
-        dog = Watchdog(N, fl.lost_timeout_s)
+        dog = self.dog = Watchdog(N, fl.lost_timeout_s)
         mass = np.asarray(mission.mass, float)
         bounds = None if ctrl.input_bounds is None else np.asarray(ctrl.input_bounds, float)
         obs = _obstacles(mission)
@@ -630,9 +630,7 @@ class Flight:
             self.p3_now()
             # watchdog: any telemetry within lost_timeout, heartbeats within max(3 s, 2x)
             age = now - self.rx_t
-            hb_age = now - self.hb_t
-            lostnow = np.nonzero(self.alive & ((age > fl.lost_timeout_s) | (hb_age > max(3.0, 2 * fl.lost_timeout_s))))[0]
-            dog.max_age = np.maximum(dog.max_age, np.where(self.alive, now - self.pos_t, 0))
+            lostnow = dog.update(now, self.rx_t, self.hb_t, self.pos_t)
             if lostnow.size:
                 for i in lostnow:
                     self.alive[i] = False
@@ -978,6 +976,7 @@ class Flight:
         return {"sysid": t.key.sysid, "link": t.link_url, "rx_packets": t.rx_packets, "rx_lost": t.rx_lost,
                 "loss_ratio": round(t.loss_ratio, 4), "tx_packets": t.tx_packets,
                 "alive": bool(getattr(self, "alive", np.ones(self.N, bool))[i]),
+                "max_telemetry_age_s": (round(float(self.dog.max_age[i]), 4) if hasattr(self, "dog") else None),
                 "mode": t.mode, "armed": t.armed}
 
     def compare_ideal(self):

@@ -44,29 +44,28 @@ def geofence_outside(geofence, p3: np.ndarray, dim: int) -> np.ndarray:
 
 
 class Watchdog:
-    """Telemetry-age watchdog. ``update(now, hb_t, pos_t)`` -> indices newly lost.
+    """Per-vehicle telemetry watchdog on the run clock. ``update(now, rx_t, hb_t, pos_t)`` ->
+    indices (0-based) of the vehicles newly lost at this call.
 
-    Args:
-        n: number of vehicles.
-        lost_timeout_s: age [s, run clock] of the newest heartbeat *or* position after which a
-            vehicle is lost.
+    A vehicle is lost when nothing at all arrived from it for ``lost_timeout_s`` (any message,
+    so moderate packet loss does not trip it: at 20 % loss a 1 Hz heartbeat alone would), or
+    when no HEARTBEAT arrived for ``max(3 s, 2·lost_timeout_s)`` (MAVSDK's 3 s). Lost is final
+    for the flight. ``max_age`` (N,) keeps the largest position age seen while alive [s].
     """
 
     def __init__(self, n: int, lost_timeout_s: float):
         self.timeout = float(lost_timeout_s)
+        self.hb_timeout = max(3.0, 2.0 * self.timeout)
         self.alive = np.ones(n, dtype=bool)
         self.lost_t = np.full(n, np.nan)
         self.max_age = np.zeros(n)
 
-    def ages(self, now: float, hb_t: np.ndarray, pos_t: np.ndarray) -> np.ndarray:
-        """Telemetry age (N,) [s]: time since the older of the last heartbeat and position."""
-        return now - np.minimum(hb_t, pos_t)
-
-    def update(self, now: float, hb_t: np.ndarray, pos_t: np.ndarray) -> np.ndarray:
-        age = self.ages(now, hb_t, pos_t)
+    def update(self, now: float, rx_t: np.ndarray, hb_t: np.ndarray, pos_t: np.ndarray | None = None) -> np.ndarray:
         live = self.alive
-        self.max_age[live] = np.maximum(self.max_age[live], np.where(np.isfinite(age[live]), age[live], 0))
-        new = np.nonzero(live & (age > self.timeout))[0]
+        if pos_t is not None:
+            age = now - pos_t
+            self.max_age = np.maximum(self.max_age, np.where(live & np.isfinite(age), age, 0.0))
+        new = np.nonzero(live & (((now - rx_t) > self.timeout) | ((now - hb_t) > self.hb_timeout)))[0]
         if new.size:
             self.alive[new] = False
             self.lost_t[new] = now
