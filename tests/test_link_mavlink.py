@@ -358,3 +358,52 @@ def test_packed_setpoints_are_pymavlink_bytes():
         ref = a.set_position_target_local_ned_encode(k * 7, 1 + k % 250, 1, 1, mask, *row, 0.0).pack(a)
         a.seq = (a.seq + 1) % 256
         assert pack_sptln(b, k * 7, row, mask, 1 + k % 250, 1) == ref
+
+
+def test_serial_link_over_a_pty():
+    """A vehicle on a serial port (pseudo-terminal pair): same link, stream parsing."""
+    import os
+    import tty
+
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    dev = os.ttyname(slave)
+    mav = mavlink.MAVLink(None, srcSystem=3, srcComponent=1)
+    stop = threading.Event()
+    got = []
+
+    def vehicle():
+        parser = mavlink.MAVLink(None)
+        parser.robust_parsing = True
+        nxt = 0.0
+        while not stop.is_set():
+            if time.monotonic() >= nxt:
+                nxt = time.monotonic() + 0.1
+                for m in (mav.heartbeat_encode(2, 12, 1, 0, 3), mav.local_position_ned_encode(5, 1, 2, -3, 0, 0, 0)):
+                    os.write(master, m.pack(mav))
+                    mav.seq = (mav.seq + 1) % 256
+            import select as _s
+
+            r, _, _ = _s.select([master], [], [], 0.02)
+            if r:
+                for m in parser.parse_buffer(os.read(master, 4096)) or []:
+                    got.append(m.get_type())
+                    if m.get_type() == "COMMAND_LONG":
+                        os.write(master, mav.command_ack_encode(m.command, 0).pack(mav))
+                        mav.seq = (mav.seq + 1) % 256
+
+    th = threading.Thread(target=vehicle, daemon=True)
+    th.start()
+    try:
+        with MavlinkFleetLink([f"serial://{dev}:57600"]) as link:
+            keys = link.discover(1, timeout=10)
+            assert keys == [(0, 3)]
+            assert link.wait_for(lambda: link.vehicles[keys[0]].position_valid, 5)
+            assert np.allclose(link.vehicles[keys[0]].pos_ned, (1, 2, -3))
+            assert link.command(keys, CMD_ARM, (1,)) == {keys[0]: 0}
+        assert "HEARTBEAT" in got and "COMMAND_LONG" in got
+    finally:
+        stop.set()
+        th.join(2)
+        os.close(master)
+        os.close(slave)

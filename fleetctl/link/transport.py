@@ -7,7 +7,7 @@ URLs (MAVSDK style):
                                       (PX4 SITL's offboard link: vehicle i sends to 14540+i)
 ``udpout://HOST:PORT``                send to HOST:PORT from an ephemeral port (we speak first)
 ``tcp://HOST:PORT``                   TCP client (PX4 SITL's TCP port, mavlink-router)
-``serial:///dev/ttyUSB0:57600``       serial port at a baud rate (needs ``pyserial``)
+``serial:///dev/ttyUSB0:57600``       serial port at a baud rate (pyserial)
 ``px4-sitl:N``                        shorthand for N links ``udpin://0.0.0.0:14540+i``
 ====================================  ======================================================
 
@@ -212,7 +212,7 @@ class TcpTransport(Transport):
 
 
 class SerialTransport(Transport):
-    """Serial port via pyserial (optional dependency: ``pip install pyserial``)."""
+    """Serial port via pyserial (a dependency; the import is lazy so a broken install gives one line)."""
 
     stream = True
 
