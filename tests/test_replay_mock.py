@@ -56,6 +56,16 @@ def test_run_directory_replays(flown, tmp_path):
     # the same fleet as run saw: separation from the tlog's telemetry vs run's own summary
     assert s["min_pair_distance"] == pytest.approx(run_summary["min_pair_distance"], abs=0.3)
     assert s["skipped"]["packets_skipped"] == 0
+    # the mock ran at speed 4 (at most: a loaded machine slows it): its clock (time_boot_ms)
+    # against the tlog's wall clock
+    assert 1.5 < s["time_scale"] <= 4.0 * 1.02
+    assert all(r == pytest.approx(s["time_scale"], rel=0.03) for r in s["vehicle_clock_rate"].values())
+    assert all(v["duration_s"] > mission.model.duration for v in s["vehicles"])   # take-off .. landing
+    wall = replay(out, figures=False, time_base="log").summary
+    assert wall["time_scale"] == 1.0
+    for a, b in zip(s["vehicles"], wall["vehicles"]):
+        assert a["duration_s"] == pytest.approx(b["duration_s"] * s["time_scale"], rel=1e-6)
+        assert a["samples"] == b["samples"] and a["path_length_m"] == pytest.approx(b["path_length_m"])
     for name in ("trajectories_2d.png", "modes.png", "fleet.png", "fleet.gif"):
         assert (tmp_path / "r" / name).exists()
 

@@ -65,6 +65,7 @@ def test_reconstruction_matches_ground_truth(fleet):
     assert s["max_velocity_spread"] < 0.2
     assert s["ticks"] == pytest.approx(120, abs=2)
     assert s["skipped"]["packets_skipped"] == 0
+    assert s["time_scale"] == 1.0 and s["notes"] == []
     res2 = replay(path, radius=1.5, figures=False)   # below the spacing: never connected
     assert res2.summary["connected_throughout"] is False
     assert res2.summary["connected_fraction"] == 0.0

@@ -82,7 +82,7 @@ def parse_origin(text: Optional[str]):
 
 def run_replay(log: Path, out: Optional[Path], mission_path: Optional[Path], radius: Optional[float],
                tick: Optional[float], animate: bool, animate_format: str, reevaluate: bool, figures: bool,
-               origin: Optional[str] = None) -> dict:
+               origin: Optional[str] = None, log_time: bool = False) -> dict:
     """The body of ``fleetctl replay`` (tests call it too): returns summary.json's dict."""
     from fleetctl.logs.replay import replay
 
@@ -112,6 +112,7 @@ def run_replay(log: Path, out: Optional[Path], mission_path: Optional[Path], rad
             bar.update(tasks[phase], completed=done)
 
         res = replay(log, out=out, mission=mission, radius=radius, tick_dt=tick, origin=parse_origin(origin),
+                     time_base="log" if log_time else "auto",
                      animate=animate, animate_format=animate_format, reevaluate=reevaluate, figures=figures,
                      log=lambda s: err_console.print(f"warning: {s}"), progress=progress)
     s = res.summary
@@ -132,6 +133,7 @@ def register(app: typer.Typer) -> None:
         mission: Optional[Path] = typer.Option(None, "--mission", help="mission YAML (radii, bounds, law for --reevaluate); default: the record's"),
         radius: Optional[float] = typer.Option(None, "--radius", help="sensing radius r in metres for connectivity (overrides the mission's)"),
         tick: Optional[float] = typer.Option(None, "--tick", help="fleet time-base step in seconds (default 1/mission rate, else 0.1)"),
+        log_time: bool = typer.Option(False, "--log-time", help="keep the tlog's wall-clock times even when the vehicles' clocks ran faster (mock at --speed)"),
         origin: Optional[str] = typer.Option(None, "--origin", help="LAT,LON,ALT of the mission frame's origin, as given to `fleetctl run --origin` (tlog without record)"),
         reevaluate: bool = typer.Option(False, "--reevaluate", help="run the mission's law on the logged states; compare with what was sent"),
         animate: bool = typer.Option(False, "--animate", help="also write an animation of the fleet with its graph edges"),
@@ -153,4 +155,5 @@ def register(app: typer.Typer) -> None:
             console.print(f"sent {st.packets} packets ({st.bytes} bytes), {st.log_span_s:.1f} s of log in "
                           f"{st.wall_s:.1f} s; max lateness {st.max_late_s * 1000:.1f} ms; {st.skipped_line}")
             return
-        run_replay(log, out, mission, radius, tick, animate, animate_format, reevaluate, not no_figures, origin)
+        run_replay(log, out, mission, radius, tick, animate, animate_format, reevaluate, not no_figures, origin,
+                   log_time)

@@ -114,7 +114,7 @@ def _fleet_params(mission, n: int, radius):
 
 
 def replay(path, *, out=None, mission=None, radius: float | None = None, tick_dt: float | None = None,
-           origin=None, animate: bool = False, reevaluate: bool = False, figures: bool = True, cap: int = 20000,
+           origin=None, time_base: str = "auto", animate: bool = False, reevaluate: bool = False, figures: bool = True, cap: int = 20000,
            chunk_bytes: int = 4 << 20, animate_format: str = "gif", log=None, progress=None) -> ReplayResult:
     """Replay a log (see module docstring) and return a :class:`ReplayResult`.
 
@@ -129,6 +129,8 @@ def replay(path, *, out=None, mission=None, radius: float | None = None, tick_dt
         origin: (lat [deg], lon [deg], alt [m AMSL]) of the mission frame's origin, as given to
             ``fleetctl run --origin`` (tlog without record only; default: like ``run``, the
             local origin of the first vehicle).
+        time_base: ``auto`` (tlogs: the vehicles' clock when it ran at a different rate than the
+            log's wall clock, i.e. a simulation at ``--speed K``; else the log's) or ``log``.
         animate: also write ``fleet.gif`` (or mp4) of the fleet with its graph edges.
         reevaluate: run the mission's law on the logged states (needs a mission).
         figures: write the PNG figures.
@@ -214,7 +216,10 @@ def replay(path, *, out=None, mission=None, radius: float | None = None, tick_dt
         from fleetctl.logs.tlog_reader import TlogReader
 
         reader = TlogReader(inp.tlog, chunk_bytes=chunk_bytes)
-        for tel, _batch in tlog_telemetry(inp.tlog, scan, org, reader=reader, ref=ref):
+        scale = scan.time_scale if time_base == "auto" else 1.0
+        summary["time_scale"] = scale
+        summary["vehicle_clock_rate"] = {str(k): round(v, 4) for k, v in scan.clock_rate.items()}
+        for tel, _batch in tlog_telemetry(inp.tlog, scan, org, reader=reader, ref=ref, time_scale=scale):
             if progress is not None:
                 progress("replay", reader.bytes_read, reader.stats.bytes_total)
             acc.add(tel)
@@ -276,6 +281,9 @@ def replay(path, *, out=None, mission=None, radius: float | None = None, tick_dt
         if unplaced and len(sysids) > 1:
             notes.append(f"no local origin for sysid {', '.join(unplaced)} (no GPS origin, record or "
                          "flight.origins): placed at the mission origin, fleet metrics may be wrong")
+    if summary.get("time_scale", 1.0) != 1.0:
+        notes.append(f"the vehicles' clocks ran {summary['time_scale']:.3g}x faster than the log's wall clock "
+                     "(a simulation at --speed): times are on the vehicles' clock (--log-time to keep the log's)")
     summary["notes"] = notes
     for n_ in notes:
         note(n_)

@@ -55,6 +55,20 @@ class TlogScan:
     gcs: list[int] = field(default_factory=list)
     gps_only: list[int] = field(default_factory=list)
     first_fix: dict = field(default_factory=dict)
+    clock_rate: dict = field(default_factory=dict)
+
+    @property
+    def time_scale(self) -> float:
+        """How much faster than the log's (wall) clock the vehicles' clocks ran: the common slope
+        of time_boot_ms against log time when every vehicle agrees within 3 % and it differs
+        from 1 by more than 5 % (a simulation at ``--speed K``); else 1."""
+        r = [v for v in self.clock_rate.values() if np.isfinite(v)]
+        if not r:
+            return 1.0
+        med = float(np.median(r))
+        if med > 0 and all(abs(x / med - 1) < 0.03 for x in r) and abs(med - 1) > 0.05:
+            return med
+        return 1.0
 
     def default_ref(self) -> frames.GeoPoint | None:
         """The mission frame's geodetic origin when none is given (as ``fleetctl run``): the
@@ -76,6 +90,7 @@ def scan_tlog(path, chunk_bytes: int = 4 << 20, progress=None) -> TlogScan:
     pairs: dict[int, list[frames.GeoPoint]] = {}
     lp_last: dict[int, np.ndarray] = {}
     first_fix: dict[int, frames.GeoPoint] = {}
+    boot: dict[int, list] = {}  # sysid -> [t_first, tb_first, t_last, tb_last, monotonic]
     t_first, t_last, n = np.inf, -np.inf, 0
     for b in reader.batches():
         if progress is not None:
@@ -94,6 +109,13 @@ def scan_tlog(path, chunk_bytes: int = 4 << 20, progress=None) -> TlogScan:
         lp = m.get("LOCAL_POSITION_NED")
         if lp is not None:
             lpos_sys.update(np.unique(lp["sysid"]).tolist())
+            for s in np.unique(lp["sysid"]).tolist():
+                x = lp[lp["sysid"] == s]
+                tb = x["time_boot_ms"].astype(np.int64)
+                e = boot.setdefault(s, [float(x["t"][0]), int(tb[0]), None, None, True])
+                prev = e[3] if e[3] is not None else e[1]
+                e[4] = e[4] and bool((np.diff(tb) >= 0).all()) and int(tb[0]) >= prev
+                e[2], e[3] = float(x["t"][-1]), int(tb[-1])
         g = m.get("GPS_GLOBAL_ORIGIN")
         if g is not None:
             for r in g:
@@ -154,10 +176,14 @@ def scan_tlog(path, chunk_bytes: int = 4 << 20, progress=None) -> TlogScan:
             est = P[near].mean(0) if near.any() else med
             origins[s], source[s] = frames.GeoPoint(*map(float, est)), "global_local_pairs"
     gps_only = [s for s in vehicles if s not in lpos_sys and s in first_fix]
+    clock_rate = {}
+    for s, (t1, b1, t2, b2, mono) in boot.items():
+        if s in vehicles and mono and t2 is not None and t2 - t1 >= 2.0:
+            clock_rate[s] = (b2 - b1) * 1e-3 / (t2 - t1)
     for s in gps_only:
         source[s] = "global_position_int"
     return TlogScan(vehicles, origins, source, autopilot, float(t_first), float(t_last), n, reader.stats,
-                    sorted(gcs), gps_only, first_fix)
+                    sorted(gcs), gps_only, first_fix, clock_rate)
 
 
 def origins_enu(scan: TlogScan, ref: frames.GeoPoint | None = None, fallback: dict | None = None) -> dict:
@@ -257,11 +283,19 @@ def _batch_to_telemetry(b: Batch, origin: dict, autopilot: dict, vehicles: set, 
 
 
 def tlog_telemetry(path, scan: TlogScan, origin: dict, chunk_bytes: int = 4 << 20,
-                   reader: TlogReader | None = None, ref=None) -> Iterator[tuple[Telemetry, Batch]]:
+                   reader: TlogReader | None = None, ref=None, time_scale: float = 1.0
+                   ) -> Iterator[tuple[Telemetry, Batch]]:
     """Pass 2: yield (mission-frame Telemetry, raw Batch) per chunk. ``ref``: the mission frame's
-    geodetic origin (default :meth:`TlogScan.default_ref`), for GPS-only vehicles."""
+    geodetic origin (default :meth:`TlogScan.default_ref`), for GPS-only vehicles. Times become
+    ``t_first + (t - t_first) · time_scale`` (the vehicles' clock, see :attr:`TlogScan.time_scale`)."""
     reader = reader or TlogReader(path, chunk_bytes=chunk_bytes)
     vehicles = set(scan.vehicles)
     ref = ref or scan.default_ref()
     for b in reader.batches():
-        yield batch_to_telemetry(b, origin, scan.autopilot, vehicles, scan.gps_only, ref), b
+        tel = batch_to_telemetry(b, origin, scan.autopilot, vehicles, scan.gps_only, ref)
+        if time_scale != 1.0:
+            for name in ("pos", "att", "mode", "sp"):
+                a = getattr(tel, name)
+                if a.size:
+                    a["t"] = scan.t_first + (a["t"] - scan.t_first) * time_scale
+        yield tel, b
