@@ -159,14 +159,22 @@ def check_flight(r, summ, out, fleet, d, *, max_ideal_rms=0.6):
     assert_landed(fleet)
 
 
-@pytest.mark.parametrize("d", [FLOCK, LEADER, CONSENSUS], ids=["flocking", "leader", "consensus-accel"])
+@pytest.mark.parametrize("d", [FLOCK, LEADER, CONSENSUS], ids=["flocking", "leader", "consensus-accel-signed"])
 def test_missions_fly_end_to_end(tmp_path, d):
-    fleet = start_fleet(d)
+    extra, cfg = [], {}
+    if d is CONSENSUS:  # the whole flight with MAVLink 2 signing (vehicles ignore unsigned traffic)
+        key = bytes(range(1, 33))
+        (tmp_path / "key").write_text(key.hex())
+        extra, cfg = ["--signing-key", str(tmp_path / "key")], {"signing_key": key}
+    fleet = start_fleet(d, **cfg)
     try:
-        r, summ, out = fly(tmp_path, d, fleet)
+        r, summ, out = fly(tmp_path, d, fleet, *extra)
         check_flight(r, summ, out, fleet, d)
         if d is LEADER:
             assert summ["leader_tracking_error_final"] is not None
+        if d is CONSENSUS:
+            assert all(fleet.truth(i)["rx_bad_signature"] == 0 for i in range(fleet.n))
+            assert fleet.counters()["rejected_setpoints"] == 0
     finally:
         fleet.stop()
 
