@@ -24,6 +24,15 @@ from fleetctl.errors import LinkError
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)
 
 
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except Exception:
+        pass
+
+
 def _free(ports) -> bool:
     socks = []
     try:
@@ -96,8 +105,10 @@ def start_mock(n: int, spawn_enu, *, speed: float = 1.0, home=DEFAULT_HOME, para
     cmd += list(extra_args)
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     try:
+        # own session: a terminal Ctrl-C reaches fleetctl only (it lands the fleet, then stops
+        # the mock); PR_SET_PDEATHSIG: the mock ends if fleetctl is killed outright
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
-                                start_new_session=True)
+                                start_new_session=True, preexec_fn=_die_with_parent)
     except OSError as e:
         raise LinkError(f"cannot start the mock ({cmd[0]} -m sitl_mock): {e.strerror}") from None
     lines: deque = deque(maxlen=200)
