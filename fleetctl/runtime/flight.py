@@ -816,8 +816,13 @@ class Flight:
         un = np.linalg.norm(u, axis=1)
         ur[idx] = un / b if b is not None else un
         loss = np.array([self.tel(i).loss_ratio for i in range(N)])
-        conn = metrics.connectivity(frames.flatten(self.p3[idx], self.dim), self.ctrl.radius) if len(idx) > 1 else {}
-        if conn.get("strongly_connected") is not None:
+        if self.mission.model.law == "consensus-digraph":
+            conn = {"fixed": True}
+        else:
+            conn = metrics.connectivity(frames.flatten(self.p3[idx], self.dim), self.ctrl.radius) if len(idx) > 1 else {}
+        if conn.get("fixed"):
+            cs = f"fixed digraph ({topo.neighbours.n_edges} edges)"
+        elif conn.get("strongly_connected") is not None:
             cs = "strongly connected" if conn["strongly_connected"] else "NOT strongly connected"
         else:
             cs = f"λ2={conn.get('lambda2', float('nan')):.3f}"
