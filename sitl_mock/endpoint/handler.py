@@ -11,7 +11,6 @@ counted (``Autopilot.rejected_setpoints``). The PARAM protocol serves ``px4.PARA
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 
@@ -150,10 +149,8 @@ class Handler:
         else:
             F.statustext(i, 4, "Mode not available on this vehicle")
             return px4.TEMPORARILY_REJECTED
-        res = F.ap.request_mode(i, mode, F.t, F.world_pos(), F.yaw())
-        if base & px4.MODE_FLAG_SAFETY_ARMED and res == px4.ACCEPTED and not F.ap.armed[i]:
-            pass  # PX4 ignores the armed flag of DO_SET_MODE
-        return res
+        # PX4 ignores the SAFETY_ARMED flag of DO_SET_MODE: arming is MAV_CMD 400 only
+        return F.ap.request_mode(i, mode, F.t, F.world_pos(), F.yaw())
 
     def _on_set_mode(self, link, i, msg):
         if not self._for_me(i, msg.target_system):
@@ -254,8 +251,7 @@ class Handler:
         val = px4.decode_param_value(int(msg.param_type), float(msg.param_value))
         if not math.isfinite(val):
             return
-        stored = self.F.set_param(i, pid, val)
-        del stored
+        self.F.set_param(i, pid, val)  # clamped to the parameter's range
         # PX4 answers on all links so every peer sees the new value
         for L in self.F.links.values():
             self._param_value(L, i, px4.PARAM_INDEX[pid])
