@@ -1,0 +1,1 @@
+"""The outer loop of ``fleetctl run``: lifecycle, safety policies, watchdog, clocks, live view."""
