@@ -214,3 +214,16 @@ def test_api_link_streams_at_px4_onboard_rates_and_answers_timesync():
         gs.mav.timesync_send(0, 987654321)
         r = gs.recv("TIMESYNC", cond=lambda m: m.ts1 == 987654321)
         assert r is not None and abs(r.tc1 / 1e9 - f.sim_time) < 1.0
+
+
+def test_telemetry_noise_option_scatters_reported_position_only():
+    cfg = MockConfig(n_quads=1, speed=2.0, noise_pos_m=0.05).with_free_ports()
+    with MockFleet(cfg) as f, GroundStation(cfg.api_port(0)) as gs:
+        assert gs.wait_heartbeat() is not None
+        xs = []
+        while len(xs) < 60:
+            m = gs.recv("LOCAL_POSITION_NED")
+            xs.append((m.x, m.y))
+        sd = np.std(np.array(xs), axis=0)
+        assert np.all((0.025 < sd) & (sd < 0.1))  # ~0.05 m as configured
+        assert np.allclose(f.truth(0)["local_position_ned"][:2], 0.0)  # the vehicle itself is still
