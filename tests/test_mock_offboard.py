@@ -185,3 +185,25 @@ def test_rover_follows_offboard_velocity_and_refuses_takeoff():
             p1 = f.truth(0)["local_position_ned"]
         assert p1[1] - p0[1] > 2.5 and abs(p1[2]) < 1e-9  # east on the ground
         assert 0.8 < f.truth(0)["velocity_ned"][1] < 1.2
+
+
+def test_do_reposition_flies_to_the_point_at_the_requested_speed():
+    from sitl_mock.endpoint.geo import reproject
+    cfg = MockConfig(n_quads=1, speed=3.0).with_free_ports()
+    with MockFleet(cfg) as f, GroundStation(f.api_port(0)) as gs:
+        assert gs.wait_heartbeat() is not None
+        lat, lon, alt = reproject(np.array([[12.0, -5.0, -4.0]]), cfg.home)  # 12 m N, 5 m W, 4 m up
+        gs.mav.command_int_send(1, 1, 5, 192, 0, 0, 3.0, 0, 0, NAN, int(lat[0] * 1e7), int(lon[0] * 1e7), float(alt[0]))
+        assert gs.recv("COMMAND_ACK", cond=lambda m: m.command == 192).result == 2  # on the ground
+        takeoff(f, gs, 0)
+        gs.mav.command_int_send(1, 1, 5, 192, 0, 0, 3.0, 0, 0, NAN, int(lat[0] * 1e7), int(lon[0] * 1e7), float(alt[0]))
+        assert gs.recv("COMMAND_ACK", cond=lambda m: m.command == 192).result == 0
+        vmax = 0.0
+        end = f.sim_time + 12.0
+        while f.sim_time < end:
+            tr = f.truth(0)
+            vmax = max(vmax, float(np.hypot(*tr["velocity_ned"][:2])))
+            time.sleep(0.05)
+        assert tr["mode"] == "HOLD"
+        assert np.linalg.norm(tr["position_ned"] - np.array([12.0, -5.0, -4.0])) < 0.5
+        assert 2.0 < vmax < 3.4  # flew at about the requested 3 m/s, not at MPC_XY_VEL_MAX

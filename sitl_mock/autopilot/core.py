@@ -74,6 +74,8 @@ class Autopilot:
         self.touchdown_t = np.full(n, np.nan)
         self.took_off = np.zeros(n, dtype=bool)
         self.rtl_phase = np.zeros(n, dtype=np.int64)
+        self.repo_active = np.zeros(n, dtype=bool)
+        self.repo_speed = np.zeros(n)
         self.events: list[tuple[int, int, str]] = []
         self.dirty = True  # a command changed something: the owner should call update() now
         self._refresh_param_arrays()
@@ -125,6 +127,7 @@ class Autopilot:
             self.hold_ned[i] = pos_ned[i]
             self.hold_yaw[i] = yaw
         self.dirty = True
+        self.repo_active[i] = False
         if self.mode[i] != mode:
             self._event(i, f"{px4.MODE_NAMES[mode].capitalize()} mode")
         self.mode[i] = mode
@@ -199,6 +202,38 @@ class Autopilot:
             z = self.origin_ned[i, 2] - (alt_amsl - home_alt)
             self.hold_ned[i, 2] = min(z, self.hold_ned[i, 2])
         return px4.ACCEPTED
+
+    def reposition(self, i: int, target_ned, speed: float, yaw: float, t: float, landed,
+                   pos_ned, yaw_now) -> int:
+        """MAV_CMD_DO_REPOSITION (192): Hold mode, flying to ``target_ned`` (world NED, m; NaN
+        components keep the current value) at ``speed`` m/s (<= 0 or NaN: MPC_XY_CRUISE)."""
+        if self.dead[i]:
+            return px4.FAILED
+        if not self.armed[i] or (landed[i] and not self.is_rover[i]):
+            return px4.DENIED  # PX4 repositions only a flying vehicle
+        self._enter(i, HOLD, pos_ned, float(yaw_now[i]), t)
+        tgt = np.asarray(target_ned, dtype=np.float64)
+        keep = np.isnan(tgt)
+        tgt[keep] = pos_ned[i][keep]
+        self.hold_ned[i] = tgt
+        if math.isfinite(yaw):
+            self.hold_yaw[i] = yaw
+        self.repo_speed[i] = speed if (math.isfinite(speed) and speed > 0) else self.xy_cruise[i]
+        self.repo_active[i] = True
+        return px4.ACCEPTED
+
+    def _cruise(self, i: int, target_xy, pos_xy, speed: float, sp_pos, sp_vel) -> bool:
+        """Fly vehicle i horizontally towards ``target_xy`` at ``speed`` (velocity setpoint) until
+        the position loop alone would not exceed that speed, then hold the target by position.
+        Returns True while still cruising."""
+        d = np.asarray(target_xy) - pos_xy
+        dist = float(np.hypot(d[0], d[1]))
+        if dist * 0.95 > speed:  # 0.95 = PX4 MPC_XY_P: beyond this the P loop would go faster
+            sp_pos[i, :2] = np.nan
+            sp_vel[i, :2] = d / dist * speed
+            return True
+        sp_pos[i, :2] = target_xy
+        return False
 
     def offboard_setpoint(self, i: int, t: float, pos, vel, acc, yaw: float, yaw_rate: float,
                           type_mask: int) -> bool:
@@ -284,10 +319,13 @@ class Autopilot:
                 self._enter(int(i), HOLD, pos_ned, float(yaw[i]), t)
 
         mode = self.mode
-        # Hold
+        # Hold (flying first to a DO_REPOSITION target at its speed, if one is pending)
         m = mode == HOLD
         sp_pos[m] = self.hold_ned[m]
         sp_yaw[m] = self.hold_yaw[m]
+        for i in np.flatnonzero(m & self.repo_active):
+            if not self._cruise(i, self.hold_ned[i, :2], pos_ned[i, :2], self.repo_speed[i], sp_pos, sp_vel):
+                self.repo_active[i] = False
         # Takeoff: climb at MPC_TKO_SPEED to the target, then Hold
         m = mode == TAKEOFF
         if m.any():
@@ -328,8 +366,8 @@ class Autopilot:
                     sp_pos[i, :2] = home[:2]
                     sp_vel[i, 2] = self.land_speed[i]
                     continue
-                sp_pos[i] = (home[0], home[1], self.hold_ned[i, 2])
-                sp_vel[i, :2] = d / dist * min(self.xy_cruise[i], dist)
+                sp_pos[i, 2] = self.hold_ned[i, 2]
+                self._cruise(i, home[:2], pos_ned[i, :2], self.xy_cruise[i], sp_pos, sp_vel)
         # Offboard: the latest setpoint, limited by the vehicle's speed parameters
         m = self.mode == OFFBOARD
         if m.any():

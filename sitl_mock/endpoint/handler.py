@@ -88,6 +88,14 @@ class Handler:
         if not self._for_me(i, msg.target_system, msg.target_component):
             return
         p = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
+        if int(msg.command) == px4.CMD_DO_REPOSITION:  # x, y are degE7 in COMMAND_INT
+            if int(msg.frame) not in (0, 3, 5, 6):  # MAV_FRAME_GLOBAL(_INT), GLOBAL_RELATIVE_ALT(_INT)
+                self._ack(link, i, msg, px4.CMD_DO_REPOSITION, px4.UNSUPPORTED)
+                return
+            z = msg.z
+            if int(msg.frame) in (_FRAME_GLOBAL_RELATIVE_ALT_INT, 3) and math.isfinite(z):
+                z = z + self.F.home_alt_of(i)  # relative to the vehicle's home -> AMSL
+            p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.x * 1e-7, msg.y * 1e-7, z)
         self._command(link, i, msg, int(msg.command), p)
 
     def _command(self, link, i, msg, cmd, p):
@@ -103,6 +111,14 @@ class Handler:
                                  int(p[2]) if math.isfinite(p[2]) else 0)
         elif cmd == px4.CMD_NAV_TAKEOFF:
             res = ap.takeoff(i, p[6], F.home_alt_of(i), t, F.world_pos(), F.yaw())
+        elif cmd == px4.CMD_DO_REPOSITION:
+            # param1 ground speed (m/s, -1 default), param4 yaw (rad, NaN keep), 5/6 lat/lon deg, 7 alt AMSL
+            target = np.full(3, np.nan)
+            if math.isfinite(p[4]) and math.isfinite(p[5]) and abs(p[4]) <= 90 and abs(p[5]) <= 180:
+                target[0], target[1] = (float(v) for v in project(p[4], p[5], F.home))
+            if math.isfinite(p[6]):
+                target[2] = -(p[6] - F.home[2])
+            res = ap.reposition(i, target, p[0], p[3], t, F.landed(), F.world_pos(), F.yaw())
         elif cmd == px4.CMD_NAV_LAND:
             res = ap.request_mode(i, px4.LAND, t, F.world_pos(), F.yaw())
         elif cmd == px4.CMD_NAV_RETURN_TO_LAUNCH:
