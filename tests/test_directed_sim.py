@@ -102,6 +102,8 @@ def test_bad_input_is_one_line(tmp_path, mission_dict):
     d.setdefault("potential", {}).pop("kind", None)
     with pytest.raises(MissionError, match=r"gains\.rho_ratio"):
         build_controller(mission_from_dict(d, source="m.yaml"))
+    with pytest.raises(MissionError, match=r"hysteresis"):
+        mission_from_dict({**d, "gains": {}, "hysteresis": 0.1}, source="m.yaml")
     d["gains"] = {"velocity_gain": 1.0}
     with pytest.raises(MissionError, match=r"gains\.velocity_gain: unknown gain"):
         mission_from_dict(d, source="m.yaml")
