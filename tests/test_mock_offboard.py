@@ -207,3 +207,17 @@ def test_do_reposition_flies_to_the_point_at_the_requested_speed():
         assert tr["mode"] == "HOLD"
         assert np.linalg.norm(tr["position_ned"] - np.array([12.0, -5.0, -4.0])) < 0.5
         assert 2.0 < vmax < 3.4  # flew at about the requested 3 m/s, not at MPC_XY_VEL_MAX
+
+
+def test_auto_disarm_without_takeoff_and_forced_disarm_in_the_air():
+    cfg = MockConfig(n_quads=1, speed=2.0, params={"COM_DISARM_PRFLT": 1.0}).with_free_ports()
+    with MockFleet(cfg) as f, GroundStation(f.api_port(0)) as gs:
+        assert gs.wait_heartbeat() is not None
+        assert gs.command(400, 1).result == 0
+        t0 = f.sim_time
+        wait_for(lambda: not f.truth(0)["armed"], 10, "auto-disarm (COM_DISARM_PRFLT)")
+        assert 0.9 < f.sim_time - t0 < 2.0
+        takeoff(f, gs, 0)
+        assert gs.command(400, 0, 21196).result == 0  # forced disarm in the air: motors off
+        wait_for(lambda: f.truth(0)["landed"], 10, "fall to the ground")
+        assert not f.truth(0)["armed"]
