@@ -2,12 +2,13 @@
 # N = 6 robots in the plane, masses m_i = i (M = diag(1..6)), a_ij = 1, Δ_ij = 0,
 # gains κ1 = 4, κ2 = 3.
 #
-# Documented choice: the digraph of Fig. 3.1 is a picture; we use this 6-node strongly
-# connected digraph (two directed 3-cycles 1→2→3→1 and 4→5→6→4 joined by 1→4 and 5→2).
-#   Ξ = M⁻¹L spectrum here:   0, 0.142, 0.410 ± 0.192i, 1.119 ± 0.423i
-#   thesis (Fig. 3.1):        0, 0.267 ± 0.084i, 0.5, 0.666, 3.082
-#   gain threshold (3.14) max Im²/(Re(Re²+Im²)): here 0.438, thesis 0.338;
-#   κ2²/κ1 = 9/4 = 2.25 satisfies both.
+# Documented choice: the digraph of Fig. 3.1 is a picture; we use a 6-node digraph whose
+# Ξ = M⁻¹L spectrum is exactly the one the text reports (found by enumerating digraphs with the
+# in-degrees that the trace of Ξ allows): a cycle 1→4→5→6→1 plus 4→1, 5→1 (agent 1 has
+# in-degree 3), 5→2 and 2→3, 5→3 (agents 2 and 3 listen only; the cycle roots the spanning tree).
+#   Ξ spectrum here:   0, 0.267 ± 0.084i, 0.5, 0.667, 3.082
+#   thesis (Fig. 3.1): 0, 0.267 ± 0.084i, 0.5, 0.666, 3.082
+#   gain threshold (3.14) max Im²/(Re(Re²+Im²)) = 0.337 (text: 0.338); κ2²/κ1 = 9/4 = 2.25.
 # Initial conditions are not given in the text: drawn from boxes (seeded).
 name: ex3_1_digraph_consensus
 description: "Example 3.1: leaderless consensus (3.3) on a fixed 6-node digraph, M = diag(1..6)"
@@ -24,5 +25,5 @@ agents:
     velocity: {box: [[-1, 1], [-1, 1]]}
 graph:
   # [j, i]: agent i receives from agent j
-  edges: [[1, 2], [2, 3], [3, 1], [1, 4], [4, 5], [5, 6], [6, 4], [5, 2]]
+  edges: [[4, 1], [5, 1], [6, 1], [5, 2], [2, 3], [5, 3], [1, 4], [4, 5], [5, 6]]
 gains: {kappa1: 4.0, kappa2: 3.0}

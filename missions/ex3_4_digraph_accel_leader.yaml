@@ -18,7 +18,7 @@ agents:
     position: {box: [[-5, 5]]}
     velocity: {box: [[-1, 1]]}
 graph:
-  edges: [[1, 2], [1, 3], [2, 4], [3, 4], [4, 5], [5, 6], [6, 3]]
+  edges: [[4, 1], [5, 1], [6, 1], [5, 2], [2, 3], [5, 3], [1, 4], [4, 5], [5, 6]]
 gains: {kappa1: 1.0, kappa2: 1.0}
 leader:
   position: [0.0]

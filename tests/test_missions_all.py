@@ -76,16 +76,20 @@ def test_thesis_numbers_are_in_the_files():
     assert m["ex4_4_leader_obstacles"].model.leader.informed == [6, 7]
 
 
-def test_digraph_spectra_documented_in_the_files_are_the_real_ones():
+def test_digraph_spectra_documented_in_the_files_are_the_thesis_ones():
     from fleetctl.theory import check_mission
 
-    d = check_mission(load_mission(MISSIONS / "ex3_1_digraph_consensus.yaml")).to_dict()
-    assert d["gain_condition"]["threshold"] == pytest.approx(0.438, abs=1e-3)
-    ev = [complex(a, b) for a, b in d["spectrum"] if abs(complex(a, b)) > 1e-9]
-    assert sorted(round(e.real, 3) for e in ev) == [0.142, 0.41, 0.41, 1.119, 1.119]
-    assert sorted(round(abs(e.imag), 3) for e in ev) == [0.0, 0.192, 0.192, 0.423, 0.423]
-    d = check_mission(load_mission(MISSIONS / "ex3_2_digraph_leader.yaml")).to_dict()
-    assert d["gain_condition"]["threshold"] == pytest.approx(0.253, abs=1e-3)
+    def spectrum(name):
+        d = check_mission(load_mission(MISSIONS / f"{name}.yaml")).to_dict()
+        ev = [complex(a, b) for a, b in d["spectrum"] if abs(complex(a, b)) > 1e-9]
+        return d, sorted(ev, key=lambda e: (round(e.real, 3), e.imag))
+
+    d, ev = spectrum("ex3_1_digraph_consensus")  # Example 3.1: 0.267 ± 0.084i, 0.5, 0.666, 3.082
+    assert np.allclose(ev, [0.267 - 0.084j, 0.267 + 0.084j, 0.5, 0.6667, 3.082], atol=2e-3)
+    assert d["gain_condition"]["threshold"] == pytest.approx(0.338, abs=2e-3)
+    d, ev = spectrum("ex3_2_digraph_leader")  # Example 3.2: 0.027, 0.263 ± 0.077i, 0.5, 0.667, 4.062
+    assert np.allclose(ev, [0.027, 0.263 - 0.077j, 0.263 + 0.077j, 0.5, 0.667, 4.062], atol=2e-3)
+    assert d["gain_condition"]["threshold"] == pytest.approx(0.299, abs=1e-3)
 
 
 def test_quickstart_mission_shows_every_guarantee():
