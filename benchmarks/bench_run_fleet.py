@@ -50,10 +50,17 @@ def grid_mission(n: int, duration: float) -> dict:
 def one(n: int, duration: float, streams: str) -> dict:
     m = mission_from_dict(grid_mission(n, duration), source=f"<bench {n}>")
     out = tempfile.mkdtemp(prefix=f"bench_run_{n}_")
-    opts = RunOptions(out=out, live="off", force=True, streams=streams, wait_s=60, takeoff_timeout_s=120,
-                      land_timeout_s=120)
+    opts = RunOptions(out=out, live="off", force=True, streams=streams, wait_s=60, takeoff_timeout_s=90,
+                      land_timeout_s=45)
     t0 = time.monotonic()
-    res = run_mission(m, opts)
+    try:
+        res = run_mission(m, opts)
+    except Exception as e:  # a size that cannot even get airborne is a result too
+        print(f"  N={n} streams={streams}: {type(e).__name__}: {str(e)[:200]}", flush=True)
+        return {"n": n, "streams": streams, "exit": "error", "ticks": 0, "rate_hz": float("nan"),
+                "jitter_ms": float("nan"), "tick_p50_ms": float("nan"), "tick_p99_ms": float("nan"),
+                "tick_max_ms": float("nan"), "late_setpoints": 0, "lost": 0, "rx_loss": float("nan"),
+                "wall_s": time.monotonic() - t0, "phase_ms_mean": None, "holds": False, "error": str(e)[:500]}
     s = res.summary
     lp = s["loop"]
     rate = 1.0 / lp["period_s_mean"] if lp["period_s_mean"] else float("nan")

@@ -34,6 +34,7 @@ command failures raise :class:`~fleetctl.errors.LinkError` (1) after making the 
 
 from __future__ import annotations
 
+import gc
 import json
 import math
 import os
@@ -588,6 +589,10 @@ class Flight:
         a_prev = np.zeros((N, dim))
         period = 1.0 / self.rate
         self.link.streamer = None
+        # everything allocated so far (modules, mission, controller) leaves the garbage
+        # collector's view: collections during the loop then only scan the young objects
+        gc.collect()
+        gc.freeze()
         self.t0 = self.now()
         self.event("outer loop started", detail={"clock_t0": self.t0, "rate_hz": self.rate}, show=False)
         t_next = self.t0
