@@ -40,17 +40,24 @@ def velocity_spread(v: np.ndarray) -> float:
     v = np.asarray(v, dtype=float)
     if v.shape[0] < 2:
         return 0.0
-    if v.shape[0] <= 2000:
+    if v.shape[0] <= 256:
         diff = v[:, None, :] - v[None, :, :]
         return float(np.sqrt((diff**2).sum(-1)).max())
     from scipy.spatial import ConvexHull
+    from scipy.spatial import QhullError
 
-    try:
-        h = v[ConvexHull(v).vertices] if v.shape[1] > 1 else v[[v.argmin(), v.argmax()]]
-    except Exception:  # degenerate hull (collinear points): fall back to extremes per axis
-        h = v[np.unique(np.concatenate([v.argmin(0), v.argmax(0)]))]
-    diff = h[:, None, :] - h[None, :, :]
-    return float(np.sqrt((diff**2).sum(-1)).max())
+    if v.shape[1] == 1:
+        return float(v.max() - v.min())
+    try:  # the diameter is attained between hull vertices
+        h = v[ConvexHull(v).vertices]
+    except QhullError:  # degenerate (collinear / coplanar) set: exact chunked all-pairs
+        h = v
+    best = 0.0
+    for k in range(0, h.shape[0], 512):
+        blk = h[k:k + 512]
+        d2 = ((blk[:, None, :] - h[None, :, :]) ** 2).sum(-1)
+        best = max(best, float(d2.max()))
+    return float(np.sqrt(best))
 
 
 def position_spread(p: np.ndarray) -> float:
