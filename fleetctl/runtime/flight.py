@@ -619,7 +619,8 @@ class Flight:
             self._check_mock()
             w0 = time.perf_counter()
             self.link.drain()
-            ph[0] += time.perf_counter() - w0
+            w_dr = time.perf_counter() - w0
+            ph[0] += w_dr
             now = self.now()
             t = now - self.t0
             if self.interrupt.count:
@@ -670,7 +671,7 @@ class Flight:
             v = frames.flatten(self.v3[idx], dim)
             state = FleetState(t, p, v, a_prev[idx])
             w1 = time.perf_counter()
-            ph[1] += w1 - w0
+            ph[1] += w1 - w0 - w_dr
             new_topo = ctrl.update_topology(topo, state)
             if new_topo is not topo:
                 stats["switches"] += 1
