@@ -224,7 +224,7 @@ class Flight(_Strict):
         min_separation: separation monitor threshold [m]. Default 0.3.
         geofence: optional geofence.
         origins: per-vehicle local-frame origins in mission ENU [m] (for vehicles without GPS).
-        velocity_leash: velocity mode: max ‖v_cmd − v_measured‖ [m/s]. Default 0.3.
+        velocity_leash: velocity mode: max ‖v_cmd − v_measured‖ [m/s]. Default 1.
         formup_speed: form-up horizontal setpoint speed [m/s]. Default 2.
         layer_gap: vertical gap between form-up layers [m] (plus min_separation). Default 1.
     """
@@ -240,7 +240,7 @@ class Flight(_Strict):
     min_separation: float = Field(0.3, ge=0)
     geofence: Geofence | None = None
     origins: list[Vector] | None = None
-    velocity_leash: float = Field(0.3, gt=0)
+    velocity_leash: float = Field(1.0, gt=0)
     formup_speed: float = Field(2.0, gt=0)
     layer_gap: float = Field(1.0, gt=0)
 
