@@ -10,9 +10,10 @@ their mission positions, so no form-up) for ``--duration`` seconds with ``fleetc
   the last setpoint sent: drain + state + law + guard + monitors + N setpoints + record;
 * loop rate = 1 / mean period on the run clock; jitter = period standard deviation.
 
-Baseline in the same run: the same flight without stream tuning (``streams="px4"``: PX4's
-onboard rates, ~350 messages/s per vehicle, all parsed by pymavlink), which is what a
-ground station that does not send SET_MESSAGE_INTERVAL gets.
+Baseline in the same run: the same flight as a plain pymavlink ground station would fly it
+(``streams="naive"``: PX4's onboard rates, ~350 messages/s per vehicle, every message decoded
+by pymavlink, every setpoint packed by pymavlink); ``--px4`` sizes also fly with PX4's rates
+but fleetctl's fast paths (what stream tuning alone buys).
 
     python benchmarks/bench_run_fleet.py --sizes 10,50,100,150 --duration 15 [--json out.json]
 """
@@ -80,18 +81,20 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", default="10,50,100,150")
     ap.add_argument("--duration", type=float, default=15.0)
-    ap.add_argument("--baseline", default="10,50,100", help="sizes flown also without stream tuning")
+    ap.add_argument("--baseline", default="10,25,50", help="sizes flown also as a plain pymavlink GCS (naive)")
+    ap.add_argument("--px4", default="", help="sizes flown also with PX4's default rates and fast paths")
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)
     sizes = [int(x) for x in a.sizes.split(",") if x]
     base = [int(x) for x in a.baseline.split(",") if x]
+    px4 = [int(x) for x in a.px4.split(",") if x]
     lscpu = subprocess.run(["lscpu"], capture_output=True, text=True).stdout.splitlines()[:12]
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cpus, load {os.getloadavg()}")
     rows = []
     hdr = f"{'N':>5} {'streams':>7} {'exit':>8} {'rate Hz':>8} {'jit ms':>7} {'p50 ms':>7} {'p99 ms':>7} {'max ms':>7} {'lost':>4} {'holds':>5}"
     print(hdr)
     for n in sizes:
-        for streams in (["tuned", "px4"] if n in base else ["tuned"]):
+        for streams in ["tuned"] + (["px4"] if n in px4 else []) + (["naive"] if n in base else []):
             r = one(n, a.duration, streams)
             rows.append(r)
             print(f"{r['n']:>5} {r['streams']:>7} {r['exit']:>8} {r['rate_hz']:8.2f} {r['jitter_ms']:7.2f} "

@@ -135,11 +135,13 @@ class MavlinkFleetLink:
             and unsigned incoming packets are rejected.
         tlog: a :class:`~fleetctl.logs.tlog.TlogWriter` (opened) or None.
         on_message: optional callback ``(Telemetry, msg)`` for every parsed message.
+        fast: use the fast receive/send paths (default); False = pymavlink for everything
+            (the benchmark's baseline; always the case on signed links).
     """
 
     def __init__(self, urls: Iterable[str], *, clock=None, source_system: int = 245,
                  source_component: int = 190, signing_key: bytes | None = None, tlog=None,
-                 on_message: Callable | None = None):
+                 on_message: Callable | None = None, fast: bool = True):
         specs: list[LinkSpec] = []
         for u in urls:
             specs.extend(parse_link(u))
@@ -152,6 +154,7 @@ class MavlinkFleetLink:
         self.signing_key = signing_key
         self.tlog = tlog
         self.on_message = on_message
+        self.fast = bool(fast)
         self.links: list[_Link] = []
         self.vehicles: dict[VehicleKey, Telemetry] = {}
         self.streamer: Callable[[], None] | None = None
@@ -266,7 +269,7 @@ class MavlinkFleetLink:
 
     def _drain(self, lk: _Link) -> None:
         chunks = lk.transport.recv()
-        fast = self.signing_key is None and not lk.transport.stream
+        fast = self.fast and self.signing_key is None and not lk.transport.stream
         now = self.clock.now()
         for data, addr in chunks:
             self.rx_bytes += len(data)
@@ -613,7 +616,7 @@ class MavlinkFleetLink:
             k = keys[i]
             t = vs[k]
             lk = self.links[k.link]
-            if self.signing_key is not None:
+            if self.signing_key is not None or not self.fast:
                 msg = lk.mav.set_position_target_local_ned_encode(
                     tbm, k.sysid, t.compid, mavlink.MAV_FRAME_LOCAL_NED, masks[i], *rows[i], 0.0)
                 self.send_to(k, msg)

@@ -80,8 +80,10 @@ class RunOptions:
         formup: ``auto`` (when the mission gives positions) or ``skip``.
         mock_params: PX4 parameters for the mock we start (e.g. {"COM_OF_LOSS_T": 1.0}).
         mock_args: extra ``python -m sitl_mock`` arguments (e.g. ["--loss", "0.2"]).
-        streams: ``tuned`` (SET_MESSAGE_INTERVAL: what the loop needs up, the rest down) or
-            ``px4`` (leave PX4's ~350 msg/s onboard rates; the benchmark's baseline).
+        streams: ``tuned`` (SET_MESSAGE_INTERVAL: what the loop needs up, the rest down),
+            ``px4`` (leave PX4's ~350 msg/s onboard rates) or ``naive`` (PX4's rates and
+            pymavlink decoding/packing every message, like a plain pymavlink ground station;
+            the benchmark's baseline).
     """
 
     connect: list = field(default_factory=list)
@@ -270,7 +272,8 @@ class Flight:
         self.clock = VehicleClock(o.speed) if use_vehicle else WallClock()
         self.tlog = TlogWriter(out / "flight.tlog").open()
         self.rec = RecordWriter(out / "record.jsonl").open()
-        self.link = MavlinkFleetLink(connect, clock=self.clock, signing_key=key, tlog=self.tlog)
+        self.link = MavlinkFleetLink(connect, clock=self.clock, signing_key=key, tlog=self.tlog,
+                                     fast=o.streams != "naive")
         self.link.stream_period = 1.0 / (max(self.rate, 10.0) * max(self.clock.speed, 1.0))
         self.link.open()
 
