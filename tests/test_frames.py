@@ -89,3 +89,16 @@ def test_lift_flatten():
     assert np.allclose(frames.lift(np.array([[7.0]]), 1, z=2.0), [[7, 0, 2]])
     assert np.allclose(frames.lift(np.ones((2, 3)), 3), np.ones((2, 3)))
     assert np.allclose(frames.layer_altitudes(3, 5.0, 1.5), [5, 6.5, 8])
+
+
+def test_unset_axes_stay_unset_through_the_frame_swap():
+    """A 2-D mission leaves the vertical acceleration feed-forward unset (NaN); the conversion
+    must keep the horizontal components (a matrix product would spread the NaN to every axis)."""
+    from fleetctl.link import frames
+
+    a = np.array([[0.1, 0.2, np.nan], [np.nan, -1.0, 2.0]])
+    ned = frames.enu_to_ned(a)
+    assert ned[0, 0] == 0.2 and ned[0, 1] == 0.1 and np.isnan(ned[0, 2])
+    assert ned[1, 0] == -1.0 and np.isnan(ned[1, 1]) and ned[1, 2] == -2.0
+    back = frames.ned_to_enu(ned)
+    assert np.array_equal(np.isnan(back), np.isnan(a)) and np.allclose(back[~np.isnan(a)], a[~np.isnan(a)])

@@ -36,19 +36,26 @@ import numpy as np
 EARTH_RADIUS = 6371000.0
 
 # ENU <-> NED is the same symmetric permutation with a sign flip on z: (e, n, u) <-> (n, e, -d)
-_SWAP = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+
+
+def _swap(x) -> np.ndarray:
+    # a permutation and a sign, not a matrix product: a NaN component (an axis left unset, as in
+    # a 2-D mission's vertical acceleration feed-forward) must stay on its own axis
+    x = np.asarray(x, dtype=float)
+    out = x[..., [1, 0, 2]]
+    out[..., 2] = -out[..., 2]
+    return out
 
 
 def enu_to_ned(x) -> np.ndarray:
-    """ENU vector(s) (..., 3) -> NED (..., 3): (e, n, u) -> (n, e, -u). Works for p, v, a."""
-    x = np.asarray(x, dtype=float)
-    return x @ _SWAP.T
+    """ENU vector(s) (..., 3) -> NED (..., 3): (e, n, u) -> (n, e, -u). Works for p, v, a.
+    NaN (unset) components stay on their axis."""
+    return _swap(x)
 
 
 def ned_to_enu(x) -> np.ndarray:
     """NED vector(s) (..., 3) -> ENU (..., 3): (n, e, d) -> (e, n, -d). Inverse of enu_to_ned."""
-    x = np.asarray(x, dtype=float)
-    return x @ _SWAP.T
+    return _swap(x)
 
 
 def yaw_ned_to_enu(yaw_ned: float) -> float:
