@@ -101,13 +101,26 @@ def test_fuzzed_vehicle_survives_and_others_keep_flying():
         assert c["api.rx_datagrams"] > 100 and c["api.rx_bad"] > 10
         # the fuzzed vehicle still answers heartbeats and commands
         with GroundStation(fleet.api_port(0), target=1) as gs:
-            # the fuzzer spoke last, so (as PX4) the vehicle answers the fuzzer: say hello first
-            gs.hello(cfg.local_base_port)
-            assert gs.wait_heartbeat() is not None
+            # the fuzzer spoke last, so (as PX4) the vehicle answers the fuzzer: say hello, and
+            # keep saying it at 1 Hz as a real ground station's heartbeat does (the first hello
+            # can be dropped while the vehicle's receive buffer is still full of the flood)
+            hb = None
+            deadline = time.monotonic() + 15.0
+            while hb is None and time.monotonic() < deadline:
+                gs.hello(cfg.local_base_port)
+                hb = gs.wait_heartbeat(timeout=1.0)
+            assert hb is not None
             ack = gs.command(512, 148)
             assert ack is not None and ack.result == 0
             assert gs.recv("AUTOPILOT_VERSION") is not None
         # the other vehicle flew on meanwhile
-        tr = fleet.truth(1)
-        assert tr["armed"] and not tr["landed"] and -3.0 < tr["local_position_ned"][2] < -2.0
+        # (the flood can slow the single mock thread below real time: give its sim clock time to
+        # finish the take-off, then it must be airborne at MIS_TAKEOFF_ALT, not landed or fallen)
+        deadline = time.monotonic() + 20.0
+        while True:
+            tr = fleet.truth(1)
+            if (-3.0 < tr["local_position_ned"][2] < -2.0) or time.monotonic() > deadline:
+                break
+            time.sleep(0.2)
+        assert tr["armed"] and not tr["landed"] and -3.0 < tr["local_position_ned"][2] < -2.0, tr
         assert other.recv("HEARTBEAT", timeout=3) is not None

@@ -83,6 +83,8 @@ def test_every_command_is_acked_and_requests_work(fleet2):
         mc = gs.recv("MISSION_COUNT")
         assert mc is not None and mc.count == 0 and mc.target_system == 245
         assert gs.command(511, 99999, 1000).result != 0  # unknown message: refused, but acked
+        assert gs.command(511, 0, -1).result != 0  # HEARTBEAT cannot be silenced
+        assert gs.wait_heartbeat(timeout=3) is not None
         # a command for another system is not ours: no ack
         gs.mav.command_long_send(77, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
         assert gs.recv("COMMAND_ACK", timeout=1.0) is None

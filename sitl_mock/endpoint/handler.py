@@ -134,7 +134,9 @@ class Handler:
         elif cmd == px4.CMD_SET_MESSAGE_INTERVAL:
             mid = int(p[0]) if math.isfinite(p[0]) else -1
             name = PRODUCIBLE_IDS.get(mid)
-            if name is None or not math.isfinite(p[1]):
+            if name is None or not math.isfinite(p[1]) or name == "HEARTBEAT":
+                # HEARTBEAT stays at 1 Hz: without it every ground station declares the link dead
+                # (MAVSDK after 3 s), so a stray or fuzzed command must not be able to silence it
                 res = px4.DENIED
             else:
                 F.streams[link.kind].set_interval(i, name, p[1], t)
