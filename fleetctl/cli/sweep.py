@@ -16,6 +16,11 @@ from fleetctl.cli.common import console, err_console, handle_errors
 from fleetctl.errors import CampaignError, UsageError
 
 
+def _fmt_rate(rate: float) -> str:
+    """3 significant digits below 100 trials/s, whole numbers above."""
+    return f"{rate:.3g}" if rate < 100 else f"{rate:.0f}"
+
+
 class _RateColumn(ProgressColumn):
     """Trials per second since this run started (resumed trials not counted)."""
 
@@ -27,7 +32,7 @@ class _RateColumn(ProgressColumn):
     def render(self, task) -> Text:
         dt = time.perf_counter() - self._t0
         rate = (task.completed - self._start[0]) / dt if dt > 0 else 0.0
-        return Text(f"{rate:7.1f} trials/s", style="cyan")
+        return Text(f"{_fmt_rate(rate):>7} trials/s", style="cyan")
 
 
 def sweep_command(mission_path: Path | None, out: Path | None, trials: int, vary: list[str],
@@ -79,7 +84,7 @@ def sweep_command(mission_path: Path | None, out: Path | None, trials: int, vary
         raise CampaignError("no trial finished")
     report = write_report(Path(out), table, manifest, plots=plots)
     t = Table(title=f"campaign {out}: {report['trials']} trials "
-                    f"({outcome.trials_per_s:.1f} trials/s this run)")
+                    f"({_fmt_rate(outcome.trials_per_s)} trials/s this run)")
     t.add_column("parameter")
     t.add_column("value")
     t.add_column("trials", justify="right")
