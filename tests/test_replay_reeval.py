@@ -114,3 +114,43 @@ def test_damaged_record_lines_are_skipped_and_counted(flight, tmp_path):
     nohead.write_text("".join(lines[1:]))
     with pytest.raises(ReplayError, match="header"):
         replay(nohead, figures=False)
+
+
+def test_record_reevaluation_starts_from_the_initial_graph_run_used(tmp_path):
+    """run builds the initial neighbour sets from the mission positions after forming up (a pair
+    exactly at r is not an edge), then flies; the measured positions put that pair a millimetre
+    inside r, within the hysteresis band, where it must stay a non-edge. Re-evaluation must start
+    from the same initial graph (the record's event), or it would add that edge and differ."""
+    from fleetctl.laws import build_controller
+    from fleetctl.logs.reevaluate import reevaluate_record
+    from fleetctl.state import FleetState
+
+    d = {"name": "band", "law": "flocking", "dim": 2, "duration": 1.0, "dt": 0.05, "seed": 0,
+         "agents": {"count": 3, "input_bound": 2.0, "sensing_radius": 2.0,
+                    "initial": {"position": [[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]]}}}
+    mission = mission_from_dict(d)
+    ctrl = build_controller(mission)
+    p0 = np.array(d["agents"]["initial"]["position"])
+    topo = ctrl.init_topology(FleetState(0.0, p0, np.zeros_like(p0)))
+    assert topo.neighbours.n_edges == 4  # 1-2 and 2-3 only: the pair 1-3 sits exactly at r
+    lines = [{"kind": "header", "version": 1, "mission": mission.to_dict(),
+              "vehicles": [{"index": k, "link": "udpin://0.0.0.0:1454%d" % k, "sysid": k + 1,
+                            "origin_enu": [0, 0, 0]} for k in range(3)],
+              "frame": "ENU", "setpoint_mode": "velocity", "rate_hz": 20},
+             {"kind": "event", "t": 0.0, "what": "initial graph from the mission positions", "vehicle": None,
+              "detail": {"p0": p0.tolist()}}]
+    rng = np.random.default_rng(0)
+    for k in range(20):
+        p = p0 + np.array([[0.0005, 0.0], [0.0, 0.0], [-0.0005, 0.0]]) + rng.normal(0, 1e-4, (3, 2)) * [1, 0]
+        v = rng.normal(0, 0.05, (3, 2))
+        st = FleetState(0.05 * k, p, v)
+        topo = ctrl.update_topology(topo, st)
+        u = ctrl.inputs(st, topo, None)
+        lines.append({"kind": "tick", "t": 0.05 * k, "p": p.tolist(), "v": v.tolist(), "u": u.tolist(),
+                      "setpoint": v.tolist(), "alive": [True] * 3, "telemetry_age_s": [0.0] * 3})
+    assert topo.neighbours.n_edges == 4  # still no 1-3 edge: inside the band (r - ε, r)
+    path = tmp_path / "record.jsonl"
+    path.write_text("\n".join(json.dumps(x) for x in lines) + "\n")
+    res = reevaluate_record(path, mission)
+    assert res["ticks_compared"] == 20
+    assert res["max_diff_N"] < 1e-9

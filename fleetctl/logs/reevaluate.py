@@ -123,6 +123,14 @@ def reevaluate_record(path, mission) -> dict:
             bounds = None if b is None else np.asarray(b, float)
             cmp = _Compare(N)
             continue
+        if kind == "event" and ctrl is not None and topo is None \
+                and obj.get("what") == "initial graph from the mission positions":
+            # run built the initial neighbour sets (the hysteresis memory) from the mission's
+            # positions after forming up there, not from the first measured tick: do the same
+            p0 = np.asarray((obj.get("detail") or {}).get("p0", []), float)
+            if p0.shape == (mission.n_agents, mission.model.dim):
+                topo = ctrl.init_topology(FleetState(float(obj.get("t", 0.0)), p0, np.zeros_like(p0)))
+            continue
         if kind != "tick" or cmp is None:
             continue
         alive = obj["alive"]
