@@ -32,6 +32,8 @@ import time
 import numpy as np
 from numba import njit
 
+from fleetctl.laws._kernels import _flocking_phi as _phi  # APF (4.18) derivative, s saturated into [0, r]
+
 _TINY = 1e-12
 _CLAMP_TOL = 1e-9
 
@@ -58,17 +60,6 @@ def _tanh(x):
         return 1.0 if x > 0 else -1.0
     y = 1.0 - 2.0 / (math.exp(2.0 * z) + 1.0)
     return y if x > 0 else -y
-
-
-@njit(cache=True)
-def _phi(s, r, d, psi_max):
-    if s < 0.0:
-        s = 0.0
-    elif s > r:
-        s = r
-    f = (d - s) * (d - s)
-    g = r * (r - s) * s + f
-    return -psi_max * r * (d - s) * (2.0 * s * (r - s) + (d - s) * (r - 2.0 * s)) / (g * g)
 
 
 @njit(cache=True)

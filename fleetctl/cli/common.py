@@ -14,6 +14,17 @@ console = Console()
 err_console = Console(stderr=True, highlight=False, soft_wrap=True)
 
 
+def fmt_value(x) -> str:
+    """A summary value for a table cell: — for null, yes/no for booleans, 4 significant digits."""
+    if x is None:
+        return "—"
+    if isinstance(x, bool):
+        return "yes" if x else "no"
+    if isinstance(x, float):
+        return f"{x:.4g}"
+    return str(x)
+
+
 def fail(message: str, code: int = 1) -> "typer.Exit":
     """Print ``error: message`` on one line to stderr and return the Exit to raise."""
     err_console.print(f"[bold red]error:[/] {message}", markup=True)

@@ -16,18 +16,8 @@ from typing import Optional
 import typer
 from rich.table import Table
 
-from fleetctl.cli.common import console, err_console, handle_errors
+from fleetctl.cli.common import console, err_console, handle_errors, fmt_value
 from fleetctl.errors import UsageError
-
-
-def _fmt(x) -> str:
-    if x is None:
-        return "—"
-    if isinstance(x, bool):
-        return "yes" if x else "no"
-    if isinstance(x, float):
-        return f"{x:.4g}"
-    return str(x)
 
 
 FLEET_ROWS = [
@@ -43,15 +33,15 @@ def print_summary(s: dict) -> None:
     for c in ("sysid", "samples", "duration [s]", "path [m]", "max speed [m/s]", "modes"):
         t.add_column(c, justify="left" if c == "modes" else "right")
     for v in s["vehicles"]:
-        t.add_row(str(v["sysid"]), str(v["samples"]), _fmt(v["duration_s"]), _fmt(v["path_length_m"]),
-                  _fmt(v["max_speed_m_s"]), ", ".join(v["modes"]))
+        t.add_row(str(v["sysid"]), str(v["samples"]), fmt_value(v["duration_s"]), fmt_value(v["path_length_m"]),
+                  fmt_value(v["max_speed_m_s"]), ", ".join(v["modes"]))
     console.print(t)
     if s.get("n_vehicles", 0) >= 2:
         f = Table(title="fleet", header_style="bold")
         f.add_column("metric")
         f.add_column("value", justify="right")
         for k, label in FLEET_ROWS:
-            f.add_row(label, _fmt(s.get(k)))
+            f.add_row(label, fmt_value(s.get(k)))
         console.print(f)
     r = s.get("reevaluation")
     if r:
@@ -60,8 +50,8 @@ def print_summary(s: dict) -> None:
         for c in ("sysid", "ticks", "max ‖Δu‖ [N]", "rms ‖Δu‖ [N]", "max relative"):
             rt.add_column(c, justify="right")
         for v in r.get("vehicles", []):
-            rt.add_row(str(v["sysid"]), str(v["ticks"]), _fmt(v["max_diff_N"]), _fmt(v["rms_diff_N"]),
-                       _fmt(v["max_diff_relative"]))
+            rt.add_row(str(v["sysid"]), str(v["ticks"]), fmt_value(v["max_diff_N"]), fmt_value(v["rms_diff_N"]),
+                       fmt_value(v["max_diff_relative"]))
         console.print(rt)
         if r.get("error"):
             err_console.print(f"warning: re-evaluation: {r['error']}")

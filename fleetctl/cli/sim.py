@@ -16,18 +16,8 @@ import numpy as np
 import typer
 from rich.table import Table
 
-from fleetctl.cli.common import console, err_console, handle_errors
+from fleetctl.cli.common import console, err_console, handle_errors, fmt_value
 from fleetctl.errors import UsageError
-
-
-def _fmt(x) -> str:
-    if x is None:
-        return "—"
-    if isinstance(x, bool):
-        return "yes" if x else "no"
-    if isinstance(x, float):
-        return f"{x:.4g}"
-    return str(x)
 
 
 SUMMARY_ROWS = [
@@ -50,10 +40,10 @@ def summary_table(summary: dict, title: str) -> Table:
     table.add_column("value", justify="right")
     for key, label in SUMMARY_ROWS:
         if key in summary:
-            table.add_row(label, _fmt(summary[key]))
+            table.add_row(label, fmt_value(summary[key]))
     th = summary.get("theorem_conditions")
     if th is not None:
-        table.add_row("theorem conditions hold", _fmt(bool(th.get("all_hold"))))
+        table.add_row("theorem conditions hold", fmt_value(bool(th.get("all_hold"))))
     return table
 
 
