@@ -242,6 +242,15 @@ def _energy(p, v, ea, eb, ne, kappa, omega, mass, r, d, psi_max, h, has_leader, 
 
 
 @njit(cache=True)
+def _stage(p, v, dp, dv, scale, out_p, out_v):
+    """One Runge-Kutta stage state: out_p = p + scale·dp, out_v = v + scale·dv (N, n)."""
+    for i in range(p.shape[0]):
+        for c in range(p.shape[1]):
+            out_p[i, c] = p[i, c] + scale * dp[i, c]
+            out_v[i, c] = v[i, c] + scale * dv[i, c]
+
+
+@njit(cache=True)
 def _max_ratio(u, ub):
     m = 0.0
     for i in range(u.shape[0]):
@@ -339,22 +348,13 @@ def _run(p, v, mass, kappa, omega, ub, has_ub, r, eps, d, psi_max, vg, vs, h, ha
     for k in range(steps):
         t = k * dt
         hh = min(dt, T_end - t) if k == steps - 1 else dt
-        for i in range(N):
-            for c in range(n):
-                p2[i, c] = p[i, c] + 0.5 * hh * v[i, c]
-                v2[i, c] = v[i, c] + 0.5 * hh * a1[i, c]
+        _stage(p, v, v, a1, 0.5 * hh, p2, v2)
         c2 = _accel(p2, v2, ea, eb, ne, kappa, mass, ub, has_ub, r, d, psi_max, vg, inv_vs, h, has_leader,
                     LP[2 * k + 1], LV[2 * k + 1], xg, inv_xs, ng, u, a2)
-        for i in range(N):
-            for c in range(n):
-                p3[i, c] = p[i, c] + 0.5 * hh * v2[i, c]
-                v3[i, c] = v[i, c] + 0.5 * hh * a2[i, c]
+        _stage(p, v, v2, a2, 0.5 * hh, p3, v3)
         c3 = _accel(p3, v3, ea, eb, ne, kappa, mass, ub, has_ub, r, d, psi_max, vg, inv_vs, h, has_leader,
                     LP[2 * k + 1], LV[2 * k + 1], xg, inv_xs, ng, u, a3)
-        for i in range(N):
-            for c in range(n):
-                p4[i, c] = p[i, c] + hh * v3[i, c]
-                v4[i, c] = v[i, c] + hh * a3[i, c]
+        _stage(p, v, v3, a3, hh, p4, v4)
         c4 = _accel(p4, v4, ea, eb, ne, kappa, mass, ub, has_ub, r, d, psi_max, vg, inv_vs, h, has_leader,
                     LP[2 * k + 2], LV[2 * k + 2], xg, inv_xs, ng, u, a4)
         for i in range(N):

@@ -1,8 +1,7 @@
 """Compiled kernels (numba, ``cache=True``) for the hysteresis update (Definition 3.2).
 
 Each kernel is a fused loop over the edge list doing exactly what the numpy reference in
-:mod:`fleetctl.laws.flocking` / :mod:`fleetctl.graph.hysteresis` does (tests assert equality). They are used by the Controller when numba imports; otherwise the numpy versions
-run. Shapes as in the references: p, v (N, n); src, dst (E,) int64.
+:mod:`fleetctl.laws.flocking` / :mod:`fleetctl.graph.hysteresis` does (tests assert equality). The Controller uses them for large fleets; the numpy versions are the reference. Shapes as in the references: p, v (N, n); src, dst (E,) int64.
 """
 
 from __future__ import annotations
@@ -11,18 +10,7 @@ import math
 
 import numpy as np
 
-try:  # pragma: no cover - numba is a declared dependency; the fallback keeps imports safe
-    from numba import njit
-
-    HAVE_NUMBA = True
-except Exception:  # pragma: no cover
-    HAVE_NUMBA = False
-
-    def njit(*args, **kwargs):
-        def wrap(f):
-            return f
-
-        return wrap if not (len(args) == 1 and callable(args[0])) else args[0]
+from numba import njit
 
 
 @njit(cache=True)

@@ -42,7 +42,7 @@ def _kernels(n: int):
         try:
             from fleetctl.graph import _kernels as K
 
-            _K_MODULE.append(K if K.HAVE_NUMBA else None)
+            _K_MODULE.append(K)
         except Exception:  # pragma: no cover
             _K_MODULE.append(None)
     return _K_MODULE[0]

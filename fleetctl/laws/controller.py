@@ -61,7 +61,7 @@ def _flocking_kernels():
         try:
             from fleetctl.laws import _kernels as K
 
-            _K_MODULE.append(K if K.HAVE_NUMBA else None)
+            _K_MODULE.append(K)
         except Exception:  # pragma: no cover
             _K_MODULE.append(None)
     return _K_MODULE[0]
