@@ -12,7 +12,7 @@ import time
 
 import pytest
 
-mavsdk = pytest.importorskip("mavsdk")  # a declared test dependency; present in CI
+import mavsdk  # noqa: F401  a declared test dependency: a missing install must fail, not skip
 from mavsdk import ComponentType, Configuration  # noqa: E402
 from mavsdk.asyncio import Mavsdk  # noqa: E402
 from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
