@@ -90,5 +90,5 @@ def test_fast_tanh_matches_numpy_everywhere():
     out = np.empty_like(x)
     apply(x, out)
     ref = np.tanh(x)
-    assert np.all(np.abs(out - ref) <= 1e-15 * np.maximum(np.abs(ref), 1e-300) + 1e-300)
+    assert np.all(np.abs(out - ref) <= 6e-16 * np.maximum(np.abs(ref), 1e-300) + 1e-300)
     assert np.array_equal(np.sign(out), np.sign(ref))

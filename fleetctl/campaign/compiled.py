@@ -30,12 +30,11 @@ import math
 import time
 
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
 
-from fleetctl.laws._kernels import _flocking_phi as _phi  # APF (4.18) derivative, s saturated into [0, r]
 
-_TINY = 1e-12
-_CLAMP_TOL = 1e-9
 
 
 def supports(mission) -> bool:
@@ -46,92 +45,192 @@ def supports(mission) -> bool:
 
 
 # ----------------------------------------------------------------------------------- kernels
-@njit(cache=True, inline="always")
+# Layout. The fleet is one array Y (N, 2n) = [p | v] per agent, and a Runge-Kutta stage derivative
+# K (N, 2n) = [v | a]. The interaction pairs are kept sorted by (a, b), a < b, with CSR offsets
+# st (N + 1,) by first agent. One force evaluation is three loops: gather the pair differences into
+# structure-of-arrays rows D (2n, ne) (scalar: indexed loads), the per-pair arithmetic over those
+# rows (LLVM turns it into SIMD code: branch-free, one division per pair), and a scatter of the
+# antisymmetric pair term back to the agents.
+#
+# Numba settings: error_model="numpy" drops the ZeroDivisionError branch numba puts behind every
+# division (it blocks vectorisation); "contract" lets LLVM fuse a*b + c into FMA. No reassociation:
+# every sum is taken in a fixed order, so a trial gives the same bits on every worker. The fleet's
+# dimension n reaches the kernels as the length of the tuple ``dims`` (a compile-time constant:
+# numba compiles one specialisation per n, and the per-component loops unroll).
+_FM = dict(cache=True, error_model="numpy", fastmath={"contract"})
+_INL = dict(inline="always", **_FM)
+
+
+@intrinsic
+def _f64_from_bits(typingctx, x):
+    """The float64 whose IEEE-754 bit pattern is the int64 ``x`` (an LLVM bitcast, vectorisable;
+    used to build 2**m exactly as ((m + 1023) << 52))."""
+    sig = types.float64(types.int64)
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.DoubleType())
+
+    return sig, codegen
+
+
+@njit(**_INL)
+def _tanh_nd(x):
+    """tanh(x) as (numerator, denominator), branch-free so that a loop of it vectorises and
+    several quotients can share one division.
+
+    tanh x = (1 − e)/(1 + e), e = e^{−2x} = 2^m e^ρ (x clamped to ±22, where tanh is ±1 in
+    double precision; m = round(−2x/ln 2), ρ the reduced argument, |ρ| ≤ ln2/2). Cephes's exp
+    writes e^ρ = B/A with A = Q(ρ²) − ρP(ρ²), B = Q(ρ²) + ρP(ρ²), so, with s = 2^m,
+    tanh x = ((1 − s)Q − (1 + s)ρP) / ((1 + s)Q − (1 − s)ρP). For |x| < 0.17 (m = 0) the
+    numerator is exactly −2ρP, so small arguments keep full relative precision. Within 2.5 ulp
+    of numpy's tanh everywhere (tests/test_sweep_compiled.py).
+    """
+    y = -2.0 * min(max(x, -22.0), 22.0)
+    m = math.floor(y * 1.4426950408889634 + 0.5)
+    rho = (y - m * 6.93145751953125e-1) - m * 1.42860682030941723212e-6
+    rr = rho * rho
+    pe = rho * ((1.26177193074810590878e-4 * rr + 3.02994407707441961300e-2) * rr + 9.99999999999999999910e-1)
+    qe = ((3.00198505138664455042e-6 * rr + 2.52448340349684104192e-3) * rr + 2.27265548208155028766e-1) * rr + 2.0
+    s = _f64_from_bits((np.int64(m) + 1023) << 52)
+    return (1.0 - s) * qe - (1.0 + s) * pe, (1.0 + s) * qe - (1.0 - s) * pe
+
+
+@njit(**_INL)
 def _tanh(x):
-    """tanh(x) to within 4e-16 relative of numpy's (Cephes rational for |x| < 0.625, else
-    1 − 2/(e^{2|x|} + 1)); about twice as fast as the libm call numba makes for math.tanh."""
-    z = abs(x)
-    if z < 0.625:
-        s = x * x
-        P = (-9.64399179425052238628e-1 * s - 9.92877231001918586564e1) * s - 1.61468768441708447952e3
-        Q = ((s + 1.12811678491632931402e2) * s + 2.23548839060100448583e3) * s + 4.84406305325125486048e3
-        return x + x * s * P / Q
-    if z > 22.0:
-        return 1.0 if x > 0 else -1.0
-    y = 1.0 - 2.0 / (math.exp(2.0 * z) + 1.0)
-    return y if x > 0 else -y
+    """tanh(x) within 2.5 ulp of numpy's (see :func:`_tanh_nd`)."""
+    a, b = _tanh_nd(x)
+    return a / b
 
 
-@njit(cache=True)
+@njit(**_INL)
+def _apf_nd(s, r, d, psi_max):
+    """The APF of (4.18) at distance s (saturated into [0, r]) as two numerators over one
+    denominator: returns (nf, nψ, den) with φ(s)/max(s, 1e-12) = nf/den and ψ(s) = nψ/den,
+    den = g²·max(s, 1e-12), g = r(r − s)s + (d − s)²."""
+    t = min(max(s, 0.0), r)
+    e = d - t
+    g = r * (r - t) * t + e * e
+    gs = g * max(s, 1e-12)
+    return -psi_max * r * e * (2.0 * t * (r - t) + e * (r - 2.0 * t)), psi_max * e * e * gs, g * gs
+
+
+@njit(**_INL)
 def _psi(s, r, d, psi_max):
-    if s < 0.0:
-        s = 0.0
-    elif s > r:
-        s = r
-    f = (d - s) * (d - s)
-    return psi_max * f / (r * (r - s) * s + f)
+    """The APF ψ of (4.18), s saturated into [0, r]."""
+    t = min(max(s, 0.0), r)
+    f = (d - t) * (d - t)
+    return psi_max * f / (r * (r - t) * t + f)
 
 
-@njit(cache=True)
-def _cell_key(p, i, cs, lo):
-    key = 0
-    for c in range(p.shape[1]):
-        key = key * 2097152 + int(math.floor((p[i, c] - lo[c]) / cs)) + 1
-    return key
+@njit(**_INL)
+def _sum(x, m):
+    """Σ x[:m] in a fixed order (eight interleaved partial sums, then a fixed tree)."""
+    a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = 0.0
+    k = 0
+    while k + 8 <= m:
+        a0 += x[k]
+        a1 += x[k + 1]
+        a2 += x[k + 2]
+        a3 += x[k + 3]
+        a4 += x[k + 4]
+        a5 += x[k + 5]
+        a6 += x[k + 6]
+        a7 += x[k + 7]
+        k += 8
+    while k < m:
+        a0 += x[k]
+        k += 1
+    return ((a0 + a1) + (a2 + a3)) + ((a4 + a5) + (a6 + a7))
 
 
-@njit(cache=True)
-def _candidates(p, cs):
-    """Unordered pairs (a < b) closer than cs, sorted by a*N + b, via a cell grid of size cs."""
-    N, n = p.shape
+@njit(**_FM)
+def _lower_bound(sk, key):
+    lo = 0
+    hi = sk.shape[0]
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if sk[mid] < key:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@njit(**_FM)
+def _candidates(Y, cs, dims):
+    """Unordered pairs (a < b) closer than cs, sorted by (a, b), from the positions Y[:, :n].
+
+    Cell grid of side cs: agents sorted by cell key (row-major, last dimension fastest, so the
+    three cells adjacent along it are one run of the sorted keys); each agent scans the 3^(n-1)
+    runs around its cell (one binary search each). The pairs are then grouped by first agent
+    (counting sort) and each group sorted by second agent.
+    """
+    n = len(dims)
+    N = Y.shape[0]
     lo = np.empty(n)
     for c in range(n):
-        lo[c] = p[:, c].min()
+        m_ = np.inf
+        for i in range(N):
+            m_ = min(m_, Y[i, c])
+        lo[c] = m_
+    cell = np.empty((N, n), dtype=np.int64)
     keys = np.empty(N, dtype=np.int64)
     for i in range(N):
-        keys[i] = _cell_key(p, i, cs, lo)
+        key = 0
+        for c in range(n):
+            q = int(math.floor((Y[i, c] - lo[c]) / cs)) + 1
+            cell[i, c] = q
+            key = key * 2097152 + q
+        keys[i] = key
     order = np.argsort(keys)
     sk = keys[order]
-    cap = 16 * N + 16
+    cap = 8 * N + 16
     A = np.empty(cap, dtype=np.int64)
     B = np.empty(cap, dtype=np.int64)
     m = 0
     cs2 = cs * cs
-    noff = 3 ** n
-    cell = np.empty(n, dtype=np.int64)
+    nrow = 3 ** (n - 1)
     for i in range(N):
-        for c in range(n):
-            cell[c] = int(math.floor((p[i, c] - lo[c]) / cs)) + 1
-        for o in range(noff):
+        for o in range(nrow):
             q = o
             key = 0
-            for c in range(n):
-                key = key * 2097152 + cell[c] + (q % 3) - 1
+            for c in range(n - 1):
+                key = key * 2097152 + cell[i, c] + (q % 3) - 1
                 q //= 3
-            k = np.searchsorted(sk, key)
-            while k < N and sk[k] == key:
-                j = order[k]
-                if j > i:
-                    s2 = 0.0
-                    for c in range(n):
-                        dx = p[i, c] - p[j, c]
-                        s2 += dx * dx
-                    if s2 < cs2:
-                        if m == cap:
-                            cap *= 2
-                            A2 = np.empty(cap, dtype=np.int64)
-                            B2 = np.empty(cap, dtype=np.int64)
-                            A2[:m] = A[:m]
-                            B2[:m] = B[:m]
-                            A, B = A2, B2
-                        A[m] = i
-                        B[m] = j
-                        m += 1
-                k += 1
-    A = A[:m]
-    B = B[:m]
-    o = np.argsort(A * N + B)
-    return A[o].copy(), B[o].copy()
+            key = key * 2097152 + cell[i, n - 1]
+            k = _lower_bound(sk, key - 1)
+            k_end = _lower_bound(sk, key + 2)
+            if m + (k_end - k) > cap:
+                cap = 2 * (m + (k_end - k)) + 16
+                A2 = np.empty(cap, dtype=np.int64)
+                B2 = np.empty(cap, dtype=np.int64)
+                A2[:m] = A[:m]
+                B2[:m] = B[:m]
+                A = A2
+                B = B2
+            for kk in range(k, k_end):
+                j = order[kk]
+                s2 = 0.0
+                for c in range(n):
+                    dx = Y[i, c] - Y[j, c]
+                    s2 += dx * dx
+                A[m] = i
+                B[m] = j
+                m += (j > i) & (s2 < cs2)
+    # group by first agent (A is already non-decreasing: agents were visited in index order),
+    # then sort each group by second agent
+    first = 0
+    for x in range(1, m + 1):
+        if x == m or A[x] != A[first]:
+            for z in range(first + 1, x):
+                bj = B[z]
+                y = z - 1
+                while y >= first and B[y] > bj:
+                    B[y + 1] = B[y]
+                    y -= 1
+                B[y + 1] = bj
+            first = x
+    return A[:m].copy(), B[:m].copy()
 
 
 @njit(cache=True)
@@ -155,187 +254,386 @@ def _connected(N, ea, eb, ne):
     return comps <= 1
 
 
-@njit(cache=True)
-def _accel(p, v, ea, eb, ne, kappa, mass, ub, has_ub, r, d, psi_max, vg, inv_vs, h, has_leader,
-           lp, lv, xg, inv_xs, ng, u, acc):
-    """u (N, n) of (4.4)/(4.22) over the ne on-pairs, then the clamped acceleration; returns
-    whether the clamp engaged."""
-    N, n = p.shape
-    for i in range(N):
-        for c in range(n):
-            u[i, c] = 0.0
-    for k in range(ne):
-        a = ea[k]
-        b = eb[k]
-        s2 = 0.0
-        for c in range(n):
-            dx = p[a, c] - p[b, c]
-            s2 += dx * dx
-        s = math.sqrt(s2)
-        f = _phi(s, r, d, psi_max) / max(s, 1e-12)
-        for c in range(n):
-            g = f * (p[a, c] - p[b, c]) + vg * _tanh((v[a, c] - v[b, c]) * inv_vs)
-            u[a, c] -= kappa[a] * g
-            u[b, c] += kappa[b] * g
-    if has_leader:
-        for i in range(N):
-            if h[i] != 0.0:
-                for c in range(n):
-                    u[i, c] -= h[i] * (xg * _tanh((p[i, c] - lp[c]) * inv_xs)
-                                       + ng * _tanh((v[i, c] - lv[c]) * inv_vs))
-    clamped = False
-    for i in range(N):
-        scale = 1.0
-        if has_ub:
-            nrm2 = 0.0
-            for c in range(n):
-                nrm2 += u[i, c] * u[i, c]
-            nrm = math.sqrt(nrm2)
-            if nrm > ub[i] * (1.0 + 1e-9):
-                clamped = True
-                scale = ub[i] / nrm
-        for c in range(n):
-            acc[i, c] = u[i, c] * scale / mass[i]
-    return clamped
+@njit(**_INL)
+def _tanh_nd_small(x):
+    """tanh(x) for |x| < 0.625 as (numerator, denominator): Cephes's rational x + x s P(s)/Q(s),
+    s = x² (a third of the work of :func:`_tanh_nd`)."""
+    s = x * x
+    P = (-9.64399179425052238628e-1 * s - 9.92877231001918586564e1) * s - 1.61468768441708447952e3
+    Q = ((s + 1.12811678491632931402e2) * s + 2.23548839060100448583e3) * s + 4.84406305325125486048e3
+    return x * Q + x * s * P, Q
 
 
-@njit(cache=True)
-def _energy(p, v, ea, eb, ne, kappa, omega, mass, r, d, psi_max, h, has_leader, lp, lv, xg, xs):
-    """(4.9) (leaderless: velocities about the ω_i m_i-weighted mean) or (4.25) as in
-    :func:`fleetctl.laws.flocking.flocking_energy`."""
-    N, n = p.shape
-    E = 0.0
-    for k in range(ne):
-        a = ea[k]
-        b = eb[k]
-        s2 = 0.0
-        for c in range(n):
-            dx = p[a, c] - p[b, c]
-            s2 += dx * dx
-        E += 0.5 * (omega[a] * kappa[a] + omega[b] * kappa[b]) * _psi(math.sqrt(s2), r, d, psi_max)
-    vbar = np.zeros(n)
-    if not has_leader:
-        W = 0.0
-        for i in range(N):
-            W += omega[i] * mass[i]
-            for c in range(n):
-                vbar[c] += omega[i] * mass[i] * v[i, c]
-        for c in range(n):
-            vbar[c] /= W
+@njit(**_FM)
+def _pair_loop(D, ne, r, d, psi_max, vg, inv_vs, EW, G, small, dims):
+    """The pairs k < ne of :func:`_pair_terms`; ``small``: every |v_ab,c|/σ_v < 0.625 (the short
+    tanh applies). One vectorised loop per dimension, one division per pair."""
+    n = len(dims)
+    x0 = D[0]
+    g0 = G[0]
+    ge = G[n]
+    if n == 1:
+        v0 = D[1]
+        for k in range(ne):
+            nf, np_, dn = _apf_nd(abs(x0[k]), r, d, psi_max)
+            n0, d0 = _tanh_nd_small(v0[k] * inv_vs) if small else _tanh_nd(v0[k] * inv_vs)
+            R = 1.0 / (dn * d0)
+            g0[k] = nf * d0 * R * x0[k] + vg * n0 * dn * R
+            ge[k] = EW[k] * np_ * d0 * R
+    elif n == 2:
+        x1 = D[1]
+        v0 = D[2]
+        v1 = D[3]
+        g1 = G[1]
+        for k in range(ne):
+            nf, np_, dn = _apf_nd(math.sqrt(x0[k] * x0[k] + x1[k] * x1[k]), r, d, psi_max)
+            n0, d0 = _tanh_nd_small(v0[k] * inv_vs) if small else _tanh_nd(v0[k] * inv_vs)
+            n1, d1 = _tanh_nd_small(v1[k] * inv_vs) if small else _tanh_nd(v1[k] * inv_vs)
+            R = 1.0 / (dn * (d0 * d1))
+            dd = (d0 * d1) * R
+            q = vg * dn * R
+            f = nf * dd
+            g0[k] = f * x0[k] + q * (d1 * n0)
+            g1[k] = f * x1[k] + q * (d0 * n1)
+            ge[k] = EW[k] * np_ * dd
     else:
-        for c in range(n):
-            vbar[c] = lv[c]
-        for i in range(N):
-            if h[i] != 0.0:
-                lc = 0.0
-                for c in range(n):
-                    x = abs((p[i, c] - lp[c]) / xs)
-                    lc += x + math.log1p(math.exp(-2.0 * x)) - math.log(2.0)
-                E += omega[i] * h[i] * xg * xs * lc
+        x1 = D[1]
+        x2 = D[2]
+        v0 = D[3]
+        v1 = D[4]
+        v2 = D[5]
+        g1 = G[1]
+        g2 = G[2]
+        for k in range(ne):
+            nf, np_, dn = _apf_nd(math.sqrt(x0[k] * x0[k] + x1[k] * x1[k] + x2[k] * x2[k]), r, d, psi_max)
+            n0, d0 = _tanh_nd_small(v0[k] * inv_vs) if small else _tanh_nd(v0[k] * inv_vs)
+            n1, d1 = _tanh_nd_small(v1[k] * inv_vs) if small else _tanh_nd(v1[k] * inv_vs)
+            n2, d2 = _tanh_nd_small(v2[k] * inv_vs) if small else _tanh_nd(v2[k] * inv_vs)
+            R = 1.0 / (dn * (d0 * d1 * d2))
+            dd = (d0 * d1 * d2) * R
+            q = vg * dn * R
+            f = nf * dd
+            g0[k] = f * x0[k] + q * (d1 * d2 * n0)
+            g1[k] = f * x1[k] + q * (d0 * d2 * n1)
+            g2[k] = f * x2[k] + q * (d0 * d1 * n2)
+            ge[k] = EW[k] * np_ * dd
+
+
+@njit(**_FM)
+def _pair_terms(D, ne, r, d, psi_max, vg, inv_vs, EW, G, dims):
+    """Per pair k < ne, from D (2n, ne) = [p_a − p_b | v_a − v_b]: G[c, k] = φ(s)/s·(p_a − p_b)_c
+    + c_v tanh((v_a − v_b)_c/σ_v) (the pair term of (4.4)) and G[n, k] = EW[k]·ψ(s) (its energy
+    share in (4.9)). When every tanh argument is below 0.625 (a flock near alignment) the short
+    tanh serves all pairs."""
+    n = len(dims)
+    big = 0
+    for c in range(n):
+        vc = D[n + c]
+        for k in range(ne):
+            big += abs(vc[k] * inv_vs) >= 0.625
+    if big == 0:
+        _pair_loop(D, ne, r, d, psi_max, vg, inv_vs, EW, G, True, dims)
+    else:
+        _pair_loop(D, ne, r, d, psi_max, vg, inv_vs, EW, G, False, dims)
+
+
+@njit(**_FM)
+def _accel(Y, K, eb, st, ne, EW, kappa, invm, ub, inv_ub, has_ub, r, d, psi_max, vg, inv_vs, hidx, hval,
+           lp, lv, xg, inv_xs, ng, D, G, U, S, dims):
+    """One evaluation of the closed loop at the stage state Y (N, 2n): K[:, :n] = v and
+    K[:, n:] = the clamped acceleration u·scale/m, u of (4.4)/(4.22) over the ne on-pairs (CSR
+    st, second agents eb) and the informed agents hidx (gains hval).
+
+    Returns (clamp engaged, max_i ‖u_i‖/ū_i, Σ_pairs EW ψ). D (2n, ≥ne), G (n+1, ≥ne), U (N, n),
+    S (N) are scratch."""
+    n = len(dims)
+    N = Y.shape[0]
+    for a in range(N):  # gather the pair differences
+        for k in range(st[a], st[a + 1]):
+            b = eb[k]
+            for c in range(2 * n):
+                D[c, k] = Y[a, c] - Y[b, c]
+    _pair_terms(D, ne, r, d, psi_max, vg, inv_vs, EW, G, dims)
     for i in range(N):
-        k2 = 0.0
         for c in range(n):
-            dv = v[i, c] - vbar[c]
-            k2 += dv * dv
-        E += 0.5 * omega[i] * mass[i] * k2
+            U[i, c] = 0.0
+    for a in range(N):  # scatter: u_a −= κ_a g_ab, u_b += κ_b g_ab (κ applied once per agent)
+        s0 = 0.0
+        s1 = 0.0
+        s2 = 0.0
+        for k in range(st[a], st[a + 1]):
+            b = eb[k]
+            g = G[0, k]
+            s0 += g
+            U[b, 0] += g
+            if n > 1:
+                g = G[1, k]
+                s1 += g
+                U[b, 1] += g
+            if n > 2:
+                g = G[2, k]
+                s2 += g
+                U[b, 2] += g
+        ka = kappa[a]  # complete now: every pair of agent a has been added
+        U[a, 0] = (U[a, 0] - s0) * ka
+        if n > 1:
+            U[a, 1] = (U[a, 1] - s1) * ka
+        if n > 2:
+            U[a, 2] = (U[a, 2] - s2) * ka
+    for q in range(hidx.shape[0]):  # leader terms of (4.22), informed agents only
+        i = hidx[q]
+        for c in range(n):
+            U[i, c] -= hval[q] * (xg * _tanh((Y[i, c] - lp[c]) * inv_xs) + ng * _tanh((Y[i, n + c] - lv[c]) * inv_vs))
+    for i in range(N):
+        s = 0.0
+        for c in range(n):
+            s += U[i, c] * U[i, c]
+        S[i] = s
+    nclamp = 0
+    ratio = 0.0
+    if has_ub:
+        for i in range(N):
+            nrm = math.sqrt(S[i])
+            ratio = max(ratio, nrm * inv_ub[i])
+            over = nrm > ub[i] * (1.0 + 1e-9)
+            nclamp += over
+            S[i] = (ub[i] / nrm if over else 1.0) * invm[i]
+    else:
+        for i in range(N):
+            S[i] = invm[i]
+    for i in range(N):
+        for c in range(n):
+            K[i, c] = Y[i, n + c]
+            K[i, n + c] = U[i, c] * S[i]
+    return nclamp > 0, ratio, _sum(G[n], ne)
+
+
+@njit(**_FM)
+def _hysteresis(Y, ca, cb, on, C, r, eps, chg, dims):
+    """Definition 3.2 over the C candidate pairs at positions Y[:, :n]: an on-pair switches off
+    at distance ≥ r, an off-pair on below r − ε; ``on`` (C,) holds 1/0. Branch-free; the indices
+    of the pairs that switched go to chg[:removed + added]. Returns (removed, added, smallest
+    squared candidate distance)."""
+    n = len(dims)
+    r2 = r * r
+    re2 = (r - eps) * (r - eps) if r > eps else -1.0
+    rem = 0
+    add = 0
+    mn = np.inf
+    for k in range(C):
+        a = ca[k]
+        b = cb[k]
+        s2 = 0.0
+        for c in range(n):
+            dx = Y[a, c] - Y[b, c]
+            s2 += dx * dx
+        mn = min(mn, s2)
+        was = on[k]
+        now = np.int8(s2 < (r2 if was else re2))
+        chg[rem + add] = k
+        rem += was > now
+        add += now > was
+        on[k] = now
+    return rem, add, mn
+
+
+@njit(**_FM)
+def _switched_energy(Y, ca, cb, on, W, chg, nchg, r, d, psi_max, dims):
+    """Σ over the switched pairs chg[:nchg] of ±W·ψ(s): + for a pair now off, − for one now on
+    (the energy over the old edge set minus that over the new one, at the same positions)."""
+    n = len(dims)
+    E = 0.0
+    for q in range(nchg):
+        k = chg[q]
+        s2 = 0.0
+        for c in range(n):
+            dx = Y[ca[k], c] - Y[cb[k], c]
+            s2 += dx * dx
+        e = W[k] * _psi(math.sqrt(s2), r, d, psi_max)
+        E += -e if on[k] else e
     return E
 
 
-@njit(cache=True)
-def _stage(p, v, dp, dv, scale, out_p, out_v):
-    """One Runge-Kutta stage state: out_p = p + scale·dp, out_v = v + scale·dv (N, n)."""
-    for i in range(p.shape[0]):
-        for c in range(p.shape[1]):
-            out_p[i, c] = p[i, c] + scale * dp[i, c]
-            out_v[i, c] = v[i, c] + scale * dv[i, c]
-
-
-@njit(cache=True)
-def _max_ratio(u, ub):
-    m = 0.0
-    for i in range(u.shape[0]):
-        s = 0.0
-        for c in range(u.shape[1]):
-            s += u[i, c] * u[i, c]
-        q = math.sqrt(s) / ub[i]
-        if q > m:
-            m = q
-    return m
-
-
-@njit(cache=True)
-def _spread(v):
-    """2 · max_i ‖v_i − mean v‖ (the alignment proxy of the campaign's convergence time)."""
-    N, n = v.shape
-    mean = np.zeros(n)
-    for i in range(N):
-        for c in range(n):
-            mean[c] += v[i, c]
-    for c in range(n):
-        mean[c] /= N
-    m = 0.0
-    for i in range(N):
-        s = 0.0
-        for c in range(n):
-            dv = v[i, c] - mean[c]
-            s += dv * dv
-        if s > m:
-            m = s
-    return 2.0 * math.sqrt(m)
-
-
-@njit(cache=True)
-def _compact(ca, cb, on, ea, eb):
+@njit(**_FM)
+def _compact(ca, cb, on, C, W, ea, eb, EW, st, N):
+    """The on-pairs of the candidate list into ea, eb, EW (branch-free), and the CSR offsets st
+    (N + 1,) by first agent; returns their count."""
     ne = 0
-    for k in range(ca.shape[0]):
-        if on[k]:
-            ea[ne] = ca[k]
-            eb[ne] = cb[k]
-            ne += 1
+    for k in range(C):
+        ea[ne] = ca[k]
+        eb[ne] = cb[k]
+        EW[ne] = W[k]
+        ne += on[k]
+    for i in range(N + 1):
+        st[i] = 0
+    for k in range(ne):  # ea is sorted: the last pair of agent a sets st[a + 1]
+        st[ea[k] + 1] = k + 1
+    for i in range(N):  # agents without pairs inherit the previous offset
+        st[i + 1] = max(st[i + 1], st[i])
     return ne
 
 
-@njit(cache=True)
+@njit(**_FM)
+def _energy_rest(Y, omega, mass, hidx, hval, has_leader, lp, lv, xg, xs, T, dims):
+    """The agent part of (4.9) (leaderless: kinetic energy about the ω_i m_i-weighted mean
+    velocity) or (4.25) (about the leader's velocity, plus the leader potential); T (N) scratch."""
+    n = len(dims)
+    N = Y.shape[0]
+    E = 0.0
+    vbar = np.zeros(n)
+    if not has_leader:
+        for i in range(N):
+            T[i] = omega[i] * mass[i]
+        W = _sum(T, N)
+        for c in range(n):
+            for i in range(N):
+                T[i] = omega[i] * mass[i] * Y[i, n + c]
+            vbar[c] = _sum(T, N) / W
+    else:
+        for c in range(n):
+            vbar[c] = lv[c]
+        for q in range(hidx.shape[0]):
+            i = hidx[q]
+            lc = 0.0
+            for c in range(n):
+                x = abs((Y[i, c] - lp[c]) / xs)
+                lc += x + math.log1p(math.exp(-2.0 * x)) - math.log(2.0)
+            E += omega[i] * hval[q] * xg * xs * lc
+    for i in range(N):
+        k2 = 0.0
+        for c in range(n):
+            dv = Y[i, n + c] - vbar[c]
+            k2 += dv * dv
+        T[i] = 0.5 * omega[i] * mass[i] * k2
+    return E + _sum(T, N)
+
+
+@njit(**_FM)
+def _spread(Y, T, dims):
+    """2 · max_i ‖v_i − mean v‖ (the alignment proxy of the convergence time)."""
+    n = len(dims)
+    N = Y.shape[0]
+    mean = np.zeros(n)
+    for c in range(n):
+        for i in range(N):
+            T[i] = Y[i, n + c]
+        mean[c] = _sum(T, N) / N
+    m = 0.0
+    for i in range(N):
+        s = 0.0
+        for c in range(n):
+            dv = Y[i, n + c] - mean[c]
+            s += dv * dv
+        m = max(m, s)
+    return 2.0 * math.sqrt(m)
+
+
+@njit(**_FM)
+def _stage(Y, K, scale, out):
+    """out = Y + scale·K (one Runge-Kutta stage state), over the flat (N, 2n) arrays."""
+    y = Y.reshape(-1)
+    k = K.reshape(-1)
+    o = out.reshape(-1)
+    for i in range(y.shape[0]):
+        o[i] = y[i] + scale * k[i]
+
+
+@njit(**_FM)
+def _rk4_update(Y, k1, k2, k3, k4, w):
+    """Y += w (k1 + 2 k2 + 2 k3 + k4), w = h/6."""
+    y = Y.reshape(-1)
+    a = k1.reshape(-1)
+    b = k2.reshape(-1)
+    e = k3.reshape(-1)
+    f = k4.reshape(-1)
+    for i in range(y.shape[0]):
+        y[i] = y[i] + w * (a[i] + 2 * b[i] + 2 * e[i] + f[i])
+
+
+@njit(**_FM)
+def _max_disp(Y, Pref, dims):
+    """max_i ‖p_i − Pref_i‖²."""
+    n = len(dims)
+    m = 0.0
+    for i in range(Y.shape[0]):
+        s = 0.0
+        for c in range(n):
+            dx = Y[i, c] - Pref[i, c]
+            s += dx * dx
+        m = max(m, s)
+    return m
+
+
+@njit(**_FM)
+def _carry(ca, cb, on, na, nb, N):
+    """Membership of the new candidate list (na, nb) carried over from (ca, cb, on); both lists
+    are sorted by (a, b)."""
+    non = np.zeros(na.shape[0], dtype=np.int8)
+    C = ca.shape[0]
+    q = 0
+    for j in range(na.shape[0]):
+        key = na[j] * N + nb[j]
+        while q < C and ca[q] * N + cb[q] < key:
+            q += 1
+        if q < C and ca[q] * N + cb[q] == key:
+            non[j] = on[q]
+    return non
+
+
+@njit(**_FM)
+def _alloc(C, n):
+    """Per-pair storage for C candidates: ea, eb, EW, D (2n, C), G (n + 1, C)."""
+    return (np.empty(C, dtype=np.int64), np.empty(C, dtype=np.int64), np.empty(C),
+            np.empty((2 * n, C)), np.empty((n + 1, C)))
+
+
+@njit(**_FM)
 def _run(p, v, mass, kappa, omega, ub, has_ub, r, eps, d, psi_max, vg, vs, h, has_leader, LP, LV,
-         xg, xs, ng, dt, T_end, steps, skin, spread_out):
-    """The whole closed loop; returns (min_pair, lost, added, switches, connected_all,
-    max_ratio, clamp_steps, E0, E_end, inc_max, p, v)."""
-    N, n = p.shape
+         xg, xs, ng, dt, T_end, steps, skin, spread_out, dims):
+    """The whole closed loop; p, v (N, n) in, returns (min_pair, lost, added, switches,
+    connected_all, max_ratio, clamp_steps, E0, E_end, inc_max, Y) with Y (N, 2n) = [p | v] at
+    T_end."""
+    n = len(dims)
+    N = p.shape[0]
+    Y = np.empty((N, 2 * n))
+    for i in range(N):
+        for c in range(n):
+            Y[i, c] = p[i, c]
+            Y[i, n + c] = v[i, c]
     inv_vs = 1.0 / vs
     inv_xs = 1.0 / xs
-    ca, cb = _candidates(p, r + skin)
+    invm = 1.0 / mass
+    if has_leader:
+        hidx = np.nonzero(h)[0]
+    else:
+        hidx = np.zeros(0, dtype=np.int64)
+    hval = h[hidx].copy()
+    wk = omega * kappa
+    T = np.empty(N)
+    U = np.empty((N, n))
+    S = np.empty(N)
+    inv_ub = 1.0 / ub
+    st = np.zeros(N + 1, dtype=np.int64)
+
+    ca, cb = _candidates(Y, r + skin, dims)
     C = ca.shape[0]
-    on = np.empty(C, dtype=np.bool_)
-    min_pair = np.inf
-    for k in range(C):
-        s2 = 0.0
-        for c in range(n):
-            dx = p[ca[k], c] - p[cb[k], c]
-            s2 += dx * dx
-        s = math.sqrt(s2)
-        on[k] = s < r
-        if s < min_pair:
-            min_pair = s
-    p_ref = p.copy()
-    ea = np.empty(C, dtype=np.int64)
-    eb = np.empty(C, dtype=np.int64)
-    ne = _compact(ca, cb, on, ea, eb)
+    W = 0.5 * (wk[ca] + wk[cb])
+    ea, eb, EW, D, G = _alloc(C, n)
+    on = np.zeros(C, dtype=np.int8)
+    chg = np.empty(C, dtype=np.int64)
+    _, _, mn = _hysteresis(Y, ca, cb, on, C, r, 0.0, chg, dims)  # from all-off, ε = 0: on ⇔ s < r
+    min_pair = math.sqrt(mn)
+    Pref = Y.copy()
+    ne = _compact(ca, cb, on, C, W, ea, eb, EW, st, N)
     connected_all = _connected(N, ea, eb, ne)
-    u = np.empty((N, n))
-    a1 = np.empty((N, n))
-    a2 = np.empty((N, n))
-    a3 = np.empty((N, n))
-    a4 = np.empty((N, n))
-    p2 = np.empty((N, n))
-    v2 = np.empty((N, n))
-    p3 = np.empty((N, n))
-    v3 = np.empty((N, n))
-    p4 = np.empty((N, n))
-    v4 = np.empty((N, n))
-    c1 = _accel(p, v, ea, eb, ne, kappa, mass, ub, has_ub, r, d, psi_max, vg, inv_vs, h, has_leader,
-                LP[0], LV[0], xg, inv_xs, ng, u, a1)
-    max_ratio = _max_ratio(u, ub) if has_ub else 0.0
-    E = _energy(p, v, ea, eb, ne, kappa, omega, mass, r, d, psi_max, h, has_leader, LP[0], LV[0], xg, xs)
+    k1 = np.empty((N, 2 * n))
+    k2 = np.empty((N, 2 * n))
+    k3 = np.empty((N, 2 * n))
+    k4 = np.empty((N, 2 * n))
+    Ys = np.empty((N, 2 * n))
+    c1, max_ratio, Ep = _accel(Y, k1, eb, st, ne, EW, kappa, invm, ub, inv_ub, has_ub, r, d, psi_max, vg, inv_vs,
+                               hidx, hval, LP[0], LV[0], xg, inv_xs, ng, D, G, U, S, dims)
+    E = Ep + _energy_rest(Y, omega, mass, hidx, hval, has_leader, LP[0], LV[0], xg, xs, T, dims)
     E0 = E
     interval_min = E
     inc_max = 0.0
@@ -343,92 +641,65 @@ def _run(p, v, mass, kappa, omega, ub, has_ub, r, eps, d, psi_max, vg, vs, h, ha
     added = 0
     switches = 0
     clamp_steps = 0
-    spread_out[0] = _spread(v)
-    half = 0.5 * skin
+    spread_out[0] = _spread(Y, T, dims)
+    half2 = (0.5 * skin) ** 2
     for k in range(steps):
         t = k * dt
         hh = min(dt, T_end - t) if k == steps - 1 else dt
-        _stage(p, v, v, a1, 0.5 * hh, p2, v2)
-        c2 = _accel(p2, v2, ea, eb, ne, kappa, mass, ub, has_ub, r, d, psi_max, vg, inv_vs, h, has_leader,
-                    LP[2 * k + 1], LV[2 * k + 1], xg, inv_xs, ng, u, a2)
-        _stage(p, v, v2, a2, 0.5 * hh, p3, v3)
-        c3 = _accel(p3, v3, ea, eb, ne, kappa, mass, ub, has_ub, r, d, psi_max, vg, inv_vs, h, has_leader,
-                    LP[2 * k + 1], LV[2 * k + 1], xg, inv_xs, ng, u, a3)
-        _stage(p, v, v3, a3, hh, p4, v4)
-        c4 = _accel(p4, v4, ea, eb, ne, kappa, mass, ub, has_ub, r, d, psi_max, vg, inv_vs, h, has_leader,
-                    LP[2 * k + 2], LV[2 * k + 2], xg, inv_xs, ng, u, a4)
-        for i in range(N):
-            for c in range(n):
-                p[i, c] = p[i, c] + (hh / 6.0) * (v[i, c] + 2 * v2[i, c] + 2 * v3[i, c] + v4[i, c])
-                v[i, c] = v[i, c] + (hh / 6.0) * (a1[i, c] + 2 * a2[i, c] + 2 * a3[i, c] + a4[i, c])
+        _stage(Y, k1, 0.5 * hh, Ys)
+        c2, _, _ = _accel(Ys, k2, eb, st, ne, EW, kappa, invm, ub, inv_ub, has_ub, r, d, psi_max, vg, inv_vs,
+                          hidx, hval, LP[2 * k + 1], LV[2 * k + 1], xg, inv_xs, ng, D, G, U, S, dims)
+        _stage(Y, k2, 0.5 * hh, Ys)
+        c3, _, _ = _accel(Ys, k3, eb, st, ne, EW, kappa, invm, ub, inv_ub, has_ub, r, d, psi_max, vg, inv_vs,
+                          hidx, hval, LP[2 * k + 1], LV[2 * k + 1], xg, inv_xs, ng, D, G, U, S, dims)
+        _stage(Y, k3, hh, Ys)
+        c4, _, _ = _accel(Ys, k4, eb, st, ne, EW, kappa, invm, ub, inv_ub, has_ub, r, d, psi_max, vg, inv_vs,
+                          hidx, hval, LP[2 * k + 2], LV[2 * k + 2], xg, inv_xs, ng, D, G, U, S, dims)
+        _rk4_update(Y, k1, k2, k3, k4, hh / 6.0)
         if c1 or c2 or c3 or c4:
             clamp_steps += 1
         L1p = LP[2 * k + 2]
         L1v = LV[2 * k + 2]
-        E_end = _energy(p, v, ea, eb, ne, kappa, omega, mass, r, d, psi_max, h, has_leader, L1p, L1v, xg, xs)
+        E_rest = _energy_rest(Y, omega, mass, hidx, hval, has_leader, L1p, L1v, xg, xs, T, dims)
+        # neighbour list: rebuild when an agent moved more than skin/2 since Pref
+        rebuilt = _max_disp(Y, Pref, dims) > half2
+        if rebuilt:
+            na, nb_ = _candidates(Y, r + skin, dims)
+            on = _carry(ca, cb, on, na, nb_, N)
+            ca, cb = na, nb_
+            C = ca.shape[0]
+            W = 0.5 * (wk[ca] + wk[cb])
+            if C > D.shape[1]:
+                _, _, _, D, G = _alloc(C, n)
+                chg = np.empty(C, dtype=np.int64)
+            Pref[:, :] = Y
+        # hysteresis (Definition 3.2) and the step's minimum pair distance
+        rem, add, mn = _hysteresis(Y, ca, cb, on, C, r, eps, chg, dims)
+        min_pair = min(min_pair, math.sqrt(mn))
+        switched = rem > 0 or add > 0
+        if switched or rebuilt:
+            if C > ea.shape[0]:
+                ea, eb, EW, _, _ = _alloc(C, n)
+            ne = _compact(ca, cb, on, C, W, ea, eb, EW, st, N)
+        c1, mr, Ep = _accel(Y, k1, eb, st, ne, EW, kappa, invm, ub, inv_ub, has_ub, r, d, psi_max, vg, inv_vs,
+                            hidx, hval, L1p, L1v, xg, inv_xs, ng, D, G, U, S, dims)
+        max_ratio = max(max_ratio, mr)
+        E_new = Ep + E_rest
+        E_end = E_new  # the energy at the new state over the old edge set (before the switch)
+        if switched:
+            E_end += _switched_energy(Y, ca, cb, on, W, chg, rem + add, r, d, psi_max, dims)
         inc_max = max(inc_max, E_end - interval_min)
         interval_min = min(interval_min, E_end)
-        # neighbour list: rebuild when an agent moved more than skin/2 since p_ref
-        md = 0.0
-        for i in range(N):
-            s2 = 0.0
-            for c in range(n):
-                dx = p[i, c] - p_ref[i, c]
-                s2 += dx * dx
-            if s2 > md:
-                md = s2
-        if math.sqrt(md) > half:
-            na, nb_ = _candidates(p, r + skin)
-            non = np.zeros(na.shape[0], dtype=np.bool_)
-            # carry membership: both lists sorted by a*N + b
-            q = 0
-            for j in range(na.shape[0]):
-                key = na[j] * N + nb_[j]
-                while q < C and ca[q] * N + cb[q] < key:
-                    q += 1
-                if q < C and ca[q] * N + cb[q] == key:
-                    non[j] = on[q]
-            ca, cb, on = na, nb_, non
-            C = ca.shape[0]
-            ea = np.empty(C, dtype=np.int64)
-            eb = np.empty(C, dtype=np.int64)
-            p_ref[:, :] = p
-        # hysteresis (Definition 3.2) and the step's minimum pair distance
-        rem = 0
-        add = 0
-        for j in range(C):
-            s2 = 0.0
-            for c in range(n):
-                dx = p[ca[j], c] - p[cb[j], c]
-                s2 += dx * dx
-            s = math.sqrt(s2)
-            if s < min_pair:
-                min_pair = s
-            if on[j]:
-                if s >= r:
-                    on[j] = False
-                    rem += 1
-            elif s < r - eps:
-                on[j] = True
-                add += 1
-        ne = _compact(ca, cb, on, ea, eb)
-        if rem or add:
+        if switched:
             lost += rem
             added += add
             switches += 1
             if rem and connected_all:
                 connected_all = _connected(N, ea, eb, ne)
-            E_end = _energy(p, v, ea, eb, ne, kappa, omega, mass, r, d, psi_max, h, has_leader, L1p, L1v, xg, xs)
-            interval_min = E_end
-        c1 = _accel(p, v, ea, eb, ne, kappa, mass, ub, has_ub, r, d, psi_max, vg, inv_vs, h, has_leader,
-                    L1p, L1v, xg, inv_xs, ng, u, a1)
-        if has_ub:
-            mr = _max_ratio(u, ub)
-            if mr > max_ratio:
-                max_ratio = mr
-        spread_out[k + 1] = _spread(v)
-        E = E_end
-    return min_pair, lost, added, switches, connected_all, max_ratio, clamp_steps, E0, E, inc_max, p, v
+            interval_min = E_new
+        spread_out[k + 1] = _spread(Y, T, dims)
+        E = E_new
+    return min_pair, lost, added, switches, connected_all, max_ratio, clamp_steps, E0, E, inc_max, Y
 
 
 # ----------------------------------------------------------------------------------- driver
@@ -484,8 +755,10 @@ def simulate_summary(mission, *, seed: int | None = None, duration: float | None
                np.asarray(fp.omega, float).copy(), ubv, has_ub, r, eps, float(apf.d), float(apf.psi_max),
                float(fp.vel_gain), float(fp.vel_scale), h, has_leader, LP, LV, float(fp.xi_gain),
                float(fp.xi_scale), float(fp.nu_gain), dt, T_end, steps,
-               0.1 * r if skin is None else float(skin), spread)
-    (min_pair, lost, added, switches, conn, max_ratio, clamp_steps, E0, E, inc_max, p, v) = out
+               0.1 * r if skin is None else float(skin), spread, (0,) * n)
+    (min_pair, lost, added, switches, conn, max_ratio, clamp_steps, E0, E, inc_max, Y) = out
+    p = np.ascontiguousarray(Y[:, :n])
+    v = np.ascontiguousarray(Y[:, n:])
     min_pair = min(float(min_pair), metrics.min_pair_distance(p0), metrics.min_pair_distance(p))
     track = vel_err = None
     if has_leader:
