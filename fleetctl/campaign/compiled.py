@@ -338,48 +338,36 @@ def _pair_terms(D, ne, r, d, psi_max, vg, inv_vs, EW, G, dims):
 
 
 @njit(**_FM)
-def _accel(Y, K, eb, st, ne, EW, kappa, invm, ub, inv_ub, has_ub, r, d, psi_max, vg, inv_vs, hidx, hval,
-           lp, lv, xg, inv_xs, ng, D, G, U, S, dims):
+def _accel(Y, K, ea, eb, ne, EW, kappa, invm, ub, inv_ub2, has_ub, r, d, psi_max, vg, inv_vs, hidx, hval,
+           lp, lv, xg, inv_xs, ng, D, G, U, S, first, dims):
     """One evaluation of the closed loop at the stage state Y (N, 2n): K[:, :n] = v and
     K[:, n:] = the clamped acceleration u·scale/m, u of (4.4)/(4.22) over the ne on-pairs (CSR
-    st, second agents eb) and the informed agents hidx (gains hval).
+    ea, eb) and the informed agents hidx (gains hval).
 
-    Returns (clamp engaged, max_i ‖u_i‖/ū_i, Σ_pairs EW ψ). D (2n, ≥ne), G (n+1, ≥ne), U (N, n),
+    Returns (clamp engaged, max_i ‖u_i‖/ū_i, Σ_pairs EW ψ); the last two only when ``first``
+    (the step's first stage; else 0). D (2n, ≥ne), G (n+1, ≥ne), U (N, n),
     S (N) are scratch."""
     n = len(dims)
     N = Y.shape[0]
-    for a in range(N):  # gather the pair differences
-        for k in range(st[a], st[a + 1]):
-            b = eb[k]
-            for c in range(2 * n):
-                D[c, k] = Y[a, c] - Y[b, c]
+    for k in range(ne):  # gather the pair differences
+        a = ea[k]
+        b = eb[k]
+        for c in range(2 * n):
+            D[c, k] = Y[a, c] - Y[b, c]
     _pair_terms(D, ne, r, d, psi_max, vg, inv_vs, EW, G, dims)
     for i in range(N):
         for c in range(n):
             U[i, c] = 0.0
-    for a in range(N):  # scatter: u_a −= κ_a g_ab, u_b += κ_b g_ab (κ applied once per agent)
-        s0 = 0.0
-        s1 = 0.0
-        s2 = 0.0
-        for k in range(st[a], st[a + 1]):
-            b = eb[k]
-            g = G[0, k]
-            s0 += g
-            U[b, 0] += g
-            if n > 1:
-                g = G[1, k]
-                s1 += g
-                U[b, 1] += g
-            if n > 2:
-                g = G[2, k]
-                s2 += g
-                U[b, 2] += g
-        ka = kappa[a]  # complete now: every pair of agent a has been added
-        U[a, 0] = (U[a, 0] - s0) * ka
-        if n > 1:
-            U[a, 1] = (U[a, 1] - s1) * ka
-        if n > 2:
-            U[a, 2] = (U[a, 2] - s2) * ka
+    for k in range(ne):  # scatter: u_a −= κ_a g_ab, u_b += κ_b g_ab (κ applied per agent below)
+        a = ea[k]
+        b = eb[k]
+        for c in range(n):
+            g = G[c, k]
+            U[a, c] -= g
+            U[b, c] += g
+    for i in range(N):
+        for c in range(n):
+            U[i, c] *= kappa[i]
     for q in range(hidx.shape[0]):  # leader terms of (4.22), informed agents only
         i = hidx[q]
         for c in range(n):
@@ -392,9 +380,12 @@ def _accel(Y, K, eb, st, ne, EW, kappa, invm, ub, inv_ub, has_ub, r, d, psi_max,
     nclamp = 0
     ratio = 0.0
     if has_ub:
-        for i in range(N):
+        if first:
+            for i in range(N):
+                ratio = max(ratio, S[i] * inv_ub2[i])
+            ratio = math.sqrt(ratio)
+        for i in range(N):  # vectorised: no reduction but the clamp count
             nrm = math.sqrt(S[i])
-            ratio = max(ratio, nrm * inv_ub[i])
             over = nrm > ub[i] * (1.0 + 1e-9)
             nclamp += over
             S[i] = (ub[i] / nrm if over else 1.0) * invm[i]
@@ -405,7 +396,7 @@ def _accel(Y, K, eb, st, ne, EW, kappa, invm, ub, inv_ub, has_ub, r, d, psi_max,
         for c in range(n):
             K[i, c] = Y[i, n + c]
             K[i, n + c] = U[i, c] * S[i]
-    return nclamp > 0, ratio, _sum(G[n], ne)
+    return nclamp > 0, ratio, _sum(G[n], ne) if first else 0.0
 
 
 @njit(**_FM)
@@ -438,6 +429,94 @@ def _hysteresis(Y, ca, cb, on, C, r, eps, chg, dims):
 
 
 @njit(**_FM)
+def _hysteresis_full(Y, ca, cb, on, C, r, eps, chg, S2, watch, margin, min_pair, dims):
+    """:func:`_hysteresis` over all C candidates, then the watch list: the candidates within
+    ``margin`` of a threshold (r for an on-pair, r − ε for an off-pair) or of the smallest
+    distance so far. Until every agent has moved less than margin/2 since this check, no other
+    candidate can switch or set a new minimum (a distance changes by at most the sum of the two
+    displacements), so :func:`_hysteresis_watched` only visits the watch list. Returns (removed,
+    added, smallest squared distance, watch-list length)."""
+    n = len(dims)
+    r2 = r * r
+    re2 = (r - eps) * (r - eps) if r > eps else -1.0
+    rem = 0
+    add = 0
+    mn = np.inf
+    for k in range(C):
+        a = ca[k]
+        b = cb[k]
+        s2 = 0.0
+        for c in range(n):
+            dx = Y[a, c] - Y[b, c]
+            s2 += dx * dx
+        S2[k] = s2
+        mn = min(mn, s2)
+        was = on[k]
+        now = np.int8(s2 < (r2 if was else re2))
+        chg[rem + add] = k
+        rem += was > now
+        add += now > was
+        on[k] = now
+    lo_on = (r - margin) * (r - margin) if r > margin else -1.0
+    hi_off = (r - eps + margin) * (r - eps + margin)
+    mp = min(min_pair, math.sqrt(mn)) + margin
+    hi_min = mp * mp
+    nw = 0
+    for k in range(C):
+        s2 = S2[k]
+        watch[nw] = k
+        nw += (s2 > lo_on if on[k] else s2 < hi_off) or s2 < hi_min
+    return rem, add, mn, nw
+
+
+@njit(**_FM)
+def _hysteresis_watched(Y, ca, cb, on, watch, nw, r, eps, chg, dims):
+    """:func:`_hysteresis` over the watched candidates watch[:nw] only (see
+    :func:`_hysteresis_full`)."""
+    n = len(dims)
+    r2 = r * r
+    re2 = (r - eps) * (r - eps) if r > eps else -1.0
+    rem = 0
+    add = 0
+    mn = np.inf
+    for w in range(nw):
+        k = watch[w]
+        a = ca[k]
+        b = cb[k]
+        s2 = 0.0
+        for c in range(n):
+            dx = Y[a, c] - Y[b, c]
+            s2 += dx * dx
+        mn = min(mn, s2)
+        was = on[k]
+        now = np.int8(s2 < (r2 if was else re2))
+        chg[rem + add] = k
+        rem += was > now
+        add += now > was
+        on[k] = now
+    return rem, add, mn
+
+
+@njit(**_FM)
+def _max_disp2(Y, P1, P2, dims):
+    """(max_i ‖p_i − P1_i‖², max_i ‖p_i − P2_i‖²) in one pass."""
+    n = len(dims)
+    m1 = 0.0
+    m2 = 0.0
+    for i in range(Y.shape[0]):
+        s1 = 0.0
+        s2 = 0.0
+        for c in range(n):
+            dx = Y[i, c] - P1[i, c]
+            s1 += dx * dx
+            dx = Y[i, c] - P2[i, c]
+            s2 += dx * dx
+        m1 = max(m1, s1)
+        m2 = max(m2, s2)
+    return m1, m2
+
+
+@njit(**_FM)
 def _switched_energy(Y, ca, cb, on, W, chg, nchg, r, d, psi_max, dims):
     """Σ over the switched pairs chg[:nchg] of ±W·ψ(s): + for a pair now off, − for one now on
     (the energy over the old edge set minus that over the new one, at the same positions)."""
@@ -455,21 +534,19 @@ def _switched_energy(Y, ca, cb, on, W, chg, nchg, r, d, psi_max, dims):
 
 
 @njit(**_FM)
-def _compact(ca, cb, on, C, W, ea, eb, EW, st, N):
-    """The on-pairs of the candidate list into ea, eb, EW (branch-free), and the CSR offsets st
-    (N + 1,) by first agent; returns their count."""
-    ne = 0
-    for k in range(C):
+def _compact(ca, cb, on, C, W, ea, eb, EW, cpos, k0):
+    """The on-pairs of the candidate list into ea, eb, EW (branch-free), redone from candidate k0
+    on (the part before it is unchanged); cpos[k] = the compacted position of candidate k.
+    Returns the number of on-pairs."""
+    ne = cpos[k0] if k0 < C else 0
+    if k0 >= C:
+        k0 = 0
+    for k in range(k0, C):
+        cpos[k] = ne
         ea[ne] = ca[k]
         eb[ne] = cb[k]
         EW[ne] = W[k]
         ne += on[k]
-    for i in range(N + 1):
-        st[i] = 0
-    for k in range(ne):  # ea is sorted: the last pair of agent a sets st[a + 1]
-        st[ea[k] + 1] = k + 1
-    for i in range(N):  # agents without pairs inherit the previous offset
-        st[i + 1] = max(st[i + 1], st[i])
     return ne
 
 
@@ -551,20 +628,6 @@ def _rk4_update(Y, k1, k2, k3, k4, w):
 
 
 @njit(**_FM)
-def _max_disp(Y, Pref, dims):
-    """max_i ‖p_i − Pref_i‖²."""
-    n = len(dims)
-    m = 0.0
-    for i in range(Y.shape[0]):
-        s = 0.0
-        for c in range(n):
-            dx = Y[i, c] - Pref[i, c]
-            s += dx * dx
-        m = max(m, s)
-    return m
-
-
-@njit(**_FM)
 def _carry(ca, cb, on, na, nb, N):
     """Membership of the new candidate list (na, nb) carried over from (ca, cb, on); both lists
     are sorted by (a, b)."""
@@ -612,8 +675,7 @@ def _run(p, v, mass, kappa, omega, ub, has_ub, r, eps, d, psi_max, vg, vs, h, ha
     T = np.empty(N)
     U = np.empty((N, n))
     S = np.empty(N)
-    inv_ub = 1.0 / ub
-    st = np.zeros(N + 1, dtype=np.int64)
+    inv_ub2 = 1.0 / (ub * ub)
 
     ca, cb = _candidates(Y, r + skin, dims)
     C = ca.shape[0]
@@ -623,16 +685,22 @@ def _run(p, v, mass, kappa, omega, ub, has_ub, r, eps, d, psi_max, vg, vs, h, ha
     chg = np.empty(C, dtype=np.int64)
     _, _, mn = _hysteresis(Y, ca, cb, on, C, r, 0.0, chg, dims)  # from all-off, ε = 0: on ⇔ s < r
     min_pair = math.sqrt(mn)
-    Pref = Y.copy()
-    ne = _compact(ca, cb, on, C, W, ea, eb, EW, st, N)
+    Pref = Y.copy()  # positions at the last neighbour-list build
+    Pw = Y.copy()  # positions at the last full hysteresis check
+    S2 = np.empty(C)
+    watch = np.empty(C, dtype=np.int64)
+    margin = 0.5 * skin
+    full = True
+    cpos = np.zeros(C + 1, dtype=np.int64)
+    ne = _compact(ca, cb, on, C, W, ea, eb, EW, cpos, 0)
     connected_all = _connected(N, ea, eb, ne)
     k1 = np.empty((N, 2 * n))
     k2 = np.empty((N, 2 * n))
     k3 = np.empty((N, 2 * n))
     k4 = np.empty((N, 2 * n))
     Ys = np.empty((N, 2 * n))
-    c1, max_ratio, Ep = _accel(Y, k1, eb, st, ne, EW, kappa, invm, ub, inv_ub, has_ub, r, d, psi_max, vg, inv_vs,
-                               hidx, hval, LP[0], LV[0], xg, inv_xs, ng, D, G, U, S, dims)
+    c1, max_ratio, Ep = _accel(Y, k1, ea, eb, ne, EW, kappa, invm, ub, inv_ub2, has_ub, r, d, psi_max, vg, inv_vs,
+                               hidx, hval, LP[0], LV[0], xg, inv_xs, ng, D, G, U, S, True, dims)
     E = Ep + _energy_rest(Y, omega, mass, hidx, hval, has_leader, LP[0], LV[0], xg, xs, T, dims)
     E0 = E
     interval_min = E
@@ -643,18 +711,19 @@ def _run(p, v, mass, kappa, omega, ub, has_ub, r, eps, d, psi_max, vg, vs, h, ha
     clamp_steps = 0
     spread_out[0] = _spread(Y, T, dims)
     half2 = (0.5 * skin) ** 2
+    nw = 0
     for k in range(steps):
         t = k * dt
         hh = min(dt, T_end - t) if k == steps - 1 else dt
         _stage(Y, k1, 0.5 * hh, Ys)
-        c2, _, _ = _accel(Ys, k2, eb, st, ne, EW, kappa, invm, ub, inv_ub, has_ub, r, d, psi_max, vg, inv_vs,
-                          hidx, hval, LP[2 * k + 1], LV[2 * k + 1], xg, inv_xs, ng, D, G, U, S, dims)
+        c2, _, _ = _accel(Ys, k2, ea, eb, ne, EW, kappa, invm, ub, inv_ub2, has_ub, r, d, psi_max, vg, inv_vs,
+                          hidx, hval, LP[2 * k + 1], LV[2 * k + 1], xg, inv_xs, ng, D, G, U, S, False, dims)
         _stage(Y, k2, 0.5 * hh, Ys)
-        c3, _, _ = _accel(Ys, k3, eb, st, ne, EW, kappa, invm, ub, inv_ub, has_ub, r, d, psi_max, vg, inv_vs,
-                          hidx, hval, LP[2 * k + 1], LV[2 * k + 1], xg, inv_xs, ng, D, G, U, S, dims)
+        c3, _, _ = _accel(Ys, k3, ea, eb, ne, EW, kappa, invm, ub, inv_ub2, has_ub, r, d, psi_max, vg, inv_vs,
+                          hidx, hval, LP[2 * k + 1], LV[2 * k + 1], xg, inv_xs, ng, D, G, U, S, False, dims)
         _stage(Y, k3, hh, Ys)
-        c4, _, _ = _accel(Ys, k4, eb, st, ne, EW, kappa, invm, ub, inv_ub, has_ub, r, d, psi_max, vg, inv_vs,
-                          hidx, hval, LP[2 * k + 2], LV[2 * k + 2], xg, inv_xs, ng, D, G, U, S, dims)
+        c4, _, _ = _accel(Ys, k4, ea, eb, ne, EW, kappa, invm, ub, inv_ub2, has_ub, r, d, psi_max, vg, inv_vs,
+                          hidx, hval, LP[2 * k + 2], LV[2 * k + 2], xg, inv_xs, ng, D, G, U, S, False, dims)
         _rk4_update(Y, k1, k2, k3, k4, hh / 6.0)
         if c1 or c2 or c3 or c4:
             clamp_steps += 1
@@ -662,7 +731,9 @@ def _run(p, v, mass, kappa, omega, ub, has_ub, r, eps, d, psi_max, vg, vs, h, ha
         L1v = LV[2 * k + 2]
         E_rest = _energy_rest(Y, omega, mass, hidx, hval, has_leader, L1p, L1v, xg, xs, T, dims)
         # neighbour list: rebuild when an agent moved more than skin/2 since Pref
-        rebuilt = _max_disp(Y, Pref, dims) > half2
+        dref, dw = _max_disp2(Y, Pref, Pw, dims)
+        rebuilt = dref > half2
+        full = full or rebuilt or dw >= (0.5 * margin) ** 2
         if rebuilt:
             na, nb_ = _candidates(Y, r + skin, dims)
             on = _carry(ca, cb, on, na, nb_, N)
@@ -672,17 +743,26 @@ def _run(p, v, mass, kappa, omega, ub, has_ub, r, eps, d, psi_max, vg, vs, h, ha
             if C > D.shape[1]:
                 _, _, _, D, G = _alloc(C, n)
                 chg = np.empty(C, dtype=np.int64)
+                S2 = np.empty(C)
+                watch = np.empty(C, dtype=np.int64)
             Pref[:, :] = Y
         # hysteresis (Definition 3.2) and the step's minimum pair distance
-        rem, add, mn = _hysteresis(Y, ca, cb, on, C, r, eps, chg, dims)
+        if full:
+            rem, add, mn, nw = _hysteresis_full(Y, ca, cb, on, C, r, eps, chg, S2, watch, margin, min_pair, dims)
+            Pw[:, :] = Y
+            full = False
+        else:
+            rem, add, mn = _hysteresis_watched(Y, ca, cb, on, watch, nw, r, eps, chg, dims)
         min_pair = min(min_pair, math.sqrt(mn))
         switched = rem > 0 or add > 0
         if switched or rebuilt:
             if C > ea.shape[0]:
                 ea, eb, EW, _, _ = _alloc(C, n)
-            ne = _compact(ca, cb, on, C, W, ea, eb, EW, st, N)
-        c1, mr, Ep = _accel(Y, k1, eb, st, ne, EW, kappa, invm, ub, inv_ub, has_ub, r, d, psi_max, vg, inv_vs,
-                            hidx, hval, L1p, L1v, xg, inv_xs, ng, D, G, U, S, dims)
+            if rebuilt:
+                cpos = np.zeros(C + 1, dtype=np.int64)
+            ne = _compact(ca, cb, on, C, W, ea, eb, EW, cpos, 0 if rebuilt else chg[0])
+        c1, mr, Ep = _accel(Y, k1, ea, eb, ne, EW, kappa, invm, ub, inv_ub2, has_ub, r, d, psi_max, vg, inv_vs,
+                            hidx, hval, L1p, L1v, xg, inv_xs, ng, D, G, U, S, True, dims)
         max_ratio = max(max_ratio, mr)
         E_new = Ep + E_rest
         E_end = E_new  # the energy at the new state over the old edge set (before the switch)
