@@ -338,15 +338,17 @@ def _pair_terms(D, ne, r, d, psi_max, vg, inv_vs, EW, G, dims):
 
 
 @njit(**_FM)
-def _accel(Y, K, ea, eb, ne, EW, kappa, invm, ub, inv_ub2, has_ub, r, d, psi_max, vg, inv_vs, hidx, hval,
-           lp, lv, xg, inv_xs, ng, D, G, U, S, first, dims):
+def _accel(Y, K, ea, eb, ne, EW, kappa, invm, ub, thr2, inv_ub2, has_ub, r, d, psi_max, vg, inv_vs,
+           hidx, hval, lp, lv, xg, inv_xs, ng, D, G, U, L, first, Y0, alpha, Yn, dims):
     """One evaluation of the closed loop at the stage state Y (N, 2n): K[:, :n] = v and
-    K[:, n:] = the clamped acceleration u·scale/m, u of (4.4)/(4.22) over the ne on-pairs (CSR
-    ea, eb) and the informed agents hidx (gains hval).
+    K[:, n:] = the clamped acceleration u·scale/m, u of (4.4)/(4.22) over the ne on-pairs
+    (ea, eb) and the informed agents hidx (gains hval); the clamp engages where
+    ‖u_i‖ > ū_i(1 + 1e-9), i.e. ‖u_i‖² > thr2_i.
 
     Returns (clamp engaged, max_i ‖u_i‖/ū_i, Σ_pairs EW ψ); the last two only when ``first``
-    (the step's first stage; else 0). D (2n, ≥ne), G (n+1, ≥ne), U (N, n),
-    S (N) are scratch."""
+    (the step's first stage; else 0). D (2n, ≥ne), G (n+1, ≥ne), U (N, n) are scratch; L (N, n)
+    holds the leader terms (rows hidx written here, the others stay 0). With alpha ≠ 0 it also
+    writes the next Runge-Kutta stage state Yn = Y0 + alpha·K (Yn must not be Y)."""
     n = len(dims)
     N = Y.shape[0]
     for k in range(ne):  # gather the pair differences
@@ -355,9 +357,9 @@ def _accel(Y, K, ea, eb, ne, EW, kappa, invm, ub, inv_ub2, has_ub, r, d, psi_max
         for c in range(2 * n):
             D[c, k] = Y[a, c] - Y[b, c]
     _pair_terms(D, ne, r, d, psi_max, vg, inv_vs, EW, G, dims)
-    for i in range(N):
-        for c in range(n):
-            U[i, c] = 0.0
+    u = U.reshape(-1)
+    for i in range(u.shape[0]):
+        u[i] = 0.0
     for k in range(ne):  # scatter: u_a −= κ_a g_ab, u_b += κ_b g_ab (κ applied per agent below)
         a = ea[k]
         b = eb[k]
@@ -365,38 +367,35 @@ def _accel(Y, K, ea, eb, ne, EW, kappa, invm, ub, inv_ub2, has_ub, r, d, psi_max
             g = G[c, k]
             U[a, c] -= g
             U[b, c] += g
-    for i in range(N):
-        for c in range(n):
-            U[i, c] *= kappa[i]
     for q in range(hidx.shape[0]):  # leader terms of (4.22), informed agents only
         i = hidx[q]
         for c in range(n):
-            U[i, c] -= hval[q] * (xg * _tanh((Y[i, c] - lp[c]) * inv_xs) + ng * _tanh((Y[i, n + c] - lv[c]) * inv_vs))
-    for i in range(N):
+            L[i, c] = -hval[q] * (xg * _tanh((Y[i, c] - lp[c]) * inv_xs) + ng * _tanh((Y[i, n + c] - lv[c]) * inv_vs))
+    nclamp = 0
+    smax = 0.0
+    for i in range(N):  # u_i = κ_i Σ ± g + leader term; clamp; K_i = [v_i | u_i·scale/m_i]
+        ki = kappa[i]
         s = 0.0
         for c in range(n):
-            s += U[i, c] * U[i, c]
-        S[i] = s
-    nclamp = 0
-    ratio = 0.0
-    if has_ub:
-        if first:
-            for i in range(N):
-                ratio = max(ratio, S[i] * inv_ub2[i])
-            ratio = math.sqrt(ratio)
-        for i in range(N):  # vectorised: no reduction but the clamp count
-            nrm = math.sqrt(S[i])
-            over = nrm > ub[i] * (1.0 + 1e-9)
-            nclamp += over
-            S[i] = (ub[i] / nrm if over else 1.0) * invm[i]
-    else:
-        for i in range(N):
-            S[i] = invm[i]
-    for i in range(N):
+            x = U[i, c] * ki + L[i, c]
+            U[i, c] = x
+            s += x * x
+        scale = invm[i]
+        if has_ub:
+            if first:
+                smax = max(smax, s * inv_ub2[i])
+            if s > thr2[i]:  # rare: the clamp engages
+                nclamp += 1
+                scale = ub[i] / math.sqrt(s) * invm[i]
         for c in range(n):
-            K[i, c] = Y[i, n + c]
-            K[i, n + c] = U[i, c] * S[i]
-    return nclamp > 0, ratio, _sum(G[n], ne) if first else 0.0
+            kv = Y[i, n + c]
+            ka = U[i, c] * scale
+            K[i, c] = kv
+            K[i, n + c] = ka
+            if alpha != 0.0:
+                Yn[i, c] = Y0[i, c] + alpha * kv
+                Yn[i, n + c] = Y0[i, n + c] + alpha * ka
+    return nclamp > 0, math.sqrt(smax), _sum(G[n], ne) if first else 0.0
 
 
 @njit(**_FM)
@@ -551,13 +550,20 @@ def _compact(ca, cb, on, C, W, ea, eb, EW, cpos, k0):
 
 
 @njit(**_FM)
-def _energy_rest(Y, omega, mass, hidx, hval, has_leader, lp, lv, xg, xs, T, dims):
-    """The agent part of (4.9) (leaderless: kinetic energy about the ω_i m_i-weighted mean
-    velocity) or (4.25) (about the leader's velocity, plus the leader potential); T (N) scratch."""
+def _agent_terms(Y, omega, mass, hidx, hval, has_leader, lp, lv, xg, xs, T, dims):
+    """(E_agents, spread): the agent part of the energy, (4.9) (leaderless: kinetic energy about
+    the ω_i m_i-weighted mean velocity) or (4.25) (about the leader's velocity, plus the leader
+    potential), and 2·max_i ‖v_i − mean v‖ (the alignment proxy of the convergence time).
+    T (N) scratch."""
     n = len(dims)
     N = Y.shape[0]
     E = 0.0
     vbar = np.zeros(n)
+    mean = np.zeros(n)
+    for c in range(n):
+        for i in range(N):
+            T[i] = Y[i, n + c]
+        mean[c] = _sum(T, N) / N
     if not has_leader:
         for i in range(N):
             T[i] = omega[i] * mass[i]
@@ -576,33 +582,18 @@ def _energy_rest(Y, omega, mass, hidx, hval, has_leader, lp, lv, xg, xs, T, dims
                 x = abs((Y[i, c] - lp[c]) / xs)
                 lc += x + math.log1p(math.exp(-2.0 * x)) - math.log(2.0)
             E += omega[i] * hval[q] * xg * xs * lc
+    m = 0.0
     for i in range(N):
         k2 = 0.0
+        s = 0.0
         for c in range(n):
             dv = Y[i, n + c] - vbar[c]
             k2 += dv * dv
+            dm = Y[i, n + c] - mean[c]
+            s += dm * dm
         T[i] = 0.5 * omega[i] * mass[i] * k2
-    return E + _sum(T, N)
-
-
-@njit(**_FM)
-def _spread(Y, T, dims):
-    """2 · max_i ‖v_i − mean v‖ (the alignment proxy of the convergence time)."""
-    n = len(dims)
-    N = Y.shape[0]
-    mean = np.zeros(n)
-    for c in range(n):
-        for i in range(N):
-            T[i] = Y[i, n + c]
-        mean[c] = _sum(T, N) / N
-    m = 0.0
-    for i in range(N):
-        s = 0.0
-        for c in range(n):
-            dv = Y[i, n + c] - mean[c]
-            s += dv * dv
         m = max(m, s)
-    return 2.0 * math.sqrt(m)
+    return E + _sum(T, N), 2.0 * math.sqrt(m)
 
 
 @njit(**_FM)
@@ -674,8 +665,9 @@ def _run(p, v, mass, kappa, omega, ub, has_ub, r, eps, d, psi_max, vg, vs, h, ha
     wk = omega * kappa
     T = np.empty(N)
     U = np.empty((N, n))
-    S = np.empty(N)
+    L = np.zeros((N, n))
     inv_ub2 = 1.0 / (ub * ub)
+    thr2 = (ub * (1.0 + 1e-9)) ** 2
 
     ca, cb = _candidates(Y, r + skin, dims)
     C = ca.shape[0]
@@ -698,10 +690,12 @@ def _run(p, v, mass, kappa, omega, ub, has_ub, r, eps, d, psi_max, vg, vs, h, ha
     k2 = np.empty((N, 2 * n))
     k3 = np.empty((N, 2 * n))
     k4 = np.empty((N, 2 * n))
-    Ys = np.empty((N, 2 * n))
-    c1, max_ratio, Ep = _accel(Y, k1, ea, eb, ne, EW, kappa, invm, ub, inv_ub2, has_ub, r, d, psi_max, vg, inv_vs,
-                               hidx, hval, LP[0], LV[0], xg, inv_xs, ng, D, G, U, S, True, dims)
-    E = Ep + _energy_rest(Y, omega, mass, hidx, hval, has_leader, LP[0], LV[0], xg, xs, T, dims)
+    Ysa = np.empty((N, 2 * n))  # Runge-Kutta stage states
+    Ysb = np.empty((N, 2 * n))
+    c1, max_ratio, Ep = _accel(Y, k1, ea, eb, ne, EW, kappa, invm, ub, thr2, inv_ub2, has_ub, r, d, psi_max, vg, inv_vs,
+                               hidx, hval, LP[0], LV[0], xg, inv_xs, ng, D, G, U, L, True, Y, 0.0, Ysb, dims)
+    E_rest, spread0 = _agent_terms(Y, omega, mass, hidx, hval, has_leader, LP[0], LV[0], xg, xs, T, dims)
+    E = Ep + E_rest
     E0 = E
     interval_min = E
     inc_max = 0.0
@@ -709,27 +703,27 @@ def _run(p, v, mass, kappa, omega, ub, has_ub, r, eps, d, psi_max, vg, vs, h, ha
     added = 0
     switches = 0
     clamp_steps = 0
-    spread_out[0] = _spread(Y, T, dims)
+    spread_out[0] = spread0
     half2 = (0.5 * skin) ** 2
     nw = 0
     for k in range(steps):
         t = k * dt
         hh = min(dt, T_end - t) if k == steps - 1 else dt
-        _stage(Y, k1, 0.5 * hh, Ys)
-        c2, _, _ = _accel(Ys, k2, ea, eb, ne, EW, kappa, invm, ub, inv_ub2, has_ub, r, d, psi_max, vg, inv_vs,
-                          hidx, hval, LP[2 * k + 1], LV[2 * k + 1], xg, inv_xs, ng, D, G, U, S, False, dims)
-        _stage(Y, k2, 0.5 * hh, Ys)
-        c3, _, _ = _accel(Ys, k3, ea, eb, ne, EW, kappa, invm, ub, inv_ub2, has_ub, r, d, psi_max, vg, inv_vs,
-                          hidx, hval, LP[2 * k + 1], LV[2 * k + 1], xg, inv_xs, ng, D, G, U, S, False, dims)
-        _stage(Y, k3, hh, Ys)
-        c4, _, _ = _accel(Ys, k4, ea, eb, ne, EW, kappa, invm, ub, inv_ub2, has_ub, r, d, psi_max, vg, inv_vs,
-                          hidx, hval, LP[2 * k + 2], LV[2 * k + 2], xg, inv_xs, ng, D, G, U, S, False, dims)
+        if k == 0:
+            _stage(Y, k1, 0.5 * hh, Ysa)
+        c2, _, _ = _accel(Ysa, k2, ea, eb, ne, EW, kappa, invm, ub, thr2, inv_ub2, has_ub, r, d, psi_max, vg, inv_vs,
+                          hidx, hval, LP[2 * k + 1], LV[2 * k + 1], xg, inv_xs, ng, D, G, U, L, False, Y, 0.5 * hh, Ysb, dims)
+        c3, _, _ = _accel(Ysb, k3, ea, eb, ne, EW, kappa, invm, ub, thr2, inv_ub2, has_ub, r, d, psi_max, vg, inv_vs,
+                          hidx, hval, LP[2 * k + 1], LV[2 * k + 1], xg, inv_xs, ng, D, G, U, L, False, Y, hh, Ysa, dims)
+        c4, _, _ = _accel(Ysa, k4, ea, eb, ne, EW, kappa, invm, ub, thr2, inv_ub2, has_ub, r, d, psi_max, vg, inv_vs,
+                          hidx, hval, LP[2 * k + 2], LV[2 * k + 2], xg, inv_xs, ng, D, G, U, L, False, Y, 0.0, Ysb, dims)
         _rk4_update(Y, k1, k2, k3, k4, hh / 6.0)
         if c1 or c2 or c3 or c4:
             clamp_steps += 1
         L1p = LP[2 * k + 2]
         L1v = LV[2 * k + 2]
-        E_rest = _energy_rest(Y, omega, mass, hidx, hval, has_leader, L1p, L1v, xg, xs, T, dims)
+        E_rest, sp = _agent_terms(Y, omega, mass, hidx, hval, has_leader, L1p, L1v, xg, xs, T, dims)
+        spread_out[k + 1] = sp
         # neighbour list: rebuild when an agent moved more than skin/2 since Pref
         dref, dw = _max_disp2(Y, Pref, Pw, dims)
         rebuilt = dref > half2
@@ -761,8 +755,9 @@ def _run(p, v, mass, kappa, omega, ub, has_ub, r, eps, d, psi_max, vg, vs, h, ha
             if rebuilt:
                 cpos = np.zeros(C + 1, dtype=np.int64)
             ne = _compact(ca, cb, on, C, W, ea, eb, EW, cpos, 0 if rebuilt else chg[0])
-        c1, mr, Ep = _accel(Y, k1, ea, eb, ne, EW, kappa, invm, ub, inv_ub2, has_ub, r, d, psi_max, vg, inv_vs,
-                            hidx, hval, L1p, L1v, xg, inv_xs, ng, D, G, U, S, True, dims)
+        h_next = 0.0 if k == steps - 1 else 0.5 * (min(dt, T_end - (k + 1) * dt) if k + 1 == steps - 1 else dt)
+        c1, mr, Ep = _accel(Y, k1, ea, eb, ne, EW, kappa, invm, ub, thr2, inv_ub2, has_ub, r, d, psi_max, vg, inv_vs,
+                            hidx, hval, L1p, L1v, xg, inv_xs, ng, D, G, U, L, True, Y, h_next, Ysa, dims)
         max_ratio = max(max_ratio, mr)
         E_new = Ep + E_rest
         E_end = E_new  # the energy at the new state over the old edge set (before the switch)
@@ -777,7 +772,6 @@ def _run(p, v, mass, kappa, omega, ub, has_ub, r, eps, d, psi_max, vg, vs, h, ha
             if rem and connected_all:
                 connected_all = _connected(N, ea, eb, ne)
             interval_min = E_new
-        spread_out[k + 1] = _spread(Y, T, dims)
         E = E_new
     return min_pair, lost, added, switches, connected_all, max_ratio, clamp_steps, E0, E, inc_max, Y
 
