@@ -6,3 +6,7 @@ their theorem checks, an ideal-model simulator, MAVLink flight against PX4 (or t
 """
 
 __version__ = "0.1.0"
+
+from fleetctl import simd as _simd
+
+_simd.configure()  # 512-bit numba vectors on AVX-512 hosts (speed only; see fleetctl/simd.py)

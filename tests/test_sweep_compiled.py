@@ -92,3 +92,80 @@ def test_fast_tanh_matches_numpy_everywhere():
     ref = np.tanh(x)
     assert np.all(np.abs(out - ref) <= 6e-16 * np.maximum(np.abs(ref), 1e-300) + 1e-300)
     assert np.array_equal(np.sign(out), np.sign(ref))
+
+
+def test_short_tanh_matches_numpy_below_its_bound():
+    from numba import njit
+
+    from fleetctl.campaign.compiled import _tanh_nd_small
+
+    @njit
+    def apply(x, out):
+        for i in range(x.shape[0]):
+            a, b = _tanh_nd_small(x[i])
+            out[i] = a / b
+
+    x = np.concatenate([np.linspace(-0.6249, 0.6249, 200001), np.logspace(-300, -0.21, 2000),
+                        -np.logspace(-300, -0.21, 2000), [0.0]])
+    out = np.empty_like(x)
+    apply(x, out)
+    ref = np.tanh(x)
+    assert np.all(np.abs(out - ref) <= 6e-16 * np.abs(ref) + 1e-300)
+
+
+@pytest.mark.parametrize("dim", [1, 2, 3])
+def test_neighbour_candidates_are_exactly_the_close_pairs(dim):
+    """The cell-grid candidate list equals a k-d tree's pairs, sorted by (a, b), on dense grids,
+    sparse (spread-out) fleets, coincident agents and tiny fleets."""
+    from scipy.spatial import cKDTree
+
+    from fleetctl.campaign.compiled import _candidates
+
+    rng = np.random.default_rng(dim)
+    for N, box in ((1000, 30.0), (300, 1e6), (60, 3.0), (5, 0.0), (2, 1.0), (1, 5.0)):
+        P = rng.uniform(0, box, (N, dim)) if box > 0 else np.zeros((N, dim))
+        Y = np.hstack([P, rng.normal(size=(N, dim))])
+        a, b = _candidates(Y, 2.2, (0,) * dim)
+        got = list(zip(a.tolist(), b.tolist()))
+        assert got == sorted(got)
+        d = np.linalg.norm(P[:, None] - P[None], axis=-1)
+        ref = {(i, j) for i in range(N) for j in range(i + 1, N) if d[i, j] < 2.2}
+        assert set(got) == ref and len(got) == len(ref)
+        if N > 1:
+            assert ref == set(cKDTree(P).query_pairs(2.2 - 1e-12))
+
+
+_BITS = """
+import json
+from fleetctl.mission import mission_from_dict
+from fleetctl.campaign.compiled import simulate_summary
+out = {}
+for dim in (2, 3):
+    m = mission_from_dict({"name": "bits", "law": "flocking", "dim": dim, "duration": 3.0, "dt": 0.02,
+        "seed": 3, "agents": {"count": 40, "input_bound": 1.5, "sensing_radius": 2.0,
+        "initial": {"position": {"box": [[0.0, 40 ** (1 / dim) * 1.1]] * dim},
+                    "velocity": {"box": [[-1.0, 1.0]] * dim}}}, "hysteresis": 0.2})
+    s = simulate_summary(m, seed=5)
+    out[dim] = [s["final_p"].tobytes().hex(), s["final_v"].tobytes().hex(),
+                float(s["energy_final"]).hex(), float(s["min_pair_distance"]).hex(), s["n_switches"]]
+print(json.dumps(out))
+"""
+
+
+def test_results_are_bit_identical_at_either_vector_width():
+    """fleetctl.simd asks numba for 512-bit vectors on AVX-512 hosts; the kernels never
+    reassociate, so a run gives the same bits with the opt-out (256-bit) as with the default."""
+    import os
+    import subprocess
+    import sys
+
+    def run(extra):
+        env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CPU_FEATURES", "FLEETCTL_VECTOR_WIDTH")}
+        env.update(extra)
+        res = subprocess.run([sys.executable, "-c", _BITS], env=env, capture_output=True, text=True, timeout=600)
+        assert res.returncode == 0, res.stderr[-2000:]
+        return res.stdout.strip().splitlines()[-1]
+
+    wide = run({})
+    narrow = run({"FLEETCTL_VECTOR_WIDTH": "256"})
+    assert wide == narrow

@@ -160,30 +160,56 @@ def _lower_bound(sk, key):
 def _candidates(Y, cs, dims):
     """Unordered pairs (a < b) closer than cs, sorted by (a, b), from the positions Y[:, :n].
 
-    Cell grid of side cs: agents sorted by cell key (row-major, last dimension fastest, so the
-    three cells adjacent along it are one run of the sorted keys); each agent scans the 3^(n-1)
-    runs around its cell (one binary search each). The pairs are then grouped by first agent
-    (counting sort) and each group sorted by second agent.
+    Cell grid of side cs, cell keys row-major (last dimension fastest), so the three cells
+    adjacent along the last dimension are one run of keys; each agent scans the 3^(n-1) runs
+    around its own cell. Agents are sorted by key with a counting sort over a dense table of
+    cells when the grid has at most 4N + 1024 cells, else by argsort with binary searches for the
+    runs (a fleet spread far apart). Each agent's partners are then sorted by index.
     """
     n = len(dims)
     N = Y.shape[0]
     lo = np.empty(n)
+    hi = np.empty(n)
     for c in range(n):
-        m_ = np.inf
+        a_ = np.inf
+        b_ = -np.inf
         for i in range(N):
-            m_ = min(m_, Y[i, c])
-        lo[c] = m_
-    cell = np.empty((N, n), dtype=np.int64)
+            a_ = min(a_, Y[i, c])
+            b_ = max(b_, Y[i, c])
+        lo[c] = a_
+        hi[c] = b_
+    stride = np.empty(n, dtype=np.int64)
+    ncell = 1.0
+    for c in range(n - 1, -1, -1):
+        stride[c] = int(ncell)
+        ncell *= math.floor((hi[c] - lo[c]) / cs) + 3.0
+    dense = ncell <= 4.0 * N + 1024.0
+    if not dense:
+        for c in range(n - 1, -1, -1):
+            stride[c] = 2097152 ** (n - 1 - c)
     keys = np.empty(N, dtype=np.int64)
     for i in range(N):
         key = 0
         for c in range(n):
-            q = int(math.floor((Y[i, c] - lo[c]) / cs)) + 1
-            cell[i, c] = q
-            key = key * 2097152 + q
+            key += (int(math.floor((Y[i, c] - lo[c]) / cs)) + 1) * stride[c]
         keys[i] = key
-    order = np.argsort(keys)
-    sk = keys[order]
+    if dense:
+        nc = int(ncell)
+        start = np.zeros(nc + 1, dtype=np.int64)
+        for i in range(N):
+            start[keys[i] + 1] += 1
+        for j in range(nc):
+            start[j + 1] += start[j]
+        fill = start[:nc].copy()
+        order = np.empty(N, dtype=np.int64)
+        for i in range(N):
+            order[fill[keys[i]]] = i
+            fill[keys[i]] += 1
+        sk = keys  # unused on this path
+    else:
+        order = np.argsort(keys)
+        sk = keys[order]
+        start = np.zeros(1, dtype=np.int64)  # unused on this path
     cap = 8 * N + 16
     A = np.empty(cap, dtype=np.int64)
     B = np.empty(cap, dtype=np.int64)
@@ -193,13 +219,16 @@ def _candidates(Y, cs, dims):
     for i in range(N):
         for o in range(nrow):
             q = o
-            key = 0
+            key = keys[i]
             for c in range(n - 1):
-                key = key * 2097152 + cell[i, c] + (q % 3) - 1
+                key += ((q % 3) - 1) * stride[c]
                 q //= 3
-            key = key * 2097152 + cell[i, n - 1]
-            k = _lower_bound(sk, key - 1)
-            k_end = _lower_bound(sk, key + 2)
+            if dense:
+                k = start[key - 1]
+                k_end = start[key + 2]
+            else:
+                k = _lower_bound(sk, key - 1)
+                k_end = _lower_bound(sk, key + 2)
             if m + (k_end - k) > cap:
                 cap = 2 * (m + (k_end - k)) + 16
                 A2 = np.empty(cap, dtype=np.int64)
@@ -217,8 +246,7 @@ def _candidates(Y, cs, dims):
                 A[m] = i
                 B[m] = j
                 m += (j > i) & (s2 < cs2)
-    # group by first agent (A is already non-decreasing: agents were visited in index order),
-    # then sort each group by second agent
+    # A is non-decreasing (agents were visited in index order): sort each group by second agent
     first = 0
     for x in range(1, m + 1):
         if x == m or A[x] != A[first]:
