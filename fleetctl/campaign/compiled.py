@@ -561,20 +561,53 @@ def _switched_energy(Y, ca, cb, on, W, chg, nchg, r, d, psi_max, dims):
 
 
 @njit(**_FM)
-def _compact(ca, cb, on, C, W, ea, eb, EW, cpos, k0):
-    """The on-pairs of the candidate list into ea, eb, EW (branch-free), redone from candidate k0
-    on (the part before it is unchanged); cpos[k] = the compacted position of candidate k.
-    Returns the number of on-pairs."""
-    ne = cpos[k0] if k0 < C else 0
-    if k0 >= C:
-        k0 = 0
-    for k in range(k0, C):
+def _compact(ca, cb, on, C, W, ea, eb, EW, cpos):
+    """The on-pairs of the candidate list into ea, eb, EW (branch-free); cpos[k] = the number of
+    on-pairs before candidate k (its position in the compacted list). Returns their count."""
+    ne = 0
+    for k in range(C):
         cpos[k] = ne
         ea[ne] = ca[k]
         eb[ne] = cb[k]
         EW[ne] = W[k]
         ne += on[k]
     return ne
+
+
+@njit(**_FM)
+def _edit_pairs(ca, cb, on, W, chg, nchg, C, ea, eb, EW, ne, oa, ob, oW, cpos):
+    """The on-pair list after a switch, by copying the runs of the old list (ea, eb, EW; ne
+    pairs) between the switched candidates chg[:nchg] (increasing; ``on`` already updated) into
+    oa, ob, oW, inserting the pairs switched on and dropping those switched off; cpos is updated
+    to the new lists. Returns the new count."""
+    src = 0
+    dst = 0
+    for q in range(nchg):
+        k = chg[q]
+        m = cpos[k] - src
+        oa[dst:dst + m] = ea[src:src + m]
+        ob[dst:dst + m] = eb[src:src + m]
+        oW[dst:dst + m] = EW[src:src + m]
+        dst += m
+        src += m
+        if on[k]:  # switched on: insert
+            oa[dst] = ca[k]
+            ob[dst] = cb[k]
+            oW[dst] = W[k]
+            dst += 1
+        else:  # switched off: old[src] is this pair
+            src += 1
+    m = ne - src
+    oa[dst:dst + m] = ea[src:src + m]
+    ob[dst:dst + m] = eb[src:src + m]
+    oW[dst:dst + m] = EW[src:src + m]
+    delta = 0
+    for q in range(nchg):  # candidates after each switch shift by the switches before them
+        delta += 1 if on[chg[q]] else -1
+        hi = chg[q + 1] + 1 if q + 1 < nchg else C
+        for k in range(chg[q] + 1, hi):
+            cpos[k] += delta
+    return dst + m
 
 
 @njit(**_FM)
@@ -711,8 +744,9 @@ def _run(p, v, mass, kappa, omega, ub, has_ub, r, eps, d, psi_max, vg, vs, h, ha
     watch = np.empty(C, dtype=np.int64)
     margin = 0.5 * skin
     full = True
+    ea2, eb2, EW2, _, _ = _alloc(C, n)  # the spare lists a switch is copied into
     cpos = np.zeros(C + 1, dtype=np.int64)
-    ne = _compact(ca, cb, on, C, W, ea, eb, EW, cpos, 0)
+    ne = _compact(ca, cb, on, C, W, ea, eb, EW, cpos)
     connected_all = _connected(N, ea, eb, ne)
     k1 = np.empty((N, 2 * n))
     k2 = np.empty((N, 2 * n))
@@ -777,12 +811,17 @@ def _run(p, v, mass, kappa, omega, ub, has_ub, r, eps, d, psi_max, vg, vs, h, ha
             rem, add, mn = _hysteresis_watched(Y, ca, cb, on, watch, nw, r, eps, chg, dims)
         min_pair = min(min_pair, math.sqrt(mn))
         switched = rem > 0 or add > 0
-        if switched or rebuilt:
+        if rebuilt:
             if C > ea.shape[0]:
                 ea, eb, EW, _, _ = _alloc(C, n)
-            if rebuilt:
-                cpos = np.zeros(C + 1, dtype=np.int64)
-            ne = _compact(ca, cb, on, C, W, ea, eb, EW, cpos, 0 if rebuilt else chg[0])
+                ea2, eb2, EW2, _, _ = _alloc(C, n)
+            cpos = np.zeros(C + 1, dtype=np.int64)
+            ne = _compact(ca, cb, on, C, W, ea, eb, EW, cpos)
+        elif switched:
+            ne = _edit_pairs(ca, cb, on, W, chg, rem + add, C, ea, eb, EW, ne, ea2, eb2, EW2, cpos)
+            ea, ea2 = ea2, ea
+            eb, eb2 = eb2, eb
+            EW, EW2 = EW2, EW
         h_next = 0.0 if k == steps - 1 else 0.5 * (min(dt, T_end - (k + 1) * dt) if k + 1 == steps - 1 else dt)
         c1, mr, Ep = _accel(Y, k1, ea, eb, ne, EW, kappa, invm, ub, thr2, inv_ub2, has_ub, r, d, psi_max, vg, inv_vs,
                             hidx, hval, L1p, L1v, xg, inv_xs, ng, D, G, U, L, True, Y, h_next, Ysa, dims)
