@@ -2,10 +2,14 @@
 whole-run loop (fleetctl.campaign.compiled) beside ``fleetctl sim``'s reference integrator
 (fleetctl.sim.simulate), on the same lattice-like states, in the same run, one core.
 
-    python benchmarks/bench_core_speed.py [--sizes 10,100,1000,10000] [--steps 200]
+    python benchmarks/bench_core_speed.py [--sizes 10,100,1000,10000] [--steps 1000] [--repeat 5]
 
-Agents start on a square lattice at the desired distance d = r/2 (about 8 neighbours within r)
-with small random velocities; RK4, hysteresis updated every step, as in the thesis's examples.
+Agents start on a square lattice at the desired distance d = r/2 of Example 4.1 (about 8
+neighbours within r; the lattice then contracts to about 14) with small random velocities; RK4,
+hysteresis updated every step, as in the thesis's examples. Each size runs ``--repeat`` times,
+compiled and reference interleaved, and prints the best and the median (the machines are shared
+and noisy: the best run is the one least disturbed). The vector width in use is printed (see
+fleetctl/simd.py; FLEETCTL_VECTOR_WIDTH=256 for numba's default).
 """
 
 from __future__ import annotations
@@ -53,22 +57,28 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--sizes", default="10,100,1000,10000")
     ap.add_argument("--steps", type=int, default=1000)
+    ap.add_argument("--repeat", type=int, default=5)
     args = ap.parse_args()
-    print(f"machine: {platform.machine()} {os.cpu_count()} cores, python {platform.python_version()}")
+    print(f"machine: {platform.machine()} {os.cpu_count()} cores, python {platform.python_version()}, "
+          f"numba vectors: {'512' if '-prefer-256-bit' in os.environ.get('NUMBA_CPU_FEATURES', '') else '256'}-bit")
     warm, st = lattice_mission(10, 2)
     simulate_summary(warm, state=st, check=nocheck)
-    print(f"{'N':>6} {'compiled agent-steps/s':>24} {'reference agent-steps/s':>24} {'speed-up':>9}")
+    print(f"{'N':>6} {'compiled best':>14} {'median':>11} {'reference best':>15} {'median':>9} {'speed-up':>9}"
+          "   (agent-steps/s)")
     for N in (int(x) for x in args.sizes.split(",")):
         m, st = lattice_mission(N, args.steps)
-        t0 = time.perf_counter()
-        simulate_summary(m, state=st, check=nocheck)
-        fast = N * args.steps / (time.perf_counter() - t0)
         ref_steps = max(10, min(args.steps, 200_000 // N))
         m2, st2 = lattice_mission(N, ref_steps)
-        t0 = time.perf_counter()
-        simulate(m2, state=st2, check=nocheck, record_every=ref_steps)
-        ref = N * ref_steps / (time.perf_counter() - t0)
-        print(f"{N:>6} {fast:>24,.0f} {ref:>24,.0f} {fast / ref:>8.1f}x")
+        fast, ref = [], []
+        for _ in range(args.repeat):
+            t0 = time.perf_counter()
+            simulate_summary(m, state=st, check=nocheck)
+            fast.append(N * args.steps / (time.perf_counter() - t0))
+            t0 = time.perf_counter()
+            simulate(m2, state=st2, check=nocheck, record_every=ref_steps)
+            ref.append(N * ref_steps / (time.perf_counter() - t0))
+        fb, fm, rb, rm = max(fast), float(np.median(fast)), max(ref), float(np.median(ref))
+        print(f"{N:>6} {fb:>14,.0f} {fm:>11,.0f} {rb:>15,.0f} {rm:>9,.0f} {fb / rb:>8.1f}x")
 
 
 if __name__ == "__main__":

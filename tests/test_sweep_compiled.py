@@ -169,3 +169,43 @@ def test_results_are_bit_identical_at_either_vector_width():
     wide = run({})
     narrow = run({"FLEETCTL_VECTOR_WIDTH": "256"})
     assert wide == narrow
+
+
+def test_2d_vector_gather_and_scatter_equal_the_scalar_loops():
+    """The 2-D gather/scatter intrinsics (256-bit agent rows, 4x4 transpose) give exactly the
+    scalar loops' values, including pairs that share agents within a group of four."""
+    from numba import njit
+
+    from fleetctl.campaign.compiled import _gather4_2d, _scatter4_2d
+
+    @njit
+    def vec(Y, ea, eb, ne, D, G, U):
+        k = 0
+        while k + 4 <= ne:
+            _gather4_2d(Y, ea, eb, k, D)
+            _scatter4_2d(G, ea, eb, k, U)
+            k += 4
+        return k
+
+    @njit
+    def scalar(Y, ea, eb, ne, D, G, U):
+        for k in range(ne):
+            a, b = ea[k], eb[k]
+            for c in range(4):
+                D[c, k] = Y[a, c] - Y[b, c]
+            for c in range(2):
+                U[a, c] -= G[c, k]
+                U[b, c] += G[c, k]
+
+    rng = np.random.default_rng(11)
+    N, ne = 50, 4 * 300
+    Y = rng.normal(size=(N, 4)) * 10 ** rng.uniform(-3, 3, (N, 4))
+    ea = np.sort(rng.integers(0, N - 1, ne))
+    eb = np.minimum(ea + rng.integers(1, 5, ne), N - 1)
+    G = rng.normal(size=(3, ne))
+    D1, D2 = np.zeros((4, ne)), np.zeros((4, ne))
+    U1, U2 = rng.normal(size=(N, 2)), None
+    U2 = U1.copy()
+    assert vec(Y, ea, eb, ne, D1, G, U1) == ne
+    scalar(Y, ea, eb, ne, D2, G, U2)
+    assert np.array_equal(D1, D2) and np.array_equal(U1, U2)

@@ -32,6 +32,7 @@ import time
 import numpy as np
 from llvmlite import ir
 from numba import njit, types
+from numba.core import cgutils
 from numba.extending import intrinsic
 
 
@@ -69,6 +70,84 @@ def _f64_from_bits(typingctx, x):
 
     def codegen(context, builder, signature, args):
         return builder.bitcast(args[0], ir.DoubleType())
+
+    return sig, codegen
+
+
+def _vec_ptr(context, builder, aryty, ary, inds, width):
+    """Pointer to ``width`` consecutive float64 of a C-contiguous array, from element ``inds``."""
+    ptr = cgutils.get_item_pointer(context, builder, aryty, ary, inds)
+    return builder.bitcast(ptr, ir.VectorType(ir.DoubleType(), width).as_pointer())
+
+
+@intrinsic
+def _gather4_2d(typingctx, Y, ea, eb, k, D):
+    """2-D fleets, pairs k … k+3: D[:, k + j] = Y[ea[k + j]] − Y[eb[k + j]] (rows x, y, v_x,
+    v_y) with one 256-bit load per agent row, one subtraction per pair and a 4×4 transpose into
+    D's rows (numba's own loop gathers element by element). Y (N, 4), D (4, ≥k+4) C-contiguous;
+    the same subtractions as the scalar loop, so the same bits."""
+    if Y.layout != "C" or D.layout != "C":
+        return None
+    sig = types.void(Y, ea, eb, k, D)
+
+    def codegen(context, builder, signature, args):
+        Yt, eat, ebt, _, Dt = signature.args
+        Ya, Ea, Eb, Da = (context.make_array(t)(context, builder, v)
+                          for t, v in zip((Yt, eat, ebt, Dt), (args[0], args[1], args[2], args[4])))
+        i64 = ir.IntType(64)
+        zero = ir.Constant(i64, 0)
+        rows = []
+        for j in range(4):
+            kj = builder.add(args[3], ir.Constant(i64, j))
+            a = builder.load(cgutils.get_item_pointer(context, builder, eat, Ea, [kj]))
+            b = builder.load(cgutils.get_item_pointer(context, builder, ebt, Eb, [kj]))
+            va = builder.load(_vec_ptr(context, builder, Yt, Ya, [a, zero], 4), align=8)
+            vb = builder.load(_vec_ptr(context, builder, Yt, Ya, [b, zero], 4), align=8)
+            rows.append(builder.fsub(va, vb))
+
+        def sh(x, y, idx):
+            return builder.shuffle_vector(x, y, ir.Constant(ir.VectorType(ir.IntType(32), len(idx)), idx))
+
+        t0 = sh(rows[0], rows[1], [0, 4, 2, 6])
+        t1 = sh(rows[0], rows[1], [1, 5, 3, 7])
+        t2 = sh(rows[2], rows[3], [0, 4, 2, 6])
+        t3 = sh(rows[2], rows[3], [1, 5, 3, 7])
+        outs = (sh(t0, t2, [0, 1, 4, 5]), sh(t1, t3, [0, 1, 4, 5]), sh(t0, t2, [2, 3, 6, 7]), sh(t1, t3, [2, 3, 6, 7]))
+        for c in range(4):
+            builder.store(outs[c], _vec_ptr(context, builder, Dt, Da, [ir.Constant(i64, c), args[3]], 4), align=8)
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@intrinsic
+def _scatter4_2d(typingctx, G, ea, eb, k, U):
+    """2-D fleets, pairs k … k+3 in order: U[ea[k + j]] −= g_j, U[eb[k + j]] += g_j with
+    g_j = (G[0, k + j], G[1, k + j]), each agent row read and written as one 128-bit value. The
+    loads and stores stay in program order (a pair's agents may repeat within the four), so the
+    result is the scalar loop's, bit for bit. G (≥2, ≥k+4), U (N, 2) C-contiguous."""
+    if G.layout != "C" or U.layout != "C":
+        return None
+    sig = types.void(G, ea, eb, k, U)
+
+    def codegen(context, builder, signature, args):
+        Gt, eat, ebt, _, Ut = signature.args
+        Ga, Ea, Eb, Ua = (context.make_array(t)(context, builder, v)
+                          for t, v in zip((Gt, eat, ebt, Ut), (args[0], args[1], args[2], args[4])))
+        i64 = ir.IntType(64)
+        zero = ir.Constant(i64, 0)
+        g0 = builder.load(_vec_ptr(context, builder, Gt, Ga, [zero, args[3]], 4), align=8)
+        g1 = builder.load(_vec_ptr(context, builder, Gt, Ga, [ir.Constant(i64, 1), args[3]], 4), align=8)
+        for j in range(4):
+            g = builder.shuffle_vector(g0, g1, ir.Constant(ir.VectorType(ir.IntType(32), 2), [j, j + 4]))
+            kj = builder.add(args[3], ir.Constant(i64, j))
+            a = builder.load(cgutils.get_item_pointer(context, builder, eat, Ea, [kj]))
+            b = builder.load(cgutils.get_item_pointer(context, builder, ebt, Eb, [kj]))
+            pa = _vec_ptr(context, builder, Ut, Ua, [a, zero], 2)
+            builder.store(builder.fsub(builder.load(pa, align=8), g), pa, align=8)
+            pb = _vec_ptr(context, builder, Ut, Ua, [b, zero], 2)
+            builder.store(builder.fadd(builder.load(pb, align=8), g), pb, align=8)
+        return context.get_dummy_value()
 
     return sig, codegen
 
@@ -379,7 +458,12 @@ def _accel(Y, K, ea, eb, ne, EW, kappa, invm, ub, thr2, inv_ub2, has_ub, r, d, p
     writes the next Runge-Kutta stage state Yn = Y0 + alpha·K (Yn must not be Y)."""
     n = len(dims)
     N = Y.shape[0]
-    for k in range(ne):  # gather the pair differences
+    k0 = 0
+    if n == 2:  # four pairs at a time with 256-bit rows
+        while k0 + 4 <= ne:
+            _gather4_2d(Y, ea, eb, k0, D)
+            k0 += 4
+    for k in range(k0, ne):  # gather the pair differences
         a = ea[k]
         b = eb[k]
         for c in range(2 * n):
@@ -388,7 +472,12 @@ def _accel(Y, K, ea, eb, ne, EW, kappa, invm, ub, thr2, inv_ub2, has_ub, r, d, p
     u = U.reshape(-1)
     for i in range(u.shape[0]):
         u[i] = 0.0
-    for k in range(ne):  # scatter: u_a −= κ_a g_ab, u_b += κ_b g_ab (κ applied per agent below)
+    k0 = 0
+    if n == 2:
+        while k0 + 4 <= ne:
+            _scatter4_2d(G, ea, eb, k0, U)
+            k0 += 4
+    for k in range(k0, ne):  # scatter: u_a −= κ_a g_ab, u_b += κ_b g_ab (κ applied per agent below)
         a = ea[k]
         b = eb[k]
         for c in range(n):
