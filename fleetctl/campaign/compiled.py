@@ -16,8 +16,13 @@ leader's position and velocity are tabulated from ``ctrl.leader(t)`` at the RK4 
 missions run through ``simulate``.
 
 Neighbour search: a Verlet list of the pairs closer than r + skin, built with a cell grid
-(sorted cell keys + binary search, O(N log N)), rebuilt when an agent has moved more than skin/2,
-so every pair closer than r is always in the list and the hysteresis update is exact.
+(:func:`_candidates`), rebuilt when an agent has moved more than skin/2, so every pair closer
+than r is always in the list and the hysteresis update is exact; between full passes the
+hysteresis visits only a watch list (:func:`_hysteresis_full`).
+
+Speed (docs/campaign.md "How the compiled loop is fast"): SIMD per-pair arithmetic with one
+division per pair, vector gather/scatter for 2-D fleets, fixed-order sums so that the result does
+not depend on the vector width or the worker.
 
 ``min_pair_distance`` is exact whenever it is below r + skin/2 (the list holds every such pair); a
 fleet whose agents never come that close reports the smallest candidate distance, or the exact
@@ -515,64 +520,50 @@ def _accel(Y, K, ea, eb, ne, EW, kappa, invm, ub, thr2, inv_ub2, has_ub, r, d, p
     return nclamp > 0, math.sqrt(smax), _sum(G[n], ne) if first else 0.0
 
 
-@njit(**_FM)
-def _hysteresis(Y, ca, cb, on, C, r, eps, chg, dims):
-    """Definition 3.2 over the C candidate pairs at positions Y[:, :n]: an on-pair switches off
-    at distance ≥ r, an off-pair on below r − ε; ``on`` (C,) holds 1/0. Branch-free; the indices
-    of the pairs that switched go to chg[:removed + added]. Returns (removed, added, smallest
-    squared candidate distance)."""
-    n = len(dims)
-    r2 = r * r
-    re2 = (r - eps) * (r - eps) if r > eps else -1.0
-    rem = 0
-    add = 0
-    mn = np.inf
-    for k in range(C):
-        a = ca[k]
-        b = cb[k]
-        s2 = 0.0
-        for c in range(n):
-            dx = Y[a, c] - Y[b, c]
-            s2 += dx * dx
-        mn = min(mn, s2)
-        was = on[k]
-        now = np.int8(s2 < (r2 if was else re2))
-        chg[rem + add] = k
-        rem += was > now
-        add += now > was
-        on[k] = now
-    return rem, add, mn
+@njit(**_INL)
+def _dist2(Y, a, b, dims):
+    """‖p_a − p_b‖² from the positions Y[:, :n]."""
+    s2 = 0.0
+    for c in range(len(dims)):
+        dx = Y[a, c] - Y[b, c]
+        s2 += dx * dx
+    return s2
+
+
+@njit(**_INL)
+def _switch(on, k, s2, r2, re2):
+    """Definition 3.2 for candidate k at squared distance s2: an on-pair switches off at
+    distance ≥ r, an off-pair on below r − ε (r2 = r², re2 = (r − ε)²); ``on`` holds 1/0.
+    Returns (removed, added) as 0/1, branch-free."""
+    was = on[k]
+    now = np.int8(s2 < (r2 if was else re2))
+    on[k] = now
+    return np.int64(was > now), np.int64(now > was)
 
 
 @njit(**_FM)
 def _hysteresis_full(Y, ca, cb, on, C, r, eps, chg, S2, watch, margin, min_pair, dims):
-    """:func:`_hysteresis` over all C candidates, then the watch list: the candidates within
+    """Definition 3.2 (:func:`_switch`) over all C candidates at positions Y[:, :n] (the indices
+    of the pairs that switched go to chg[:removed + added], their squared distances to S2), then
+    the watch list: the candidates within
     ``margin`` of a threshold (r for an on-pair, r − ε for an off-pair) or of the smallest
     distance so far. Until every agent has moved less than margin/2 since this check, no other
     candidate can switch or set a new minimum (a distance changes by at most the sum of the two
     displacements), so :func:`_hysteresis_watched` only visits the watch list. Returns (removed,
     added, smallest squared distance, watch-list length)."""
-    n = len(dims)
     r2 = r * r
     re2 = (r - eps) * (r - eps) if r > eps else -1.0
     rem = 0
     add = 0
     mn = np.inf
     for k in range(C):
-        a = ca[k]
-        b = cb[k]
-        s2 = 0.0
-        for c in range(n):
-            dx = Y[a, c] - Y[b, c]
-            s2 += dx * dx
+        s2 = _dist2(Y, ca[k], cb[k], dims)
         S2[k] = s2
         mn = min(mn, s2)
-        was = on[k]
-        now = np.int8(s2 < (r2 if was else re2))
         chg[rem + add] = k
-        rem += was > now
-        add += now > was
-        on[k] = now
+        dr, da = _switch(on, k, s2, r2, re2)
+        rem += dr
+        add += da
     lo_on = (r - margin) * (r - margin) if r > margin else -1.0
     hi_off = (r - eps + margin) * (r - eps + margin)
     mp = min(min_pair, math.sqrt(mn)) + margin
@@ -587,9 +578,8 @@ def _hysteresis_full(Y, ca, cb, on, C, r, eps, chg, S2, watch, margin, min_pair,
 
 @njit(**_FM)
 def _hysteresis_watched(Y, ca, cb, on, watch, nw, r, eps, chg, dims):
-    """:func:`_hysteresis` over the watched candidates watch[:nw] only (see
+    """Definition 3.2 over the watched candidates watch[:nw] only (see
     :func:`_hysteresis_full`)."""
-    n = len(dims)
     r2 = r * r
     re2 = (r - eps) * (r - eps) if r > eps else -1.0
     rem = 0
@@ -597,19 +587,12 @@ def _hysteresis_watched(Y, ca, cb, on, watch, nw, r, eps, chg, dims):
     mn = np.inf
     for w in range(nw):
         k = watch[w]
-        a = ca[k]
-        b = cb[k]
-        s2 = 0.0
-        for c in range(n):
-            dx = Y[a, c] - Y[b, c]
-            s2 += dx * dx
+        s2 = _dist2(Y, ca[k], cb[k], dims)
         mn = min(mn, s2)
-        was = on[k]
-        now = np.int8(s2 < (r2 if was else re2))
         chg[rem + add] = k
-        rem += was > now
-        add += now > was
-        on[k] = now
+        dr, da = _switch(on, k, s2, r2, re2)
+        rem += dr
+        add += da
     return rem, add, mn
 
 
@@ -636,15 +619,10 @@ def _max_disp2(Y, P1, P2, dims):
 def _switched_energy(Y, ca, cb, on, W, chg, nchg, r, d, psi_max, dims):
     """Σ over the switched pairs chg[:nchg] of ±W·ψ(s): + for a pair now off, − for one now on
     (the energy over the old edge set minus that over the new one, at the same positions)."""
-    n = len(dims)
     E = 0.0
     for q in range(nchg):
         k = chg[q]
-        s2 = 0.0
-        for c in range(n):
-            dx = Y[ca[k], c] - Y[cb[k], c]
-            s2 += dx * dx
-        e = W[k] * _psi(math.sqrt(s2), r, d, psi_max)
+        e = W[k] * _psi(math.sqrt(_dist2(Y, ca[k], cb[k], dims)), r, d, psi_max)
         E += -e if on[k] else e
     return E
 
@@ -825,13 +803,14 @@ def _run(p, v, mass, kappa, omega, ub, has_ub, r, eps, d, psi_max, vg, vs, h, ha
     ea, eb, EW, D, G = _alloc(C, n)
     on = np.zeros(C, dtype=np.int8)
     chg = np.empty(C, dtype=np.int64)
-    _, _, mn = _hysteresis(Y, ca, cb, on, C, r, 0.0, chg, dims)  # from all-off, ε = 0: on ⇔ s < r
-    min_pair = math.sqrt(mn)
-    Pref = Y.copy()  # positions at the last neighbour-list build
-    Pw = Y.copy()  # positions at the last full hysteresis check
     S2 = np.empty(C)
     watch = np.empty(C, dtype=np.int64)
     margin = 0.5 * skin
+    # from all-off with ε = 0: on ⇔ s < r
+    _, _, mn, nw = _hysteresis_full(Y, ca, cb, on, C, r, 0.0, chg, S2, watch, margin, np.inf, dims)
+    min_pair = math.sqrt(mn)
+    Pref = Y.copy()  # positions at the last neighbour-list build
+    Pw = Y.copy()  # positions at the last full hysteresis check
     full = True
     ea2, eb2, EW2, _, _ = _alloc(C, n)  # the spare lists a switch is copied into
     cpos = np.zeros(C + 1, dtype=np.int64)
@@ -856,7 +835,6 @@ def _run(p, v, mass, kappa, omega, ub, has_ub, r, eps, d, psi_max, vg, vs, h, ha
     clamp_steps = 0
     spread_out[0] = spread0
     half2 = (0.5 * skin) ** 2
-    nw = 0
     for k in range(steps):
         t = k * dt
         hh = min(dt, T_end - t) if k == steps - 1 else dt
