@@ -85,6 +85,20 @@ def _vec_ptr(context, builder, aryty, ary, inds, width):
     return builder.bitcast(ptr, ir.VectorType(ir.DoubleType(), width).as_pointer())
 
 
+def _pairs_codegen(context, builder, signature, args):
+    """Shared opening of the 2-D pair intrinsics (args: array, ea, eb, k, array): the four
+    arrays' structs and, for j < 4, the agents (ea[k + j], eb[k + j])."""
+    tys = signature.args
+    arys = [context.make_array(tys[i])(context, builder, args[i]) for i in (0, 1, 2, 4)]
+    i64 = ir.IntType(64)
+    agents = []
+    for j in range(4):
+        kj = builder.add(args[3], ir.Constant(i64, j))
+        agents.append((builder.load(cgutils.get_item_pointer(context, builder, tys[1], arys[1], [kj])),
+                       builder.load(cgutils.get_item_pointer(context, builder, tys[2], arys[2], [kj]))))
+    return arys[0], arys[3], agents
+
+
 @intrinsic
 def _gather4_2d(typingctx, Y, ea, eb, k, D):
     """2-D fleets, pairs k … k+3: D[:, k + j] = Y[ea[k + j]] − Y[eb[k + j]] (rows x, y, v_x,
@@ -96,16 +110,12 @@ def _gather4_2d(typingctx, Y, ea, eb, k, D):
     sig = types.void(Y, ea, eb, k, D)
 
     def codegen(context, builder, signature, args):
-        Yt, eat, ebt, _, Dt = signature.args
-        Ya, Ea, Eb, Da = (context.make_array(t)(context, builder, v)
-                          for t, v in zip((Yt, eat, ebt, Dt), (args[0], args[1], args[2], args[4])))
+        Yt, Dt = signature.args[0], signature.args[4]
+        Ya, Da, agents = _pairs_codegen(context, builder, signature, args)
         i64 = ir.IntType(64)
         zero = ir.Constant(i64, 0)
         rows = []
-        for j in range(4):
-            kj = builder.add(args[3], ir.Constant(i64, j))
-            a = builder.load(cgutils.get_item_pointer(context, builder, eat, Ea, [kj]))
-            b = builder.load(cgutils.get_item_pointer(context, builder, ebt, Eb, [kj]))
+        for a, b in agents:
             va = builder.load(_vec_ptr(context, builder, Yt, Ya, [a, zero], 4), align=8)
             vb = builder.load(_vec_ptr(context, builder, Yt, Ya, [b, zero], 4), align=8)
             rows.append(builder.fsub(va, vb))
@@ -136,18 +146,14 @@ def _scatter4_2d(typingctx, G, ea, eb, k, U):
     sig = types.void(G, ea, eb, k, U)
 
     def codegen(context, builder, signature, args):
-        Gt, eat, ebt, _, Ut = signature.args
-        Ga, Ea, Eb, Ua = (context.make_array(t)(context, builder, v)
-                          for t, v in zip((Gt, eat, ebt, Ut), (args[0], args[1], args[2], args[4])))
+        Gt, Ut = signature.args[0], signature.args[4]
+        Ga, Ua, agents = _pairs_codegen(context, builder, signature, args)
         i64 = ir.IntType(64)
         zero = ir.Constant(i64, 0)
         g0 = builder.load(_vec_ptr(context, builder, Gt, Ga, [zero, args[3]], 4), align=8)
         g1 = builder.load(_vec_ptr(context, builder, Gt, Ga, [ir.Constant(i64, 1), args[3]], 4), align=8)
-        for j in range(4):
+        for j, (a, b) in enumerate(agents):
             g = builder.shuffle_vector(g0, g1, ir.Constant(ir.VectorType(ir.IntType(32), 2), [j, j + 4]))
-            kj = builder.add(args[3], ir.Constant(i64, j))
-            a = builder.load(cgutils.get_item_pointer(context, builder, eat, Ea, [kj]))
-            b = builder.load(cgutils.get_item_pointer(context, builder, ebt, Eb, [kj]))
             pa = _vec_ptr(context, builder, Ut, Ua, [a, zero], 2)
             builder.store(builder.fsub(builder.load(pa, align=8), g), pa, align=8)
             pb = _vec_ptr(context, builder, Ut, Ua, [b, zero], 2)
