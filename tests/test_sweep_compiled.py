@@ -171,41 +171,43 @@ def test_results_are_bit_identical_at_either_vector_width():
     assert wide == narrow
 
 
-def test_2d_vector_gather_and_scatter_equal_the_scalar_loops():
-    """The 2-D gather/scatter intrinsics (256-bit agent rows, 4x4 transpose) give exactly the
+@pytest.mark.parametrize("dim", [1, 2, 3])
+def test_vector_gather_and_scatter_equal_the_scalar_loops(dim):
+    """The gather/scatter intrinsics (agent rows as vectors, 4 × 2n transpose) give exactly the
     scalar loops' values, including pairs that share agents within a group of four."""
     from numba import njit
 
-    from fleetctl.campaign.compiled import _gather4_2d, _scatter4_2d
+    from fleetctl.campaign.compiled import _gather4, _scatter4
 
     @njit
-    def vec(Y, ea, eb, ne, D, G, U):
+    def vec(Y, ea, eb, ne, D, G, U, dims):
         k = 0
         while k + 4 <= ne:
-            _gather4_2d(Y, ea, eb, k, D)
-            _scatter4_2d(G, ea, eb, k, U)
+            _gather4(Y, ea, eb, k, D, dims)
+            _scatter4(G, ea, eb, k, U, dims)
             k += 4
         return k
 
     @njit
-    def scalar(Y, ea, eb, ne, D, G, U):
+    def scalar(Y, ea, eb, ne, D, G, U, dims):
+        n = len(dims)
         for k in range(ne):
             a, b = ea[k], eb[k]
-            for c in range(4):
+            for c in range(2 * n):
                 D[c, k] = Y[a, c] - Y[b, c]
-            for c in range(2):
+            for c in range(n):
                 U[a, c] -= G[c, k]
                 U[b, c] += G[c, k]
 
-    rng = np.random.default_rng(11)
+    rng = np.random.default_rng(11 + dim)
     N, ne = 50, 4 * 300
-    Y = rng.normal(size=(N, 4)) * 10 ** rng.uniform(-3, 3, (N, 4))
+    Y = rng.normal(size=(N, 2 * dim)) * 10 ** rng.uniform(-3, 3, (N, 2 * dim))
     ea = np.sort(rng.integers(0, N - 1, ne))
     eb = np.minimum(ea + rng.integers(1, 5, ne), N - 1)
-    G = rng.normal(size=(3, ne))
-    D1, D2 = np.zeros((4, ne)), np.zeros((4, ne))
-    U1, U2 = rng.normal(size=(N, 2)), None
+    G = rng.normal(size=(dim + 1, ne))
+    D1, D2 = np.zeros((2 * dim, ne)), np.zeros((2 * dim, ne))
+    U1 = rng.normal(size=(N, dim))
     U2 = U1.copy()
-    assert vec(Y, ea, eb, ne, D1, G, U1) == ne
-    scalar(Y, ea, eb, ne, D2, G, U2)
+    assert vec(Y, ea, eb, ne, D1, G, U1, (0,) * dim) == ne
+    scalar(Y, ea, eb, ne, D2, G, U2, (0,) * dim)
     assert np.array_equal(D1, D2) and np.array_equal(U1, U2)

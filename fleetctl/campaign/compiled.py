@@ -21,7 +21,7 @@ than r is always in the list and the hysteresis update is exact; between full pa
 hysteresis visits only a watch list (:func:`_hysteresis_full`).
 
 Speed (docs/campaign.md "How the compiled loop is fast"): SIMD per-pair arithmetic with one
-division per pair, vector gather/scatter for 2-D fleets, fixed-order sums so that the result does
+division per pair, vector gather/scatter, fixed-order sums so that the result does
 not depend on the vector width or the worker.
 
 ``min_pair_distance`` is exact whenever it is below r + skin/2 (the list holds every such pair); a
@@ -86,7 +86,7 @@ def _vec_ptr(context, builder, aryty, ary, inds, width):
 
 
 def _pairs_codegen(context, builder, signature, args):
-    """Shared opening of the 2-D pair intrinsics (args: array, ea, eb, k, array): the four
+    """Shared opening of the pair intrinsics (args: array, ea, eb, k, array, dims): the four
     arrays' structs and, for j < 4, the agents (ea[k + j], eb[k + j])."""
     tys = signature.args
     arys = [context.make_array(tys[i])(context, builder, args[i]) for i in (0, 1, 2, 4)]
@@ -100,63 +100,68 @@ def _pairs_codegen(context, builder, signature, args):
 
 
 @intrinsic
-def _gather4_2d(typingctx, Y, ea, eb, k, D):
-    """2-D fleets, pairs k … k+3: D[:, k + j] = Y[ea[k + j]] − Y[eb[k + j]] (rows x, y, v_x,
-    v_y) with one 256-bit load per agent row, one subtraction per pair and a 4×4 transpose into
-    D's rows (numba's own loop gathers element by element). Y (N, 4), D (4, ≥k+4) C-contiguous;
-    the same subtractions as the scalar loop, so the same bits."""
-    if Y.layout != "C" or D.layout != "C":
+def _gather4(typingctx, Y, ea, eb, k, D, dims):
+    """Pairs k … k+3: D[:, k + j] = Y[ea[k + j]] − Y[eb[k + j]] (rows p then v), each agent row
+    (2n float64, n = len(dims)) loaded as one vector, one vector subtraction per pair, then the
+    4 × 2n block transposed into D's rows (numba's own loop gathers element by element).
+    Y (N, 2n), D (2n, ≥k+4) C-contiguous; the same subtractions as the scalar loop, so the same
+    bits."""
+    if Y.layout != "C" or D.layout != "C" or not isinstance(dims, types.UniTuple):
         return None
-    sig = types.void(Y, ea, eb, k, D)
+    width = 2 * dims.count
+    sig = types.void(Y, ea, eb, k, D, dims)
 
     def codegen(context, builder, signature, args):
         Yt, Dt = signature.args[0], signature.args[4]
         Ya, Da, agents = _pairs_codegen(context, builder, signature, args)
         i64 = ir.IntType(64)
+        i32 = ir.IntType(32)
         zero = ir.Constant(i64, 0)
         rows = []
         for a, b in agents:
-            va = builder.load(_vec_ptr(context, builder, Yt, Ya, [a, zero], 4), align=8)
-            vb = builder.load(_vec_ptr(context, builder, Yt, Ya, [b, zero], 4), align=8)
+            va = builder.load(_vec_ptr(context, builder, Yt, Ya, [a, zero], width), align=8)
+            vb = builder.load(_vec_ptr(context, builder, Yt, Ya, [b, zero], width), align=8)
             rows.append(builder.fsub(va, vb))
-
-        def sh(x, y, idx):
-            return builder.shuffle_vector(x, y, ir.Constant(ir.VectorType(ir.IntType(32), len(idx)), idx))
-
-        t0 = sh(rows[0], rows[1], [0, 4, 2, 6])
-        t1 = sh(rows[0], rows[1], [1, 5, 3, 7])
-        t2 = sh(rows[2], rows[3], [0, 4, 2, 6])
-        t3 = sh(rows[2], rows[3], [1, 5, 3, 7])
-        outs = (sh(t0, t2, [0, 1, 4, 5]), sh(t1, t3, [0, 1, 4, 5]), sh(t0, t2, [2, 3, 6, 7]), sh(t1, t3, [2, 3, 6, 7]))
-        for c in range(4):
-            builder.store(outs[c], _vec_ptr(context, builder, Dt, Da, [ir.Constant(i64, c), args[3]], 4), align=8)
+        vec4 = ir.VectorType(ir.DoubleType(), 4)
+        for c in range(width):  # LLVM turns these element moves into shuffles
+            out = ir.Constant(vec4, ir.Undefined)
+            for j in range(4):
+                out = builder.insert_element(out, builder.extract_element(rows[j], ir.Constant(i32, c)),
+                                             ir.Constant(i32, j))
+            builder.store(out, _vec_ptr(context, builder, Dt, Da, [ir.Constant(i64, c), args[3]], 4), align=8)
         return context.get_dummy_value()
 
     return sig, codegen
 
 
 @intrinsic
-def _scatter4_2d(typingctx, G, ea, eb, k, U):
-    """2-D fleets, pairs k … k+3 in order: U[ea[k + j]] −= g_j, U[eb[k + j]] += g_j with
-    g_j = (G[0, k + j], G[1, k + j]), each agent row read and written as one 128-bit value. The
-    loads and stores stay in program order (a pair's agents may repeat within the four), so the
-    result is the scalar loop's, bit for bit. G (≥2, ≥k+4), U (N, 2) C-contiguous."""
-    if G.layout != "C" or U.layout != "C":
+def _scatter4(typingctx, G, ea, eb, k, U, dims):
+    """Pairs k … k+3 in order: U[ea[k + j]] −= g_j, U[eb[k + j]] += g_j with
+    g_j = G[:n, k + j], each agent row of U (n float64) read and written as one vector. The loads
+    and stores stay in program order (a pair's agents may repeat within the four), so the result
+    is the scalar loop's, bit for bit. G (≥n, ≥k+4), U (N, n) C-contiguous."""
+    if G.layout != "C" or U.layout != "C" or not isinstance(dims, types.UniTuple):
         return None
-    sig = types.void(G, ea, eb, k, U)
+    n = dims.count
+    sig = types.void(G, ea, eb, k, U, dims)
 
     def codegen(context, builder, signature, args):
         Gt, Ut = signature.args[0], signature.args[4]
         Ga, Ua, agents = _pairs_codegen(context, builder, signature, args)
         i64 = ir.IntType(64)
+        i32 = ir.IntType(32)
         zero = ir.Constant(i64, 0)
-        g0 = builder.load(_vec_ptr(context, builder, Gt, Ga, [zero, args[3]], 4), align=8)
-        g1 = builder.load(_vec_ptr(context, builder, Gt, Ga, [ir.Constant(i64, 1), args[3]], 4), align=8)
+        grows = [builder.load(_vec_ptr(context, builder, Gt, Ga, [ir.Constant(i64, c), args[3]], 4), align=8)
+                 for c in range(n)]
+        vecn = ir.VectorType(ir.DoubleType(), n)
         for j, (a, b) in enumerate(agents):
-            g = builder.shuffle_vector(g0, g1, ir.Constant(ir.VectorType(ir.IntType(32), 2), [j, j + 4]))
-            pa = _vec_ptr(context, builder, Ut, Ua, [a, zero], 2)
+            g = ir.Constant(vecn, ir.Undefined)
+            for c in range(n):
+                g = builder.insert_element(g, builder.extract_element(grows[c], ir.Constant(i32, j)),
+                                           ir.Constant(i32, c))
+            pa = _vec_ptr(context, builder, Ut, Ua, [a, zero], n)
             builder.store(builder.fsub(builder.load(pa, align=8), g), pa, align=8)
-            pb = _vec_ptr(context, builder, Ut, Ua, [b, zero], 2)
+            pb = _vec_ptr(context, builder, Ut, Ua, [b, zero], n)
             builder.store(builder.fadd(builder.load(pb, align=8), g), pb, align=8)
         return context.get_dummy_value()
 
@@ -470,10 +475,9 @@ def _accel(Y, K, ea, eb, ne, EW, kappa, invm, ub, thr2, inv_ub2, has_ub, r, d, p
     n = len(dims)
     N = Y.shape[0]
     k0 = 0
-    if n == 2:  # four pairs at a time with 256-bit rows
-        while k0 + 4 <= ne:
-            _gather4_2d(Y, ea, eb, k0, D)
-            k0 += 4
+    while k0 + 4 <= ne:  # four pairs at a time, agent rows as vectors
+        _gather4(Y, ea, eb, k0, D, dims)
+        k0 += 4
     for k in range(k0, ne):  # gather the pair differences
         a = ea[k]
         b = eb[k]
@@ -484,10 +488,9 @@ def _accel(Y, K, ea, eb, ne, EW, kappa, invm, ub, thr2, inv_ub2, has_ub, r, d, p
     for i in range(u.shape[0]):
         u[i] = 0.0
     k0 = 0
-    if n == 2:
-        while k0 + 4 <= ne:
-            _scatter4_2d(G, ea, eb, k0, U)
-            k0 += 4
+    while k0 + 4 <= ne:
+        _scatter4(G, ea, eb, k0, U, dims)
+        k0 += 4
     for k in range(k0, ne):  # scatter: u_a −= κ_a g_ab, u_b += κ_b g_ab (κ applied per agent below)
         a = ea[k]
         b = eb[k]
