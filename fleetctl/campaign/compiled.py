@@ -734,16 +734,6 @@ def _agent_terms(Y, omega, mass, hidx, hval, has_leader, lp, lv, xg, xs, T, dims
 
 
 @njit(**_FM)
-def _stage(Y, K, scale, out):
-    """out = Y + scale·K (one Runge-Kutta stage state), over the flat (N, 2n) arrays."""
-    y = Y.reshape(-1)
-    k = K.reshape(-1)
-    o = out.reshape(-1)
-    for i in range(y.shape[0]):
-        o[i] = y[i] + scale * k[i]
-
-
-@njit(**_FM)
 def _rk4_update(Y, k1, k2, k3, k4, w):
     """Y += w (k1 + 2 k2 + 2 k3 + k4), w = h/6."""
     y = Y.reshape(-1)
@@ -773,9 +763,19 @@ def _carry(ca, cb, on, na, nb, N):
 
 @njit(**_FM)
 def _alloc(C, n):
-    """Per-pair storage for C candidates: ea, eb, EW, D (2n, C), G (n + 1, C)."""
+    """Storage for up to C candidate pairs: the on-pair lists ea, eb, EW and their spares (a
+    switch copies into those), the pair scratch D (2n, C) and G (n + 1, C), and the hysteresis's
+    chg, S2 and watch."""
     return (np.empty(C, dtype=np.int64), np.empty(C, dtype=np.int64), np.empty(C),
-            np.empty((2 * n, C)), np.empty((n + 1, C)))
+            np.empty(C, dtype=np.int64), np.empty(C, dtype=np.int64), np.empty(C),
+            np.empty((2 * n, C)), np.empty((n + 1, C)),
+            np.empty(C, dtype=np.int64), np.empty(C), np.empty(C, dtype=np.int64))
+
+
+@njit(**_INL)
+def _step_length(k, steps, dt, T_end):
+    """Length of step k: dt, the last one cut at T_end."""
+    return min(dt, T_end - k * dt) if k == steps - 1 else dt
 
 
 @njit(**_FM)
@@ -809,11 +809,8 @@ def _run(p, v, mass, kappa, omega, ub, has_ub, r, eps, d, psi_max, vg, vs, h, ha
     ca, cb = _candidates(Y, r + skin, dims)
     C = ca.shape[0]
     W = 0.5 * (wk[ca] + wk[cb])
-    ea, eb, EW, D, G = _alloc(C, n)
+    ea, eb, EW, ea2, eb2, EW2, D, G, chg, S2, watch = _alloc(C, n)
     on = np.zeros(C, dtype=np.int8)
-    chg = np.empty(C, dtype=np.int64)
-    S2 = np.empty(C)
-    watch = np.empty(C, dtype=np.int64)
     margin = 0.5 * skin
     # from all-off with ε = 0: on ⇔ s < r
     _, _, mn, nw = _hysteresis_full(Y, ca, cb, on, C, r, 0.0, chg, S2, watch, margin, np.inf, dims)
@@ -821,7 +818,6 @@ def _run(p, v, mass, kappa, omega, ub, has_ub, r, eps, d, psi_max, vg, vs, h, ha
     Pref = Y.copy()  # positions at the last neighbour-list build
     Pw = Y.copy()  # positions at the last full hysteresis check
     full = True
-    ea2, eb2, EW2, _, _ = _alloc(C, n)  # the spare lists a switch is copied into
     cpos = np.zeros(C + 1, dtype=np.int64)
     ne = _compact(ca, cb, on, C, W, ea, eb, EW, cpos)
     connected_all = _connected(N, ea, eb, ne)
@@ -832,7 +828,8 @@ def _run(p, v, mass, kappa, omega, ub, has_ub, r, eps, d, psi_max, vg, vs, h, ha
     Ysa = np.empty((N, 2 * n))  # Runge-Kutta stage states
     Ysb = np.empty((N, 2 * n))
     c1, max_ratio, Ep = _accel(Y, k1, ea, eb, ne, EW, kappa, invm, ub, thr2, inv_ub2, has_ub, r, d, psi_max, vg, inv_vs,
-                               hidx, hval, LP[0], LV[0], xg, inv_xs, ng, D, G, U, L, True, Y, 0.0, Ysb, dims)
+                               hidx, hval, LP[0], LV[0], xg, inv_xs, ng, D, G, U, L, True, Y,
+                               0.5 * _step_length(0, steps, dt, T_end), Ysa, dims)
     E_rest, spread0 = _agent_terms(Y, omega, mass, hidx, hval, has_leader, LP[0], LV[0], xg, xs, T, dims)
     E = Ep + E_rest
     E0 = E
@@ -845,10 +842,7 @@ def _run(p, v, mass, kappa, omega, ub, has_ub, r, eps, d, psi_max, vg, vs, h, ha
     spread_out[0] = spread0
     half2 = (0.5 * skin) ** 2
     for k in range(steps):
-        t = k * dt
-        hh = min(dt, T_end - t) if k == steps - 1 else dt
-        if k == 0:
-            _stage(Y, k1, 0.5 * hh, Ysa)
+        hh = _step_length(k, steps, dt, T_end)
         c2, _, _ = _accel(Ysa, k2, ea, eb, ne, EW, kappa, invm, ub, thr2, inv_ub2, has_ub, r, d, psi_max, vg, inv_vs,
                           hidx, hval, LP[2 * k + 1], LV[2 * k + 1], xg, inv_xs, ng, D, G, U, L, False, Y, 0.5 * hh, Ysb, dims)
         c3, _, _ = _accel(Ysb, k3, ea, eb, ne, EW, kappa, invm, ub, thr2, inv_ub2, has_ub, r, d, psi_max, vg, inv_vs,
@@ -872,11 +866,8 @@ def _run(p, v, mass, kappa, omega, ub, has_ub, r, eps, d, psi_max, vg, vs, h, ha
             ca, cb = na, nb_
             C = ca.shape[0]
             W = 0.5 * (wk[ca] + wk[cb])
-            if C > D.shape[1]:
-                _, _, _, D, G = _alloc(C, n)
-                chg = np.empty(C, dtype=np.int64)
-                S2 = np.empty(C)
-                watch = np.empty(C, dtype=np.int64)
+            if C > ea.shape[0]:
+                ea, eb, EW, ea2, eb2, EW2, D, G, chg, S2, watch = _alloc(C, n)
             Pref[:, :] = Y
         # hysteresis (Definition 3.2) and the step's minimum pair distance
         if full:
@@ -888,9 +879,6 @@ def _run(p, v, mass, kappa, omega, ub, has_ub, r, eps, d, psi_max, vg, vs, h, ha
         min_pair = min(min_pair, math.sqrt(mn))
         switched = rem > 0 or add > 0
         if rebuilt:
-            if C > ea.shape[0]:
-                ea, eb, EW, _, _ = _alloc(C, n)
-                ea2, eb2, EW2, _, _ = _alloc(C, n)
             cpos = np.zeros(C + 1, dtype=np.int64)
             ne = _compact(ca, cb, on, C, W, ea, eb, EW, cpos)
         elif switched:
@@ -898,7 +886,7 @@ def _run(p, v, mass, kappa, omega, ub, has_ub, r, eps, d, psi_max, vg, vs, h, ha
             ea, ea2 = ea2, ea
             eb, eb2 = eb2, eb
             EW, EW2 = EW2, EW
-        h_next = 0.0 if k == steps - 1 else 0.5 * (min(dt, T_end - (k + 1) * dt) if k + 1 == steps - 1 else dt)
+        h_next = 0.0 if k == steps - 1 else 0.5 * _step_length(k + 1, steps, dt, T_end)
         c1, mr, Ep = _accel(Y, k1, ea, eb, ne, EW, kappa, invm, ub, thr2, inv_ub2, has_ub, r, d, psi_max, vg, inv_vs,
                             hidx, hval, L1p, L1v, xg, inv_xs, ng, D, G, U, L, True, Y, h_next, Ysa, dims)
         max_ratio = max(max_ratio, mr)
@@ -957,7 +945,7 @@ def simulate_summary(mission, *, seed: int | None = None, duration: float | None
     if has_leader:
         for k in range(steps):
             t = k * dt
-            hh = min(dt, T_end - t) if k == steps - 1 else dt
+            hh = _step_length(k, steps, dt, T_end)
             for j, tt in ((2 * k, t), (2 * k + 1, t + 0.5 * hh)):
                 L = ctrl.leader(tt)
                 LP[j], LV[j] = L.p, L.v
