@@ -26,6 +26,17 @@ def _flocking_phi(s, r, d, psi_max):
     return -psi_max * r * (d - s) * (2.0 * s * (r - s) + (d - s) * (r - 2.0 * s)) / (g * g)
 
 
+@njit(cache=True, inline="always")
+def _apf_coeff(p, i, j, r, d, psi_max):
+    """φ(s)/max(s, 1e-12) for s = ‖p_i − p_j‖ (the APF part of the pair term of (4.4))."""
+    s2 = 0.0
+    for c in range(p.shape[1]):
+        dx = p[i, c] - p[j, c]
+        s2 += dx * dx
+    s = math.sqrt(s2)
+    return _flocking_phi(s, r, d, psi_max) / max(s, 1e-12)
+
+
 @njit(cache=True)
 def velocity_diff_kernel(v, src, dst, n_edges, inv_scale, out):
     """out[k] = (v[dst[k]] − v[src[k]]) / σ_v for k < n_edges (then np.tanh runs vectorised on
@@ -50,12 +61,7 @@ def flocking_pair_sum_kernel(p, th, src, dst, r, d, psi_max, vel_gain, out):
     for k in range(src.shape[0]):
         i = dst[k]
         j = src[k]
-        s2 = 0.0
-        for c in range(n):
-            dx = p[i, c] - p[j, c]
-            s2 += dx * dx
-        s = math.sqrt(s2)
-        f = _flocking_phi(s, r, d, psi_max) / max(s, 1e-12)
+        f = _apf_coeff(p, i, j, r, d, psi_max)
         for c in range(n):
             out[i, c] += f * (p[i, c] - p[j, c]) + vel_gain * th[k, c]
     return out
@@ -75,12 +81,7 @@ def flocking_pair_sum_symmetric_kernel(p, th, src, dst, n_pairs, r, d, psi_max, 
     for k in range(n_pairs):
         i = dst[k]
         j = src[k]
-        s2 = 0.0
-        for c in range(n):
-            dx = p[i, c] - p[j, c]
-            s2 += dx * dx
-        s = math.sqrt(s2)
-        f = _flocking_phi(s, r, d, psi_max) / max(s, 1e-12)
+        f = _apf_coeff(p, i, j, r, d, psi_max)
         for c in range(n):
             g = f * (p[i, c] - p[j, c]) + vel_gain * th[k, c]
             out[i, c] += g
