@@ -30,22 +30,18 @@ from scipy.spatial import cKDTree
 from fleetctl.graph.neighbours import Neighbours
 
 #: fleets at least this large use the compiled kernels (numba is imported lazily, so small
-#: runs never pay its start-up); the numpy path is the reference and the fallback.
+#: runs never pay its start-up); the numpy path is the reference.
 KERNEL_MIN_AGENTS = 64
-_K_MODULE = []
 
 
 def _kernels(n: int):
+    """fleetctl.graph._kernels for fleets of at least KERNEL_MIN_AGENTS agents (imported on first
+    use: numba's start-up costs a second or two), else None (numpy is faster there)."""
     if n < KERNEL_MIN_AGENTS:
         return None
-    if not _K_MODULE:
-        try:
-            from fleetctl.graph import _kernels as K
+    from fleetctl.graph import _kernels as K
 
-            _K_MODULE.append(K)
-        except Exception:  # pragma: no cover
-            _K_MODULE.append(None)
-    return _K_MODULE[0]
+    return K
 
 
 @dataclass(frozen=True, eq=False)

@@ -52,19 +52,11 @@ from fleetctl.state import FleetState, LeaderState
 
 #: fleets at least this large evaluate the flocking law with the compiled kernels by default
 KERNEL_MIN_AGENTS = 64
-_K_MODULE: list = []
-
-
 def _flocking_kernels():
-    """fleetctl.laws._kernels, imported on first use (numba start-up is ~1-2 s), or None."""
-    if not _K_MODULE:
-        try:
-            from fleetctl.laws import _kernels as K
+    """fleetctl.laws._kernels, imported on first use (numba start-up is ~1-2 s)."""
+    from fleetctl.laws import _kernels as K
 
-            _K_MODULE.append(K)
-        except Exception:  # pragma: no cover
-            _K_MODULE.append(None)
-    return _K_MODULE[0]
+    return K
 
 
 #: law name -> builder(mission, **kw) -> Controller; other modules may register more (e.g. the

@@ -19,7 +19,6 @@ mission's ``flight.origins``, else zero. Times in outputs are seconds from the l
 from __future__ import annotations
 
 import json
-import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from fleetctl.errors import ReplayError
+from fleetctl.jsonutil import json_safe
 from fleetctl.logs.accumulate import FleetAccumulator
 
 ULOG_MAGIC = b"ULog\x01\x12\x35"
@@ -323,7 +323,7 @@ def replay(path, *, out=None, mission=None, radius: float | None = None, tick_dt
         summary["files"] = list(res.files)
         summary["wall_s"] = time.perf_counter() - wall0
         with open(out / "summary.json", "w", encoding="utf-8") as f:
-            json.dump(_clean(summary), f, indent=2, allow_nan=False)
+            json.dump(json_safe(summary), f, indent=2, allow_nan=False)
     summary["wall_s"] = time.perf_counter() - wall0
     return res
 
@@ -361,17 +361,3 @@ def write_timeseries(res: ReplayResult, out: Path) -> str:
     return "timeseries.npz"
 
 
-def _clean(x):
-    if isinstance(x, dict):
-        return {str(k): _clean(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_clean(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _clean(x.tolist())
-    if isinstance(x, (np.floating, float)):
-        return float(x) if math.isfinite(x) else None
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, np.bool_):
-        return bool(x)
-    return x

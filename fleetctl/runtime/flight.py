@@ -48,6 +48,7 @@ import numpy as np
 
 from fleetctl import metrics
 from fleetctl.errors import CommandRejected, FleetctlError, LinkError, MissionError, SafetyAbort
+from fleetctl.jsonutil import json_safe
 from fleetctl.link import frames
 from fleetctl.link.frames import GeoPoint
 from fleetctl.link.mavlink import (ACK_NAMES, CMD_ARM, CMD_LAND, CMD_RTL, CMD_TAKEOFF, MavlinkFleetLink,
@@ -1096,7 +1097,7 @@ def run_mission(mission, opts: RunOptions | None = None) -> RunResult:
             f.compare_ideal()
             summ = f.summary(time.monotonic() - wall0)
             if getattr(f, "out", None) is not None:
-                (f.out / "summary.json").write_text(json.dumps(_jsonable(summ), indent=2, allow_nan=False))
+                (f.out / "summary.json").write_text(json.dumps(json_safe(summ), indent=2, allow_nan=False))
         except Exception as e:  # pragma: no cover - never hide the real error
             summ = {"error": f"summary failed: {type(e).__name__}: {e}"}
         if f.rec is not None:
@@ -1114,17 +1115,3 @@ def run_mission(mission, opts: RunOptions | None = None) -> RunResult:
     return RunResult(f.exit, EXIT_CODES[f.exit], summ, f.out, f.message)
 
 
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, (np.floating, float)):
-        return float(x) if math.isfinite(float(x)) else None
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, np.bool_):
-        return bool(x)
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    return x

@@ -19,7 +19,6 @@ Files:
 from __future__ import annotations
 
 import json
-import math
 import os
 import shutil
 import tempfile
@@ -28,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from fleetctl.errors import UsageError
+from fleetctl.jsonutil import json_safe
 
 __all__ = ["write_outputs", "TRAJECTORY_DOC"]
 
@@ -40,26 +40,8 @@ TRAJECTORY_DOC = (
 )
 
 
-def _clean(x):
-    """JSON-safe copy: numpy scalars -> Python, non-finite floats -> None."""
-    if isinstance(x, dict):
-        return {str(k): _clean(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_clean(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _clean(x.tolist())
-    if isinstance(x, (np.bool_,)):
-        return bool(x)
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    if isinstance(x, (float, np.floating)):
-        x = float(x)
-        return x if math.isfinite(x) else None
-    return x
-
-
 def summary_json(summary: dict) -> str:
-    return json.dumps(_clean(summary), indent=2, allow_nan=False) + "\n"
+    return json.dumps(json_safe(summary), indent=2, allow_nan=False) + "\n"
 
 
 def _check_target(out: Path) -> None:
