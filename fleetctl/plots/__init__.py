@@ -39,6 +39,14 @@ def _plt():
     return plt
 
 
+def _save(fig, path: Path) -> Path:
+    """Lay out, write (110 dpi) and close ``fig``; returns ``path``."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    _plt().close(fig)
+    return path
+
+
 def _colors(n: int):
     plt = _plt()
     cmap = plt.get_cmap("tab10" if n <= 10 else "viridis")
@@ -131,11 +139,7 @@ def _traj_2d(result, out: Path, colors) -> Path:
             None if lp is None else lp[-1, :2])
     if p.shape[2] == 3:
         fig.suptitle("x-y projection of a 3-D mission")
-    fig.tight_layout()
-    path = out / "trajectories.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, out / "trajectories.png")
 
 
 def _traj_1d(result, out: Path, colors) -> Path:
@@ -150,11 +154,7 @@ def _traj_1d(result, out: Path, colors) -> Path:
     ax.set_title("positions (1-D mission)")
     if result.p.shape[1] <= 15:
         ax.legend(fontsize=7, ncol=2)
-    fig.tight_layout()
-    path = out / "trajectories.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, out / "trajectories.png")
 
 
 def _inputs(result, out: Path, colors) -> Path:
@@ -179,11 +179,7 @@ def _inputs(result, out: Path, colors) -> Path:
         ax2.set_ylabel("σ_i")
         ax2.set_title("collision indicators σ_i (4.19)")
         ax2.set_ylim(bottom=0)
-    fig.tight_layout()
-    path = out / "inputs.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, out / "inputs.png")
 
 
 def _states(result, out: Path, colors) -> Path:
@@ -203,11 +199,7 @@ def _states(result, out: Path, colors) -> Path:
                 ax.set_xlabel("t [s]")
     axes[0, 0].set_title("positions")
     axes[1, 0].set_title("velocities")
-    fig.tight_layout()
-    path = out / "states.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, out / "states.png")
 
 
 def _energy(result, out: Path) -> Path:
@@ -219,11 +211,7 @@ def _energy(result, out: Path) -> Path:
     ax.set_xlabel("t [s]")
     ax.set_ylabel("collective energy")
     ax.set_title(f"collective energy ({len(result.switch_times)} topology switches, grey)")
-    fig.tight_layout()
-    path = out / "energy.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, out / "energy.png")
 
 
 def _errors(result, out: Path, colors) -> Path:
@@ -242,11 +230,7 @@ def _errors(result, out: Path, colors) -> Path:
     for a, u in ((a0, "m"), (a1, "m/s")):
         a.set_xlabel("t [s]")
         a.set_ylabel(f"[{u}]")
-    fig.tight_layout()
-    path = out / "errors.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, out / "errors.png")
 
 
 def write_figures(result, out_dir) -> list[Path]:
