@@ -49,10 +49,15 @@ def test_watchdog_rule(ages, timeout):
 
 
 def test_watchdog_heartbeat_rule():
-    dog = Watchdog(2, 1.5)
-    now = 10.0
-    # telemetry fresh for both, but vehicle 1's heartbeat is 3.5 s old (> max(3, 3))
-    assert list(dog.update(now, np.array([now, now]), np.array([now - 0.5, now - 3.5]))) == [1]
+    dog = Watchdog(3, 1.5)
+    now = 20.0
+    rx = np.array([now, now, now - 2.0])
+    # telemetry fresh for 0 and 1; vehicle 1's heartbeat is 10.5 s old (> max(10, 3)), vehicle
+    # 0's 4 s old (three lost 1 Hz heartbeats: packet loss, not a lost vehicle); 2 sends nothing
+    hb = np.array([now - 4.0, now - 10.5, now - 2.0])
+    assert list(dog.update(now, rx, hb)) == [1, 2]
+    assert dog.reason(1, now, rx, hb) == "no HEARTBEAT for 10.50 s (limit 10 s)"
+    assert dog.reason(2, now, rx, hb) == "no telemetry for 2.00 s (limit 1.5 s)"
 
 
 def test_geofence_box_cylinder_zmax():

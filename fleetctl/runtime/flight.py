@@ -638,15 +638,14 @@ class Flight:
             dt = min(max(t - last_t, 1e-3), 3 * period)
             last_t = t
             self.p3_now()
-            # watchdog: any telemetry within lost_timeout, heartbeats within max(3 s, 2x)
-            age = now - self.rx_t
+            # watchdog: any telemetry within lost_timeout, heartbeats within max(10 s, 2x)
             lostnow = dog.update(now, self.rx_t, self.hb_t, self.pos_t)
             if lostnow.size:
                 for i in lostnow:
                     self.alive[i] = False
                     self.lost_sysids.append(self.name(self.keys[i]))
                     self.event("vehicle lost", vehicle=self.sysids[i],
-                               detail=f"no telemetry for {age[i]:.2f} s (limit {fl.lost_timeout_s:g} s)")
+                               detail=dog.reason(i, now, self.rx_t, self.hb_t))
                 if fl.on_lost != "continue":
                     policy_hit = (fl.on_lost, f"vehicle(s) {', '.join(self.name(self.keys[i]) for i in lostnow)} lost")
                     break

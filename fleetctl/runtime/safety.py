@@ -48,14 +48,17 @@ class Watchdog:
     indices (0-based) of the vehicles newly lost at this call.
 
     A vehicle is lost when nothing at all arrived from it for ``lost_timeout_s`` (any message,
-    so moderate packet loss does not trip it: at 20 % loss a 1 Hz heartbeat alone would), or
-    when no HEARTBEAT arrived for ``max(3 s, 2·lost_timeout_s)`` (MAVSDK's 3 s). Lost is final
-    for the flight. ``max_age`` (N,) keeps the largest position age seen while alive [s].
+    so moderate packet loss does not trip it), or when no HEARTBEAT arrived for
+    ``max(10 s, 2·lost_timeout_s)`` (PX4's default data-link-loss time, COM_DL_LOSS_T): a
+    vehicle whose other streams still arrive but whose heartbeat stopped. The heartbeat is 1 Hz,
+    so a shorter limit trips on loss alone (MAVSDK's 3 s: three heartbeats in a row, 0.8 % per
+    second at 20 % loss). Lost is final for the flight. ``max_age`` (N,) keeps the largest
+    position age seen while alive [s]. :meth:`reason` says which rule tripped.
     """
 
     def __init__(self, n: int, lost_timeout_s: float):
         self.timeout = float(lost_timeout_s)
-        self.hb_timeout = max(3.0, 2.0 * self.timeout)
+        self.hb_timeout = max(10.0, 2.0 * self.timeout)
         self.alive = np.ones(n, dtype=bool)
         self.lost_t = np.full(n, np.nan)
         self.max_age = np.zeros(n)
@@ -70,6 +73,12 @@ class Watchdog:
             self.alive[new] = False
             self.lost_t[new] = now
         return new
+
+    def reason(self, i: int, now: float, rx_t: np.ndarray, hb_t: np.ndarray) -> str:
+        """Why vehicle ``i`` (0-based) counts as lost at ``now``: the rule that tripped."""
+        if now - rx_t[i] > self.timeout:
+            return f"no telemetry for {now - rx_t[i]:.2f} s (limit {self.timeout:g} s)"
+        return f"no HEARTBEAT for {now - hb_t[i]:.2f} s (limit {self.hb_timeout:g} s)"
 
 
 def _sub(lst, keep):
