@@ -110,7 +110,13 @@ def test_fuzzed_vehicle_survives_and_others_keep_flying():
                 gs.hello(cfg.local_base_port)
                 hb = gs.wait_heartbeat(timeout=1.0)
             assert hb is not None
-            ack = gs.command(512, 148)
+            # flood datagrams still queued can make the vehicle answer the fuzzer again: keep
+            # saying hello (a real ground station heartbeats at 1 Hz) while retrying the command
+            ack = None
+            deadline = time.monotonic() + 15.0
+            while ack is None and time.monotonic() < deadline:
+                gs.hello(cfg.local_base_port)
+                ack = gs.command(512, 148)
             assert ack is not None and ack.result == 0
             assert gs.recv("AUTOPILOT_VERSION") is not None
         # the other vehicle flew on meanwhile
