@@ -125,9 +125,12 @@ def test_setpoint_checks_and_limits():
         gs.mav.set_position_target_local_ned_send(0, 1, 1, 7, 2503, NAN, NAN, NAN, 1, 0, 0, NAN, NAN, NAN, 0, 0)
         # wrong target: not ours, ignored
         gs.mav.set_position_target_local_ned_send(0, 9, 1, 1, 2503, NAN, NAN, NAN, 1, 0, 0, NAN, NAN, NAN, 0, 0)
+        # the wrong-target message is sent last, so wait for it too: under load the
+        # four rejections can be counted before the fifth datagram is read
         wait_for(lambda: f.truth(0)["rejected_setpoints"] == 4, 5, "4 rejected setpoints")
+        wait_for(lambda: f.truth(0)["ignored_other_target"] >= 1, 5, "wrong-target setpoint ignored")
+        assert f.truth(0)["rejected_setpoints"] == 4
         assert f.truth(0)["setpoints_received"] == n0
-        assert f.truth(0)["ignored_other_target"] >= 1
         assert gs.set_mode(6).result == 1  # none of them counts as a stream
         # a 20 m/s request is limited by MPC_XY_VEL_MAX = 3 m/s
         with Streamer(gs, lambda g: g.velocity_ned(20.0, 0.0, 0.0, 0.0)):
