@@ -20,7 +20,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from conftest import free_udp_ports
 from fleetctl.errors import CommandRejected, LinkError
 from fleetctl.link.base import mode_name
-from fleetctl.link.mavlink import CMD_ARM, MavlinkFleetLink, load_signing_key
+from fleetctl.link.mavlink import CMD_ARM, MavlinkFleetLink, command_attempts, heartbeat_wait, load_signing_key
 from fleetctl.link.transport import parse_link
 from fleetctl.logs.tlog import TlogWriter
 
@@ -29,8 +29,10 @@ class Peer(threading.Thread):
     """A tiny PX4-like vehicle: binds ``local_port``, sends to ``gcs_port`` (like PX4 SITL)."""
 
     def __init__(self, sysid, gcs_port, *, refuse_arm=False, reject_modes=(), drop_commands=0,
-                 key=None, lpn_hz=50.0, pos=(1.0, 2.0, -3.0)):
+                 key=None, lpn_hz=50.0, pos=(1.0, 2.0, -3.0), skip_every=0):
         super().__init__(daemon=True)
+        self.skip_every = skip_every  # >0: a sequence number skipped after every k packets (looks like loss)
+        self.n_sent = 0
         self.sysid = sysid
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
@@ -62,6 +64,9 @@ class Peer(threading.Thread):
         if not self.silent:
             self.sock.sendto(msg.pack(self.mav), self.dest)
             self.mav.seq = (self.mav.seq + 1) % 256
+            self.n_sent += 1
+            if self.skip_every and self.n_sent % self.skip_every == 0:
+                self.mav.seq = (self.mav.seq + 1) % 256
 
     def ms(self):
         return int((time.monotonic() - self.t0) * 1000)
@@ -235,6 +240,41 @@ def test_no_answer_is_reported(peers):
         assert res == {keys[0]: None}
         assert len([c for c in ps[0].commands if c[0] == CMD_ARM]) == 3
         assert time.monotonic() - t0 < 3
+
+
+def test_command_attempts_follow_the_loss():
+    """Enough sends that command + ACK all fail with probability <= 1e-4 at independent loss L
+    each way, i.e. (1 - (1-L)^2)^n <= 1e-4; MAVSDK's 4 sends on a clean link, at most 12."""
+    losses = np.linspace(0.0, 0.6, 61)
+    n = [command_attempts(x) for x in losses]
+    assert n[0] == 4 and command_attempts(0.2) == 10 and max(n) == 12
+    assert all(a <= b for a, b in zip(n, n[1:]))
+    for x, k in zip(losses, n):
+        if 4 < k < 12:
+            q = 1 - (1 - x) ** 2
+            assert q ** k <= 1e-4 * (1 + 1e-9) < q ** (k - 1)
+    w = [heartbeat_wait(x) for x in losses]
+    assert w[0] == 3.0 and heartbeat_wait(0.2) == 7.0 and max(w) == 10.0
+    assert all(a <= b for a, b in zip(w, w[1:]))
+    assert all(x ** (t - 1) <= 1e-4 * (1 + 1e-9) for x, t in zip(losses, w) if 3.0 < t < 10.0)
+
+
+def test_default_retries_grow_on_a_lossy_link(peers):
+    """A clean link gives a silent vehicle MAVSDK's 4 sends; on a link that loses 20 % of the
+    vehicle's packets (sequence gaps), the link keeps sending (10 sends) and gets through."""
+    ps, urls = peers(1, drop_commands=4)
+    with MavlinkFleetLink(urls) as link:
+        keys = link.discover(1, timeout=10)
+        assert link.worst_loss(keys) == 0.0
+        assert link.command(keys, CMD_ARM, (1,), timeout=0.05) == {keys[0]: None}
+        assert len([c for c in ps[0].commands if c[0] == CMD_ARM]) == 4
+    ps, urls = peers(1, drop_commands=8, skip_every=4)
+    with MavlinkFleetLink(urls) as link:
+        keys = link.discover(1, timeout=10)
+        link.wait_for(lambda: link.vehicles[keys[0]].rx_packets > 40, 5)
+        assert 0.15 < link.worst_loss(keys) < 0.25
+        assert link.command(keys, CMD_ARM, (1,), timeout=0.05) == {keys[0]: 0}
+        assert [c for (cmd, c, *_r) in ps[0].commands if cmd == CMD_ARM] == list(range(9))
 
 
 def test_stream_rates_requested(peers):

@@ -9,9 +9,11 @@
   (the setpoint stream) whenever it is due. Blocking helpers (:meth:`command`,
   :meth:`set_mode`, :meth:`wait_for`) are built on ``pump`` so the setpoint stream and the
   heartbeats never stop while waiting for a vehicle.
-- Commands: COMMAND_LONG sent to all addressed vehicles at once, re-sent (``retries``,
-  ``timeout`` apart, like MAVSDK) to those that have not answered; COMMAND_ACK results
-  collected per vehicle; IN_PROGRESS keeps waiting.
+- Commands: COMMAND_LONG sent to all addressed vehicles at once, re-sent (``timeout`` apart,
+  like MAVSDK) to those that have not answered; COMMAND_ACK results collected per vehicle;
+  IN_PROGRESS keeps waiting. By default the number of re-sends follows the link: MAVSDK's 3 on
+  a clean link, more on a lossy one (:func:`command_attempts`), so that a command and its ACK
+  get through with the same confidence at 20 % loss as at none.
 - Stream rates: :meth:`request_streams` sends SET_MESSAGE_INTERVAL for what the loop needs and
   turns the rest down (PX4 sends ~350 msg/s per vehicle on the onboard link; parsing that for
   100 vehicles in Python would not fit in a 20 Hz loop).
@@ -122,6 +124,30 @@ class _Link:
             p.signing = self.mav.signing
             self.stream_mav[addr] = p
         return p
+
+
+# A command, or a mode confirmation, may fail on packet loss alone with at most this probability.
+COMMAND_MISS = 1e-4
+
+
+def command_attempts(loss: float, miss: float = COMMAND_MISS, lo: int = 4, hi: int = 12) -> int:
+    """Sends of a COMMAND_LONG so that, with independent loss ``loss`` (0..1) on each way, the
+    command and its ACK all fail with probability <= ``miss``: n = ceil(log miss / log(1 - (1-loss)^2)),
+    within [lo, hi] (lo = 4 is MAVSDK's 1 + 3 retries; 10 at 20 % loss)."""
+    q = 1.0 - (1.0 - min(max(loss, 0.0), 0.95)) ** 2
+    if q <= 0.0:
+        return lo
+    return int(min(hi, max(lo, math.ceil(math.log(miss) / math.log(q) - 1e-9))))
+
+
+def heartbeat_wait(loss: float, miss: float = COMMAND_MISS, period: float = 1.0, lo: float = 3.0,
+                   hi: float = 10.0) -> float:
+    """Seconds to wait for a HEARTBEAT (every ``period`` s) confirming a mode, so that they are
+    all lost with probability <= ``miss`` at inbound loss ``loss``; within [lo, hi] (7 s at 20 %)."""
+    if loss <= 0.0:
+        return lo
+    n = math.ceil(math.log(miss) / math.log(min(loss, 0.95)) - 1e-9)
+    return float(min(hi, max(lo, period * (n + 1))))
 
 
 class MavlinkFleetLink:
@@ -478,12 +504,19 @@ class MavlinkFleetLink:
         return sorted(self.vehicles)
 
     # ---------------------------------------------------------------- commands
-    def command(self, keys: Iterable[VehicleKey], command: int, params=(), *, retries: int = 3,
+    def worst_loss(self, keys: Iterable[VehicleKey]) -> float:
+        """Largest measured inbound packet-loss ratio (sequence gaps) among ``keys``, 0..1."""
+        return max((self.vehicles[k].loss_ratio for k in keys if k in self.vehicles), default=0.0)
+
+    def command(self, keys: Iterable[VehicleKey], command: int, params=(), *, retries: int | None = None,
                 timeout: float = 0.5, in_progress_timeout: float = 10.0) -> dict[VehicleKey, int | None]:
         """COMMAND_LONG to every vehicle in ``keys`` at once, re-sent up to ``retries`` times
         ``timeout`` [s, wall] apart to those that have not answered (``confirmation`` counts up as
-        MAVLink asks). Returns ``{key: MAV_RESULT or None (no answer)}``."""
+        MAVLink asks). ``retries=None``: from the worst measured loss of ``keys``
+        (:func:`command_attempts`). Returns ``{key: MAV_RESULT or None (no answer)}``."""
         keys = list(keys)
+        if retries is None:
+            retries = command_attempts(self.worst_loss(keys)) - 1
         p = [float(x) for x in params] + [0.0] * (7 - len(params))
         start = time.monotonic()
         for k in keys:
@@ -533,11 +566,15 @@ class MavlinkFleetLink:
             return str(key.sysid)
         return f"{key.sysid}@{self.links[key.link].spec.url}"
 
-    def set_mode(self, keys: Iterable[VehicleKey], mode: str, *, timeout: float = 3.0,
-                 retries: int = 3) -> dict[VehicleKey, str]:
+    def set_mode(self, keys: Iterable[VehicleKey], mode: str, *, timeout: float | None = None,
+                 retries: int | None = None) -> dict[VehicleKey, str]:
         """DO_SET_MODE (176) to PX4 main/sub ``mode`` (e.g. "OFFBOARD", "HOLD", "LAND"), then
-        confirm from HEARTBEAT. Returns ``{key: "ok" | reason}``; never raises."""
+        confirm from HEARTBEAT within ``timeout`` [s, wall] (None: 3 s on a clean link, long
+        enough on a lossy one for a 1 Hz heartbeat to get through, :func:`heartbeat_wait`).
+        Returns ``{key: "ok" | reason}``; never raises."""
         keys = list(keys)
+        if timeout is None:
+            timeout = heartbeat_wait(self.worst_loss(keys))
         main, sub = MODES[mode]
         base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
         res = self.command(keys, CMD_SET_MODE, (base, main, sub), retries=retries)

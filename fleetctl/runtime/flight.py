@@ -464,15 +464,16 @@ class Flight:
                 alt_amsl.append(float("nan"))
             else:
                 alt_amsl.append(og.alt + (self.layer[i] - self.origin_enu[i, 2]))
-        pending = set(range(N))
+        pending: dict[int, int | None] = {}
         for i in range(N):
             r = link.command([keys[i]], CMD_TAKEOFF, (0, 0, 0, float("nan"), float("nan"), float("nan"), alt_amsl[i]))
-            if r[keys[i]] == 0:
-                pending.discard(i)
+            if r[keys[i]] != 0:
+                pending[i] = r[keys[i]]
         if pending:
             self._land_all("takeoff refused")
-            raise CommandRejected("take-off refused by vehicle(s) " + ", ".join(self.name(keys[i]) for i in sorted(pending))
-                                  + "; the fleet was landed")
+            raise CommandRejected("take-off refused by " + ", ".join(
+                f"vehicle {self.name(keys[i])} ({ACK_NAMES.get(r, r)}{self._why(keys[i])})" for i, r in sorted(pending.items()))
+                + "; the fleet was landed")
         target_up = self.layer
 
         def up():
