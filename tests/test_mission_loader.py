@@ -66,9 +66,18 @@ def _set(d, dotted, value):
     ("duration", -1, "duration", "greater than 0"),
     ("agents.count", 0, "agents.count", "greater than or equal to 1"),
     ("offsets", [[0, 0]], "offsets", "must be 3 rows of 2 numbers"),
+    ("goal", {"hold_s": 1.0}, "goal", "give at least one of velocity_spread"),
+    ("goal.velocity_spread", -0.1, "goal.velocity_spread", "greater than 0"),
+    ("goal.leader_velocity_error", 0.1, "goal.leader_velocity_error", "needs a leader"),
+    ("goal.position_spread", 0.1, "goal.position_spread", None),
+    ("goal.tolerance", 0.1, "goal.tolerance", "unknown key"),
 ])
 def test_bad_missions_name_the_field(tmp_path, mission_dict, dotted, value, field, reason):
-    msg = _err(tmp_path, _set(mission_dict, dotted, value))
+    d = _set(mission_dict, dotted, value)
+    if reason is None:  # valid on its own: a goal starting at or after the end is refused
+        d["goal"]["after_s"] = d["duration"]
+        field, reason = "goal.after_s", "is not before the duration"
+    msg = _err(tmp_path, d)
     assert msg.startswith(field + ": "), msg
     assert reason in msg, msg
 

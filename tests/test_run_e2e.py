@@ -179,6 +179,31 @@ def test_missions_fly_end_to_end(tmp_path, d):
         fleet.stop()
 
 
+def test_goal_reached_ends_the_flight_early(tmp_path):
+    """A consensus mission with a goal (velocities and positions agreed for 1 s) and a 60 s
+    duration: the flight ends when the goal holds, then lands as after the duration."""
+    d = dict(CONSENSUS, name="consensus3-goal", duration=60.0,
+             goal={"velocity_spread": 0.15, "position_spread": 0.6, "hold_s": 1.0})
+    fleet = start_fleet(d)
+    try:
+        r, summ, out = fly(tmp_path, d, fleet)
+        assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+        assert summ["exit"] == "success" and summ["ended_by"] == "goal"
+        tg = summ["goal_reached_t"]
+        assert tg is not None and 1.0 < tg < 30.0 and summ["duration_s"] == pytest.approx(tg, abs=0.06)
+        ev = [e for e in summ["events"] if e["what"] == "goal reached"]
+        assert len(ev) == 1 and ev[0]["detail"]["velocity_spread"] < 0.15 and ev[0]["detail"]["position_spread"] < 0.6
+        assert "goal reached" in r.stderr
+        # the flown state at the end meets the goal (from the mission record)
+        ticks = [x for x in read_record(out) if x["kind"] == "tick"]
+        v = np.asarray(ticks[-1]["v"])
+        assert 2 * np.linalg.norm(v - v.mean(0), axis=1).max() < 0.15
+        assert summ["edges_lost"] == 0 and summ["min_physical_separation"] > 0.3
+        assert_landed(fleet)
+    finally:
+        fleet.stop()
+
+
 def test_formup_from_elsewhere_and_packet_loss(tmp_path):
     """Vehicles spawned 3 m away from the mission positions, 20 % packet loss on every link:
     form-up in layers, then the flock: no collision, connected, loss reported."""

@@ -49,7 +49,8 @@ def run_command(mission_path: Path, connect: list[str], out: Path | None, speed:
                       live=live, formup=formup, mock_args=list(mock_args))
     res = run_mission(mission, opts)
     s = res.summary
-    line = (f"{res.exit}: {s.get('steps', 0)} ticks, min separation "
+    ended = " (goal reached)" if s.get("ended_by") == "goal" else ""
+    line = (f"{res.exit}{ended}: {s.get('steps', 0)} ticks, min separation "
             f"{_fmt(s.get('min_pair_distance'))} m, edges lost {s.get('edges_lost')}, "
             f"p99 tick {_fmt((s.get('loop') or {}).get('tick_latency_ms_p99'))} ms; logs in {res.out_dir}")
     if res.exit == "success":

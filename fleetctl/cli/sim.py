@@ -31,6 +31,7 @@ SUMMARY_ROWS = [
     ("final_position_spread", "final position spread [m]"),
     ("energy_increase_max", "max energy increase (fixed topology)"),
     ("leader_tracking_error_final", "leader tracking error [m]"),
+    ("goal_reached_t", "goal reached at [s]"),
 ]
 
 
@@ -39,6 +40,10 @@ def summary_table(summary: dict, title: str) -> Table:
     table.add_column("metric")
     table.add_column("value", justify="right")
     for key, label in SUMMARY_ROWS:
+        if key == "goal_reached_t":
+            if summary.get("goal") is not None:
+                table.add_row(label, "not reached" if summary[key] is None else fmt_value(summary[key]))
+            continue
         if key in summary:
             table.add_row(label, fmt_value(summary[key]))
     th = summary.get("theorem_conditions")

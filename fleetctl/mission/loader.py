@@ -225,6 +225,10 @@ def mission_from_dict(data: dict, source: str = "<dict>") -> Mission:
         raise MissionError(f"obstacles are only handled by law flocking, not {m.law}", file=source, field="obstacles")
     if m.flight.origins is not None and len(m.flight.origins) != n:
         raise MissionError(f"has {len(m.flight.origins)} entries but agents.count is {n}", file=source, field="flight.origins")
+    if m.goal is not None and m.goal.leader_velocity_error is not None and m.leader is None:
+        raise MissionError("needs a leader (the mission has none)", file=source, field="goal.leader_velocity_error")
+    if m.goal is not None and m.goal.after_s >= m.duration:
+        raise MissionError(f"{m.goal.after_s:g} s is not before the duration {m.duration:g} s", file=source, field="goal.after_s")
     directed = bool(np.ptp(radius) > 0)
     return Mission(model=m, source=source, mass=mass, input_bound=ub, radius=radius, directed_sensing=directed)
 

@@ -208,6 +208,32 @@ class Geofence(_Strict):
     z_max: float | None = None
 
 
+class Goal(_Strict):
+    """When the mission is done (see :mod:`fleetctl.goal`): every tolerance given holds
+    together for ``hold_s`` seconds, not before ``after_s``. ``run`` then ends the flight;
+    ``sim`` reports the time (``goal_reached_t``).
+
+    Attributes:
+        velocity_spread: 2·max_i ‖v_i − v̄‖ below this [m/s] (alignment).
+        position_spread: 2·max_i ‖(p_i − o_i) − mean‖ below this [m] (agreement; o = offsets).
+        leader_velocity_error: max_i ‖v_i − v_0‖ below this [m/s] (needs a leader).
+        hold_s: for this long [s]. Default 2.
+        after_s: not before this mission time [s]. Default 0.
+    """
+
+    velocity_spread: float | None = Field(None, gt=0)
+    position_spread: float | None = Field(None, gt=0)
+    leader_velocity_error: float | None = Field(None, gt=0)
+    hold_s: float = Field(2.0, ge=0)
+    after_s: float = Field(0.0, ge=0)
+
+    @model_validator(mode="after")
+    def _some(self):
+        if self.velocity_spread is None and self.position_spread is None and self.leader_velocity_error is None:
+            raise ValueError("give at least one of velocity_spread, position_spread, leader_velocity_error")
+        return self
+
+
 class Flight(_Strict):
     """Settings for ``fleetctl run`` (ignored by ``sim``).
 
@@ -267,4 +293,5 @@ class MissionModel(_Strict):
     leader: Leader | None = None
     obstacles: list[Obstacle] = []
     potential: Potential = Potential()
+    goal: Goal | None = None
     flight: Flight = Flight()

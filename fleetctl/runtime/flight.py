@@ -25,7 +25,7 @@
    ``acceleration``: u_i/m_i as a (gravity-compensated) acceleration setpoint (mask 3135 style).
    2-D missions hold each vehicle's altitude with a vertical P loop (velocity mode) or PD loop
    (acceleration mode).
-5. **End** (duration reached, policy, or signal): Hold, then Land (or Return); landing and
+5. **End** (duration reached, the mission's ``goal`` held for its ``hold_s``, policy, or signal): Hold, then Land (or Return); landing and
    disarm confirmed from telemetry. A second Ctrl-C skips waiting for the landings.
 
 Exit: ``success`` (0), ``aborted`` by a safety policy (3), ``interrupted`` (130); link and
@@ -49,6 +49,7 @@ import numpy as np
 from fleetctl import metrics
 from fleetctl.errors import CommandRejected, FleetctlError, LinkError, MissionError, SafetyAbort
 from fleetctl.jsonutil import json_safe
+from fleetctl.goal import GoalTracker
 from fleetctl.link import frames
 from fleetctl.link.frames import GeoPoint
 from fleetctl.link.mavlink import (ACK_NAMES, CMD_ARM, CMD_LAND, CMD_RTL, CMD_TAKEOFF, MavlinkFleetLink,
@@ -616,6 +617,9 @@ class Flight:
         leash = float(fl.velocity_leash)
         policy_hit = None
         prev_edges = None
+        goal = GoalTracker(mission.model.goal) if mission.model.goal is not None else None
+        self.goal = goal
+        offsets = None if mission.model.offsets is None else np.asarray(mission.model.offsets, float)
         while True:
             # wait for the tick, receiving meanwhile
             wait = t_next - self.now()
@@ -634,6 +638,7 @@ class Flight:
                 break
             if t >= self.duration:
                 self.exit = "success"
+                self.ended_by = "duration"
                 break
             t_next = max(t_next + period, now + 0.2 * period)
             dt = min(max(t - last_t, 1e-3), 3 * period)
@@ -769,6 +774,13 @@ class Flight:
                           **({"leader_p": leader.p} if leader is not None else {}))
             hist_t.append(t)
             hist_p.append(frames.flatten(self.p3, dim))
+            # the mission's goal: every tolerance held for hold_s -> end as after the duration
+            if goal is not None and goal.update(t, p, v, offsets=None if offsets is None else offsets[idx],
+                                                leader_v=None if leader is None else leader.v):
+                self.exit = "success"
+                self.ended_by = "goal"
+                self.event("goal reached", detail={k: round(x, 4) for k, x in goal.values.items()})
+                break
             # safety: monitors, geofence
             trig = [b for b in breaches if b.kind in ("separation", "connectivity", "input_bound")]
             for b in breaches:
@@ -960,8 +972,11 @@ class Flight:
             "min_sigma": s.get("min_sigma"),
             "leader_tracking_error_final": track, "leader_velocity_error_final": vel_err,
             "theorem_conditions": self.theorem,
+            "goal": None if m.goal is None else m.goal.model_dump(),
+            "goal_reached_t": None if getattr(self, "goal", None) is None else self.goal.reached_t,
             # run-only keys
             "exit": self.exit, "message": self.message,
+            "ended_by": getattr(self, "ended_by", None) if self.exit == "success" else None,
             "setpoint_mode": self.fl.setpoint_mode, "rate_hz": self.rate,
             "clock": "vehicle" if isinstance(getattr(self, "clock", None), VehicleClock) else "wall",
             "loop": {

@@ -196,8 +196,11 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
         ``min_sigma`` (smallest σ_i (4.19) over recorded samples, null without),
         ``leader_tracking_error_final`` (max over informed agents of ‖p_i − δ_i − p_0‖ at the
         end [m], null without leader), ``leader_velocity_error_final`` (max over all agents of
-        ‖v_i − v_0‖ [m/s]) and ``theorem_conditions`` (the ``fleetctl check`` object for the
-        initial state, or null when no checker is available).
+        ‖v_i − v_0‖ [m/s]), ``theorem_conditions`` (the ``fleetctl check`` object for the
+        initial state, or null when no checker is available), ``goal`` (the mission's goal,
+        null without) and ``goal_reached_t`` (when the goal had held for its ``hold_s``, at
+        the recording stride [s]; null without a goal or if never; the simulation still goes
+        to the end, :mod:`fleetctl.goal`).
     """
     wall0 = time.perf_counter()
     if controller is None:
@@ -431,6 +434,9 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
         "leader_tracking_error_final": track,
         "leader_velocity_error_final": vel_err,
         "theorem_conditions": theorem,
+        # when the mission's goal (if any) would have ended a flight, at the recording stride
+        "goal": None if mission.model.goal is None else mission.model.goal.model_dump(),
+        "goal_reached_t": _goal_time(mission, t_rec, p_rec, v_rec, lv_rec),
     }
     if mission.model.law == "flocking-directed":  # issue 6: γ̃, α(t), energy series, drift
         from types import SimpleNamespace
@@ -446,6 +452,16 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
         edges_final=np.vstack([topo.neighbours.src, topo.neighbours.dst]).astype(np.int64),
         initial_state=state, n_draws=int(n_draws), record_every=k_rec, summary=summary,
         mission=mission)
+
+
+def _goal_time(mission, t, p, v, leader_v):
+    """:func:`fleetctl.goal.goal_reached_time` of the recorded samples; None without a goal."""
+    goal = mission.model.goal
+    if goal is None:
+        return None
+    from fleetctl.goal import goal_reached_time
+
+    return goal_reached_time(goal, t, p, v, offsets=mission.model.offsets, leader_v=leader_v)
 
 
 def _finite(x: float):

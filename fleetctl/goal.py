@@ -1,0 +1,101 @@
+"""When a mission's goal is reached (the optional ``goal:`` block of a mission).
+
+A goal is a set of tolerances that must all hold together for ``hold_s`` seconds of mission time
+(not before ``after_s``). ``fleetctl run`` ends the flight there (Hold, then Land or Return, as
+after the duration); ``fleetctl sim`` runs to the end and reports the time at which the goal
+would have ended the flight (``goal_reached_t``, at its recording stride).
+
+The quantities (all in the mission frame, ENU; agents that are lost are left out):
+
+- ``velocity_spread`` [m/s]: 2·max_i ‖v_i − v̄‖ (v̄ the mean velocity), the alignment measure
+  of the campaigns' convergence time, an upper bound of max_ij ‖v_i − v_j‖ within a factor 2.
+  Flocking (4.4)'s velocity consensus, consensus of double integrators.
+- ``position_spread`` [m]: 2·max_i ‖(p_i − o_i) − mean(p − o)‖, o_i the mission's ``offsets``
+  (zero without them): agreement of the consensus laws (3.6)/(3.34), formation keeping.
+- ``leader_velocity_error`` [m/s]: max_i ‖v_i − v_0(t)‖, the virtual leader's velocity
+  (Theorem 4.2/4.4 followers).
+
+Pure functions of arrays; :class:`GoalTracker` keeps the one number of state (since when the
+goal holds) for a loop that sees one tick at a time.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["goal_holds", "goal_values", "goal_reached_time", "GoalTracker"]
+
+_KEYS = ("velocity_spread", "position_spread", "leader_velocity_error")
+
+
+def _spread(x: np.ndarray) -> float:
+    if x.shape[0] < 2:
+        return 0.0
+    return 2.0 * float(np.sqrt(((x - x.mean(axis=0)) ** 2).sum(axis=1)).max())
+
+
+def goal_values(goal, p: np.ndarray, v: np.ndarray, *, offsets=None, leader_v=None) -> dict[str, float]:
+    """The goal's quantities at one instant: p, v (N, n) [m, m/s]; offsets (N, n) or None;
+    leader_v (n,) or None. Only the quantities the goal names are computed; a leader error
+    without a leader is +inf (never met)."""
+    out: dict[str, float] = {}
+    if goal.velocity_spread is not None:
+        out["velocity_spread"] = _spread(np.asarray(v, float))
+    if goal.position_spread is not None:
+        q = np.asarray(p, float)
+        if offsets is not None:
+            q = q - np.asarray(offsets, float)
+        out["position_spread"] = _spread(q)
+    if goal.leader_velocity_error is not None:
+        if leader_v is None:
+            out["leader_velocity_error"] = math.inf
+        else:
+            dv = np.asarray(v, float) - np.asarray(leader_v, float)
+            out["leader_velocity_error"] = float(np.sqrt((dv * dv).sum(axis=1)).max()) if dv.shape[0] else 0.0
+    return out
+
+
+def goal_holds(goal, values: dict[str, float]) -> bool:
+    """Every named quantity strictly below its tolerance."""
+    return all(values[k] < getattr(goal, k) for k in _KEYS if getattr(goal, k) is not None)
+
+
+def goal_reached_time(goal, t: np.ndarray, p: np.ndarray, v: np.ndarray, *, offsets=None,
+                      leader_v: np.ndarray | None = None) -> float | None:
+    """First time [s] at which the goal has held for ``goal.hold_s`` without a break, counted
+    from max(its start, ``after_s``), over samples t (T,), p, v (T, N, n), leader_v (T, n) or
+    None; None if never. Resolution: the sampling of ``t``."""
+    tr = GoalTracker(goal)
+    for k in range(t.shape[0]):
+        lv = None if leader_v is None else leader_v[k]
+        if tr.update(float(t[k]), p[k], v[k], offsets=offsets, leader_v=lv):
+            return tr.reached_t
+    return None
+
+
+class GoalTracker:
+    """Feeds one sample at a time: :meth:`update` returns True once the goal has held for
+    ``hold_s`` (then ``reached_t`` is that time); ``values`` are the last sample's quantities."""
+
+    def __init__(self, goal):
+        self.goal = goal
+        self.since: float | None = None
+        self.reached_t: float | None = None
+        self.values: dict[str, float] = {}
+
+    def update(self, t: float, p, v, *, offsets=None, leader_v=None) -> bool:
+        if self.reached_t is not None:
+            return True
+        g = self.goal
+        self.values = goal_values(g, p, v, offsets=offsets, leader_v=leader_v)
+        if not goal_holds(g, self.values):
+            self.since = None
+            return False
+        if self.since is None:
+            self.since = t
+        if t >= g.after_s and t - max(self.since, g.after_s) >= g.hold_s - 1e-9:
+            self.reached_t = t
+            return True
+        return False

@@ -1,0 +1,36 @@
+# Realistic flight mission: 6 quadrotors take up a hexagon and stop there, then the flight ends
+# on its goal instead of its duration. Consensus on a fixed digraph (3.3) with offsets δ_i (the
+# hexagon's corners, 3 m from its centre, 3 m apart): the fleet agrees on p_i − δ_i, and on a
+# common velocity, which is zero here (they start at rest). The graph is the ring both ways
+# (each vehicle hears its two hexagon neighbours), strongly connected, so Theorem 3.1 applies
+# with κ1 = 1, κ2 = 2. Horizontal (dim 2, ENU, m); every vehicle at flight.altitude.
+# goal: done once p_i − δ_i agree within 0.3 m and velocities within 0.1 m/s, for 3 s; `run`
+# then lands the fleet; `sim` reports goal_reached_t and runs on to `duration`.
+name: formation_6
+description: "6 quadrotors form a hexagon by digraph consensus with offsets; the flight ends on its goal"
+law: consensus-digraph
+dim: 2
+duration: 90.0
+dt: 0.02
+seed: 6
+agents:
+  count: 6
+  kind: quad
+  mass: 1.0
+  sensing_radius: 6.0
+  initial:
+    # a loose, uneven ring about 5.5 m across; `fleetctl run` forms up here first
+    position: [[7.4, 1.9], [4.0, 6.6], [-1.1, 5.5], [-2.7, 0.8], [-0.6, -4.6], [5.2, -3.6]]
+    velocity: [[0.0, 0.0], [0.0, 0.0], [0.0, 0.0], [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]]
+offsets: [[3.0, 0.0], [1.5, 2.598], [-1.5, 2.598], [-3.0, 0.0], [-1.5, -2.598], [1.5, -2.598]]
+graph:
+  edges: [[1, 2], [2, 1], [2, 3], [3, 2], [3, 4], [4, 3], [4, 5], [5, 4], [5, 6], [6, 5], [6, 1], [1, 6]]
+gains: {kappa1: 1.0, kappa2: 2.0}
+goal: {position_spread: 0.3, velocity_spread: 0.1, hold_s: 3.0}
+flight:
+  rate_hz: 20
+  setpoint_mode: velocity
+  altitude: 5.0
+  end_action: land
+  min_separation: 1.0
+  geofence: {box: [[-20, 25], [-20, 25]], z_max: 20.0}
