@@ -18,6 +18,9 @@ import numpy as np
 
 from fleetctl.link.frames import GeoPoint
 
+# HEARTBEAT types of vehicles that drive in the plane (MAV_TYPE_GROUND_ROVER, MAV_TYPE_SURFACE_BOAT)
+ROVER_TYPES = frozenset({10, 11})
+
 # PX4 custom main modes (px4_custom_mode.h) and AUTO sub modes
 MAIN_MODES = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD", 7: "STABILIZED", 8: "RATTITUDE"}
 AUTO_SUB = {1: "READY", 2: "TAKEOFF", 3: "HOLD", 4: "MISSION", 5: "RTL", 6: "LAND", 8: "FOLLOW", 9: "PRECLAND"}

@@ -51,6 +51,7 @@ from fleetctl.errors import CommandRejected, FleetctlError, LinkError, MissionEr
 from fleetctl.jsonutil import json_safe
 from fleetctl.goal import GoalTracker
 from fleetctl.link import frames
+from fleetctl.link.base import ROVER_TYPES
 from fleetctl.link.frames import GeoPoint
 from fleetctl.link.mavlink import (ACK_NAMES, CMD_ARM, CMD_LAND, CMD_RTL, CMD_TAKEOFF, MavlinkFleetLink,
                                    default_stream_rates, load_signing_key)
@@ -198,6 +199,9 @@ class Flight:
         self.ideal = None
         self.wall0 = time.monotonic()
         self.arm_sent = False
+        kinds = m.agents.kind
+        kinds = list(kinds) if isinstance(kinds, list) else [kinds] * self.N
+        self.is_rover = np.array([k == "rover" for k in kinds], dtype=bool)  # (N,) ground vehicles
 
     # ------------------------------------------------------------------ helpers
     def now(self) -> float:
@@ -245,9 +249,8 @@ class Flight:
     # ------------------------------------------------------------------ 1. preflight
     def open(self):
         o = self.opts
-        kinds = self.mission.model.agents.kind
-        if "rover" in (kinds if isinstance(kinds, list) else [kinds]):
-            raise MissionError("fleetctl run flies multicopters only; rovers are not supported yet",
+        if self.is_rover.any() and self.dim == 3:
+            raise MissionError("rovers drive in the plane: a mission with rovers needs dim 1 or 2",
                                file=str(self.mission.source), field="agents.kind")
         out = Path(o.out) if o.out else Path.cwd() / "runs" / time.strftime("%Y%m%d-%H%M%S")
         self.out = out
@@ -264,9 +267,15 @@ class Flight:
             spawn = self._spawn_positions()
             params = {"COM_OF_LOSS_T": 1.0}
             params.update(o.mock_params)
-            self.view.log(f"starting the bundled mock: {self.N} vehicles at speed {o.speed:g}")
-            self.mock = start_mock(self.N, spawn, speed=o.speed, home=o.origin or DEFAULT_HOME,
-                                   params=params, extra_args=o.mock_args, signing_key_file=o.signing_key)
+            nr = int(self.is_rover.sum())
+            self.view.log(f"starting the bundled mock: {self.N} vehicles at speed {o.speed:g}"
+                          + (f" ({self.N - nr} quadrotors, {nr} rovers)" if nr else ""))
+            # the mock numbers its quadrotors first, then its rovers: spawn them in that order
+            # (preflight gives each agent a vehicle of its kind, in system-id order)
+            order = np.concatenate([np.nonzero(~self.is_rover)[0], np.nonzero(self.is_rover)[0]])
+            self.mock = start_mock(self.N - nr, spawn[order], speed=o.speed, home=o.origin or DEFAULT_HOME,
+                                   params=params, extra_args=o.mock_args, signing_key_file=o.signing_key,
+                                   rovers=nr)
             connect = self.mock.urls
             ref = GeoPoint(*self.mock.home)
         self.ref = ref
@@ -278,6 +287,27 @@ class Flight:
                                      fast=o.streams != "naive")
         self.link.stream_period = 1.0 / (max(self.rate, 10.0) * max(self.clock.speed, 1.0))
         self.link.open()
+
+    def _match_kinds(self, keys):
+        """The vehicle of each agent: agents of each kind (quad, rover) take the discovered
+        vehicles of that kind (HEARTBEAT type) in (link, sysid) order; extra vehicles are
+        ignored. A fleet without enough vehicles of a kind is a one-line LinkError."""
+        rover = [self.link.vehicles[k].vehicle_type in ROVER_TYPES for k in keys]
+        pools = {True: [k for k, r in zip(keys, rover) if r], False: [k for k, r in zip(keys, rover) if not r]}
+        need = {True: int(self.is_rover.sum()), False: int((~self.is_rover).sum())}
+        if any(len(pools[r]) < need[r] for r in (True, False)):
+            def have(r, what):
+                ks = pools[r]
+                ids = f" (sysid {', '.join(self.name(k) for k in ks[:8])}{' ...' if len(ks) > 8 else ''})" if ks else ""
+                return f"{len(ks)} {what}{ids}"
+            raise LinkError(f"the mission has {need[False]} multicopter(s) and {need[True]} rover(s); "
+                            f"the vehicles found are {have(False, 'multicopter(s)')} and {have(True, 'rover(s)')}")
+        nxt = {True: iter(pools[True]), False: iter(pools[False])}
+        chosen = [next(nxt[bool(r)]) for r in self.is_rover]
+        extra = [k for k in keys if k not in set(chosen)]
+        if extra:
+            self.event("extra vehicles ignored", detail=[self.name(k) for k in extra])
+        return chosen
 
     def _spawn_positions(self):
         """Where the mock spawns the fleet: the mission's initial positions on the ground."""
@@ -298,9 +328,8 @@ class Flight:
             got = ", ".join(self.name(k) for k in keys) or "none"
             hint = f"; nothing heard on {', '.join(silent[:6])}{' ...' if len(silent) > 6 else ''}" if silent else ""
             raise LinkError(f"waited {o.wait_s:g} s for {self.N} vehicles, heard {len(keys)} (sysid {got}){hint}")
-        if len(keys) > self.N:
-            self.event("extra vehicles ignored", detail=[self.name(k) for k in keys[self.N:]])
-        self.keys = keys = keys[: self.N]
+        keys = self._match_kinds(keys)
+        self.keys = keys
         self.sysids = [k.sysid for k in keys]
         if o.streams == "tuned":
             link.request_streams(keys, default_stream_rates(self.rate))
@@ -353,6 +382,8 @@ class Flight:
             self.target_p = frames.flatten(self.p3, self.dim)
             self.target_v = np.zeros((self.N, self.dim))
         self.alt = frames.layer_altitudes(self.N, self.fl.altitude, self.fl.altitude_stagger)
+        self.alt[self.is_rover] = 0.0  # rovers drive on the ground (their own origin's height)
+        self._check_rover_formup()
         start = FleetState(0.0, self.target_p.copy(), np.zeros((self.N, self.dim)))
         self.theorem = self._check(start)
         self.rec.header(mission=self.mission.to_dict(), mission_path=str(self.mission.source),
@@ -369,6 +400,40 @@ class Flight:
             if not o.force:
                 raise SafetyAbort(msg + " (use --force to fly anyway)")
             self.event("theorem conditions fail, flying anyway (--force)", detail=failed)
+
+    def _check_rover_formup(self):
+        """Rovers form up on the ground, all at once, in straight lines at ``formup_speed``
+        (multicopters use altitude layers; rovers cannot). Refuse (SafetyAbort) before arming
+        when two rovers would pass closer than ``min_separation`` + 0.3 m (tracking slack)."""
+        if not self.has_formup or not self.is_rover.any():
+            return
+        ri = np.nonzero(self.is_rover)[0]
+        if len(ri) < 2:
+            return
+        p0 = self.p3[ri, :2]
+        p1 = frames.lift(self.target_p, self.dim, 0.0)[ri, :2]
+        d = p1 - p0
+        L = np.linalg.norm(d, axis=1)
+        moving = L > 0.5  # as takeoff's movers
+        d = np.where(moving[:, None], d, 0.0)
+        L = np.where(moving, L, 0.0)
+        u = d / np.maximum(L, 1e-9)[:, None]
+        v = float(self.fl.formup_speed)
+        T = float(L.max()) / v
+        need = float(self.fl.min_separation) + 0.3
+        worst = (math.inf, None, None)
+        for tau in np.linspace(0.0, T, max(2, int(T / 0.05) + 2)):
+            q = p0 + u * np.minimum(v * tau, L)[:, None]
+            dd = np.linalg.norm(q[:, None, :] - q[None, :, :], axis=2)
+            dd[np.arange(len(ri)), np.arange(len(ri))] = np.inf
+            k = int(np.argmin(dd))
+            if dd.flat[k] < worst[0]:
+                worst = (float(dd.flat[k]), int(ri[k // len(ri)]), int(ri[k % len(ri)]))
+        if worst[0] < need:
+            a, b = sorted(worst[1:])
+            raise SafetyAbort(f"rover form-up: rovers {self.name(self.keys[a])} and {self.name(self.keys[b])} would pass "
+                              f"within {worst[0]:.2f} m of each other driving to their mission positions (need "
+                              f"{need:.2f} m); place them nearer their mission positions, or use --formup skip")
 
     def _warm_up(self, state):
         """Build the controller and run every per-tick function once before arming: the laws
@@ -437,16 +502,22 @@ class Flight:
         N, link = self.N, self.link
         self.p3_now()
         final_z = self.alt.copy() if self.dim < 3 else self.target_p[:, 2].copy()
+        final_z[self.is_rover] = self.p3[self.is_rover, 2]  # rovers: the ground they stand on
         self.final_z = final_z
         xy_err = np.linalg.norm(self.p3[:, :2] - frames.lift(self.target_p, self.dim, 0)[:, :2], axis=1)
         self.movers = np.nonzero(xy_err > 0.5)[0] if self.has_formup else np.zeros(0, dtype=int)
+        rover = self.is_rover
+        air = np.nonzero(~rover)[0]
         gap = self.fl.layer_gap + self.fl.min_separation
-        base = float(final_z.max()) + gap
+        base = float(final_z[air].max()) + gap if len(air) else 0.0
         self.layer = final_z.copy()
-        for j, i in enumerate(self.movers):
+        for j, i in enumerate(i for i in self.movers if not rover[i]):  # rovers form up on the ground
             self.layer[i] = base + gap * j
-        self.view.log(f"arming {N} vehicles; take-off to {final_z.min():.1f}..{self.layer.max():.1f} m"
-                      + (f" ({len(self.movers)} fly to their mission positions in layers)" if len(self.movers) else ""))
+        nrm = int(np.sum(~rover[self.movers]))
+        self.view.log(f"arming {N} vehicles"
+                      + (f"; take-off to {final_z[air].min():.1f}..{self.layer[air].max():.1f} m" if len(air) else "")
+                      + (f" ({nrm} fly to their mission positions in layers)" if nrm else "")
+                      + (f"; {int(rover.sum())} rover(s) stay on the ground" if rover.any() else ""))
         keys = self.keys
         res = link.command(keys, CMD_ARM, (1,))
         self.arm_sent = any(r == 0 for r in res.values())
@@ -466,7 +537,7 @@ class Flight:
             else:
                 alt_amsl.append(og.alt + (self.layer[i] - self.origin_enu[i, 2]))
         pending: dict[int, int | None] = {}
-        for i in range(N):
+        for i in air:
             r = link.command([keys[i]], CMD_TAKEOFF, (0, 0, 0, float("nan"), float("nan"), float("nan"), alt_amsl[i]))
             if r[keys[i]] != 0:
                 pending[i] = r[keys[i]]
@@ -479,19 +550,19 @@ class Flight:
 
         def up():
             self.p3_now()
-            return bool(np.all(np.abs(self.p3[:, 2] - target_up) < 0.35))
+            return bool(np.all(np.abs(self.p3[air, 2] - target_up[air]) < 0.35))
 
         ok = self.wait(up, self.opts.takeoff_timeout_s, "takeoff")
         if self.interrupt.count:
             raise _Interrupted()
         if not ok:
-            low = [self.name(keys[i]) for i in range(N) if abs(self.p3[i, 2] - target_up[i]) >= 0.35]
+            low = [self.name(keys[i]) for i in air if abs(self.p3[i, 2] - target_up[i]) >= 0.35]
             self._land_all("takeoff timeout")
             raise LinkError(f"take-off: vehicle(s) {', '.join(low)} did not reach altitude within {self.opts.takeoff_timeout_s:g} s; the fleet was landed")
-        self.event("airborne")
+        self.event("airborne" if len(air) else "armed on the ground")
         # setpoint stream (hold where we are), then OFFBOARD
         self.hold_target = self.p3.copy()
-        self.hold_target[:, 2] = target_up
+        self.hold_target[air, 2] = target_up[air]
         self.sp_pos = self.hold_target.copy()
         self.link.streamer = self._stream_hold
         self.link.pump(self.clock.wall_timeout(0.6))
@@ -503,6 +574,7 @@ class Flight:
             raise CommandRejected("switch to OFFBOARD rejected: " + ", ".join(
                 f"vehicle {self.name(k)} ({s}{self._why(k)})" for k, s in sorted(bad.items())) + "; the fleet was landed")
         self.phase = "offboard"
+        self.phase_offboard = True  # every vehicle confirmed in OFFBOARD: the hold streamer steers them
         self.event("offboard")
 
     def _why(self, k) -> str:
@@ -865,23 +937,32 @@ class Flight:
 
     def end(self, hold_s: float = 0.0):
         self.phase = "landing"
-        self.link.streamer = None
         keys = self.keys
         if not keys:
+            self.link.streamer = None
             return
+        self._clear_landing_spots()
+        self.link.streamer = None
         res = self.link.set_mode(keys, "HOLD")
         bad = [self.name(k) for k, s in res.items() if s != "ok"]
         if bad:
             self.event("hold not confirmed", detail=bad)
         if hold_s > 0:
             self.wait(lambda: False, hold_s, "hold", allow_interrupt=False)
+        air = [k for i, k in enumerate(keys) if not self.is_rover[i]]
+        ground = [k for i, k in enumerate(keys) if self.is_rover[i]]
+        if ground:  # rovers stop where they are (Hold) and disarm; they do not drive back
+            self.link.command(ground, CMD_ARM, (0,))
         cmd = CMD_RTL if self.fl.end_action == "return" else CMD_LAND
-        res = self.link.command(keys, cmd)
-        bad = [self.name(k) for k, r in res.items() if r != 0]
-        if bad:
-            self.event("land command not accepted", detail=bad)
-            res2 = self.link.set_mode([k for k in keys if res[k] != 0], "LAND")
-        self.event("landing" if cmd == CMD_LAND else "returning")
+        if air:
+            res = self.link.command(air, cmd)
+            bad = [self.name(k) for k, r in res.items() if r != 0]
+            if bad:
+                self.event("land command not accepted", detail=bad)
+                self.link.set_mode([k for k in air if res[k] != 0], "LAND")
+            self.event("landing" if cmd == CMD_LAND else "returning")
+        else:
+            self.event("stopping")
         seen = self.interrupt.count
 
         def down():
@@ -905,12 +986,69 @@ class Flight:
                 return
         self.event("landed and disarmed")
 
+    def _clear_landing_spots(self):
+        """Mixed fleets: a multicopter must not land on a rover. Multicopters that are within
+        ``min_separation`` + 1 m (horizontally) of a rover first fly sideways, at their
+        altitude, to a spot that far from every rover (position setpoints in offboard, up to
+        20 s on the run clock); rovers hold still meanwhile. No-op without rovers."""
+        if not self.is_rover.any() or not (~self.is_rover).any() or not getattr(self, "phase_offboard", False):
+            return
+        alive = getattr(self, "alive", np.ones(self.N, dtype=bool))
+        self.p3_now()
+        rv = np.nonzero(self.is_rover & alive)[0]
+        qd = np.nonzero(~self.is_rover & alive)[0]
+        if not len(rv) or not len(qd):
+            return
+        clear = float(self.fl.min_separation) + 1.0
+        rxy = self.p3[rv, :2]
+        target = self.p3.copy()
+        moved = []
+        for i in qd:
+            dist = np.linalg.norm(rxy - self.p3[i, :2], axis=1)
+            if dist.min() >= clear:
+                continue
+            # the nearest clear spot on rings around the quadrotor
+            best = None
+            for rad in (clear, 1.5 * clear, 2 * clear, 3 * clear):
+                for ang in np.linspace(0, 2 * np.pi, 16, endpoint=False):
+                    q = self.p3[i, :2] + rad * np.array([np.cos(ang), np.sin(ang)])
+                    if np.linalg.norm(rxy - q, axis=1).min() >= clear:
+                        best = q
+                        break
+                if best is not None:
+                    break
+            if best is None:
+                continue
+            target[i, :2] = best
+            moved.append(i)
+        if not moved:
+            return
+        self.event("clearing landing spots above rovers", detail=[self.sysids[i] for i in moved])
+        self.formup_speed = float(self.fl.formup_speed)
+        self.sp_pos = self.p3.copy()
+        self.hold_target = target
+        self.link.streamer = self._stream_hold
+        seen = self.interrupt.count
+
+        def cleared():
+            self.p3_now()
+            return bool(np.all(np.linalg.norm(self.p3[moved, :2] - target[moved, :2], axis=1) < 0.4))
+
+        ok = self.wait(lambda: cleared() or self.interrupt.count > seen, 20.0, "clear", allow_interrupt=False)
+        if not ok or self.interrupt.count > seen:
+            self.event("landing spots not cleared", detail=[self.sysids[i] for i in moved])
+
     def _land_all(self, why: str):
         self.link.streamer = None
         self.event("landing the fleet", detail=why)
         keys = list(self.keys)
         self.link.set_mode(keys, "HOLD", timeout=1.0)
-        self.link.command(keys, CMD_LAND)
+        air = [k for i, k in enumerate(keys) if not self.is_rover[i]]
+        ground = [k for i, k in enumerate(keys) if self.is_rover[i]]
+        if ground:
+            self.link.command(ground, CMD_ARM, (0,))
+        if air:
+            self.link.command(air, CMD_LAND)
         self.wait(lambda: all(not self.link.vehicles[k].armed for k in keys), self.opts.land_timeout_s, "land",
                   allow_interrupt=False)
 
