@@ -71,6 +71,7 @@ def _set(d, dotted, value):
     ("goal.leader_velocity_error", 0.1, "goal.leader_velocity_error", "needs a leader"),
     ("goal.position_spread", 0.1, "goal.position_spread", None),
     ("goal.tolerance", 0.1, "goal.tolerance", "unknown key"),
+    ("flight.act_on", ["separation", "collisions"], "flight.act_on[1]", "Input should be"),
 ])
 def test_bad_missions_name_the_field(tmp_path, mission_dict, dotted, value, field, reason):
     d = _set(mission_dict, dotted, value)

@@ -166,3 +166,32 @@ def test_sigkill_offboard_failsafe_takes_over(tmp_path):
         assert len(ticks) >= 20 * (t_kill - t_fly - 0.5 * fleet.cfg.speed - 1.0), (len(ticks), t_kill - t_fly)
     finally:
         fleet.stop()
+
+
+@pytest.mark.parametrize("act", ["default", "log-only"])
+def test_geofence_breach_acts_only_when_listed_in_act_on(tmp_path, act):
+    """The flock drifts east east at 0.6 m/s out of a box ending at x = 4 m (vehicle 2 starts at 2.5 m): with the default flight.act_on the
+    breach triggers on_breach (hold-all, exit 3, landed); without "geofence" in act_on it is
+    logged and the flight goes on to its duration."""
+    fl = dict(FLOCK["flight"], geofence={"box": [[-5.0, 4.0], [-5.0, 5.0]]})
+    if act == "log-only":
+        fl["act_on"] = ["separation", "connectivity", "input_bound"]
+    agents = dict(FLOCK["agents"], initial=dict(FLOCK["agents"]["initial"], velocity=[[0.6, 0.0]] * 3))
+    d = dict(FLOCK, name=f"fence-{act}", flight=fl, agents=agents)
+    fleet = start_fleet(d)
+    try:
+        p, out = popen(tmp_path, d, fleet)
+        rc, text = finish(p)
+        s = summary(out)
+        ev = [e["what"] for e in s["events"]]
+        assert "geofence breach" in ev, ev
+        if act == "default":
+            assert rc == 3 and s["exit"] == "aborted", text[-2000:]
+            assert "safety breach: geofence: policy hold-all" in s["message"]
+            assert s["duration_s"] < FLOCK["duration"] - 0.5
+        else:
+            assert rc == 0 and s["exit"] == "success", text[-2000:]
+            assert s["duration_s"] == pytest.approx(FLOCK["duration"], abs=0.1)
+        assert_landed(fleet)
+    finally:
+        fleet.stop()

@@ -247,6 +247,11 @@ class Flight(_Strict):
         lost_timeout_s: heartbeat/telemetry age after which a vehicle is lost [s]. Default 1.5.
         on_lost: ``continue | hold-all | land-all``. Default hold-all.
         on_breach: policy when a runtime theorem monitor is breached. Default hold-all.
+        act_on: the breaches that trigger ``on_breach`` (the others are logged only):
+            ``separation``, ``obstacle``, ``connectivity``, ``input_bound``, ``geofence``
+            (default) and ``edge_lost``, ``energy_increase`` (off by default: on real vehicles
+            edges at the hysteresis threshold and energy rises of a few percent come from
+            tracking errors, not from the law).
         min_separation: separation monitor threshold [m]. Default 0.3.
         geofence: optional geofence.
         origins: per-vehicle local-frame origins in mission ENU [m] (for vehicles without GPS).
@@ -263,6 +268,8 @@ class Flight(_Strict):
     lost_timeout_s: float = Field(1.5, gt=0)
     on_lost: Literal["continue", "hold-all", "land-all"] = "hold-all"
     on_breach: Literal["continue", "hold-all", "land-all"] = "hold-all"
+    act_on: list[Literal["separation", "obstacle", "connectivity", "input_bound", "geofence", "edge_lost",
+                         "energy_increase"]] = ["separation", "obstacle", "connectivity", "input_bound", "geofence"]
     min_separation: float = Field(0.3, ge=0)
     geofence: Geofence | None = None
     origins: list[Vector] | None = None

@@ -854,13 +854,14 @@ class Flight:
                 self.event("goal reached", detail={k: round(x, 4) for k, x in goal.values.items()})
                 break
             # safety: monitors, geofence
-            trig = [b for b in breaches if b.kind in ("separation", "connectivity", "input_bound")]
+            trig = [b for b in breaches if b.kind in fl.act_on]
             for b in breaches:
-                self.event(f"monitor: {b.kind}", detail=b.detail, show=b.kind != "energy_increase")
+                self.event(f"monitor: {b.kind}", detail=b.detail, show=b.kind != "energy_increase" or b in trig)
             outside = geofence_outside(fl.geofence, self.p3[idx], dim)
             if outside.size:
                 self.event("geofence breach", detail=[self.sysids[idx[i]] for i in outside])
-                trig.append("geofence")
+                if "geofence" in fl.act_on:
+                    trig.append("geofence")
             if trig and fl.on_breach != "continue":
                 what = trig[0] if isinstance(trig[0], str) else trig[0].kind
                 policy_hit = (fl.on_breach, f"safety breach: {what}")
