@@ -25,8 +25,10 @@
    ``acceleration``: u_i/m_i as a (gravity-compensated) acceleration setpoint (mask 3135 style).
    2-D missions hold each vehicle's altitude with a vertical P loop (velocity mode) or PD loop
    (acceleration mode).
-5. **End** (duration reached, the mission's ``goal`` held for its ``hold_s``, policy, or signal): Hold, then Land (or Return); landing and
-   disarm confirmed from telemetry. A second Ctrl-C skips waiting for the landings.
+5. **End** (duration reached, the mission's ``goal`` held for its ``hold_s``, policy, or
+   signal): Hold, then Land (or Return); rovers Hold and disarm, and no multicopter lands on
+   a rover; landing and disarm confirmed from telemetry. A second Ctrl-C skips waiting for
+   the landings.
 
 Exit: ``success`` (0), ``aborted`` by a safety policy (3), ``interrupted`` (130); link and
 command failures raise :class:`~fleetctl.errors.LinkError` (1) after making the vehicles safe.
@@ -48,8 +50,8 @@ import numpy as np
 
 from fleetctl import metrics
 from fleetctl.errors import CommandRejected, FleetctlError, LinkError, MissionError, SafetyAbort
-from fleetctl.jsonutil import json_safe
 from fleetctl.goal import GoalTracker
+from fleetctl.jsonutil import json_safe
 from fleetctl.link import frames
 from fleetctl.link.base import ROVER_TYPES
 from fleetctl.link.frames import GeoPoint
@@ -990,8 +992,9 @@ class Flight:
     def _clear_landing_spots(self):
         """Mixed fleets: a multicopter must not land on a rover. Multicopters that are within
         ``min_separation`` + 1 m (horizontally) of a rover first fly sideways, at their
-        altitude, to a spot that far from every rover (position setpoints in offboard, up to
-        20 s on the run clock); rovers hold still meanwhile. No-op without rovers."""
+        altitude, to the nearest spot that far from every rover and from every other
+        multicopter's spot (position setpoints in offboard, up to 20 s on the run clock);
+        rovers hold still meanwhile. No-op without rovers or before OFFBOARD."""
         if not self.is_rover.any() or not (~self.is_rover).any() or not getattr(self, "phase_offboard", False):
             return
         alive = getattr(self, "alive", np.ones(self.N, dtype=bool))
@@ -1003,7 +1006,7 @@ class Flight:
         clear = float(self.fl.min_separation) + 1.0
         rxy = self.p3[rv, :2]
         target = self.p3.copy()
-        moved = []
+        moved, stuck = [], []
         for i in qd:
             dist = np.linalg.norm(rxy - self.p3[i, :2], axis=1)
             if dist.min() >= clear:
@@ -1013,15 +1016,20 @@ class Flight:
             for rad in (clear, 1.5 * clear, 2 * clear, 3 * clear):
                 for ang in np.linspace(0, 2 * np.pi, 16, endpoint=False):
                     q = self.p3[i, :2] + rad * np.array([np.cos(ang), np.sin(ang)])
-                    if np.linalg.norm(rxy - q, axis=1).min() >= clear:
+                    others = target[qd[qd != i], :2]
+                    if (np.linalg.norm(rxy - q, axis=1).min() >= clear
+                            and (not len(others) or np.linalg.norm(others - q, axis=1).min() >= clear)):
                         best = q
                         break
                 if best is not None:
                     break
             if best is None:
+                stuck.append(i)
                 continue
             target[i, :2] = best
             moved.append(i)
+        if stuck:
+            self.event("no clear landing spot near a rover", detail=[self.sysids[i] for i in stuck])
         if not moved:
             return
         self.event("clearing landing spots above rovers", detail=[self.sysids[i] for i in moved])
