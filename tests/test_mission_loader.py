@@ -72,6 +72,12 @@ def _set(d, dotted, value):
     ("goal.position_spread", 0.1, "goal.position_spread", None),
     ("goal.tolerance", 0.1, "goal.tolerance", "unknown key"),
     ("flight.act_on", ["separation", "collisions"], "flight.act_on[1]", "Input should be"),
+    ("leader", {"position": [0, 0], "informed": [1], "acceleration": {
+        "kind": "waypoints", "points": [[5, 0], [0, 0]], "speed": 1.0, "corners": "arc"}},
+     "leader.acceleration.corners", "the path reverses at point 1 (a 180° turn has no tangent arc); use corners: stop"),
+    ("leader", {"position": [0, 0], "informed": [1], "acceleration": {
+        "kind": "waypoints", "points": [[5, 0]], "speed": 1.0, "corners": "round"}},
+     "leader.acceleration.corners", "Input should be 'stop' or 'arc'"),
 ])
 def test_bad_missions_name_the_field(tmp_path, mission_dict, dotted, value, field, reason):
     d = _set(mission_dict, dotted, value)

@@ -19,7 +19,13 @@
   V = min(speed, sqrt(2 a_max L/π)) as V/2 (1 − cos(π τ/T_r)) over T_r = π V/(2 a_max), cruises,
   and falls back symmetrically; the acceleration is continuous with ‖a_0‖ ≤ a_max. Holds at
   the last point (v_0 = a_0 = 0). ``velocity`` of the leader is ignored for this kind (it starts
-  at rest).
+  at rest). With ``corners: arc`` the leader does not stop at the intermediate points: it
+  ramps up once (the same cosine profile) on the first segment, cruises at one speed V, turns
+  each corner on the circular arc of radius R = V²/a_max tangent to both segments (so
+  ‖a_0‖ = a_max on the arcs, 0 on the straights), and ramps down once onto the last point. V is
+  ``speed`` lowered, if needed, so that on every segment the arcs' tangent lengths
+  R tan(θ/2) (θ the turn angle) and the ramps fit; p_0 and v_0 are continuous, a_0 jumps at the
+  arcs' ends. A reversal (θ = 180°) cannot be turned on an arc: use ``corners: stop``.
 """
 
 from __future__ import annotations
@@ -74,8 +80,11 @@ class LeaderTrajectory:
             self.Om = 2 * math.pi * float(get("frequency"))
             self.phase = np.broadcast_to(np.asarray(get("phase", 0.0), float), (n,)).copy()
         elif self.kind == "waypoints":
-            self._build_waypoints([np.asarray(q, float).reshape(n) for q in get("points")],
-                                  float(get("speed")), float(get("max_accel", 0.5)))
+            pts = [np.asarray(q, float).reshape(n) for q in get("points")]
+            if (get("corners", "stop") or "stop") == "arc":
+                self._build_arcs(pts, float(get("speed")), float(get("max_accel", 0.5)))
+            else:
+                self._build_waypoints(pts, float(get("speed")), float(get("max_accel", 0.5)))
         elif self.kind != "none":
             raise ValueError(f"unknown leader acceleration kind {self.kind!r}")
 
@@ -99,6 +108,94 @@ class LeaderTrajectory:
         self.segments = segs
         self.t_end = t
         self.p_end = cur
+
+    def _build_arcs(self, points, speed, amax):
+        """``corners: arc``: pieces (t0, duration, kind, data) of one ramp-up, straights and
+        tangent arcs at constant speed V, one ramp-down (see the module docstring)."""
+        pts = [self.p0]
+        for q in points:  # drop repeated points (zero-length segments)
+            if float(np.linalg.norm(q - pts[-1])) > 1e-12:
+                pts.append(q)
+        self.pieces = []
+        self.p_end = pts[-1]
+        if len(pts) < 2:
+            self.t_end = 0.0
+            return
+        m = len(pts) - 1
+        L = np.array([float(np.linalg.norm(pts[j + 1] - pts[j])) for j in range(m)])
+        u = [(pts[j + 1] - pts[j]) / L[j] for j in range(m)]
+        # turn angle at each inner point; tangent length per unit V² is tan(θ/2)/a_max
+        tanh_ = np.zeros(m + 1)
+        for k in range(1, m):
+            c = float(np.clip(np.dot(u[k - 1], u[k]), -1.0, 1.0))
+            th = math.acos(c)
+            if th > math.pi - 1e-6:
+                raise ValueError(f"leader waypoints: the path reverses at point {k} "
+                                 "(a 180° turn has no tangent arc); use corners: stop")
+            tanh_[k] = math.tan(th / 2)
+        ramp = math.pi / (4 * amax)  # ramp distance per unit V² (V t_r / 2, t_r = π V / (2 a_max))
+        need = np.array([(tanh_[j] + tanh_[j + 1]) / amax + (ramp if j == 0 else 0.0) + (ramp if j == m - 1 else 0.0)
+                         for j in range(m)])
+        V = speed
+        with np.errstate(divide="ignore"):
+            fit = np.where(need > 0, np.sqrt(L / np.where(need > 0, need, 1.0)), np.inf)
+        V = float(min(V, fit.min()))
+        R = V * V / amax
+        tr = math.pi * V / (2 * amax)
+        t = 0.0
+        for j in range(m):
+            a_in = R * tanh_[j]          # this segment starts after the previous arc
+            a_out = R * tanh_[j + 1]     # and ends where the next arc begins
+            start = pts[j] + a_in * u[j]
+            length = L[j] - a_in - a_out
+            if j == 0:  # ramp up from rest
+                self.pieces.append((t, tr, "up", (start, u[j], V, tr)))  # (t0 [s], duration [s], kind, data)
+                t += tr
+                start = start + (V * tr / 2) * u[j]
+                length -= V * tr / 2
+            tail = V * tr / 2 if j == m - 1 else 0.0
+            cruise = float(max(0.0, length - tail) / V)
+            if cruise > 0:
+                self.pieces.append((t, cruise, "line", (start, u[j], V)))
+                t += cruise
+            if j == m - 1:  # ramp down onto the last point
+                self.pieces.append((t, tr, "down", (pts[-1] - (V * tr / 2) * u[j], u[j], V, tr)))
+                t += tr
+            else:  # the arc around point j + 1
+                k = j + 1
+                th = 2 * math.atan(tanh_[k])
+                if th > 1e-12:
+                    A = pts[k] - a_out * u[j]
+                    perp = u[k] - float(np.dot(u[k], u[j])) * u[j]
+                    mvec = perp / float(np.linalg.norm(perp))
+                    C = A + R * mvec
+                    dur = R * th / V
+                    self.pieces.append((t, dur, "arc", (C, -mvec, u[j], R, V)))
+                    t += dur
+        self.t_end = t
+
+    def _piece_state(self, kind, data, tau):
+        if kind == "line":
+            start, d, V = data
+            return start + V * tau * d, V * d, np.zeros_like(d)
+        if kind == "arc":
+            C, e1, e2, R, V = data
+            ph = V * tau / R
+            c, s_ = math.cos(ph), math.sin(ph)
+            return C + R * (c * e1 + s_ * e2), V * (-s_ * e1 + c * e2), -(V * V / R) * (c * e1 + s_ * e2)
+        start, d, V, tr = data
+        w = math.pi / tr
+        if kind == "up":
+            x = min(tau, tr)
+            s = V / 2 * (x - math.sin(w * x) / w)
+            sp = V / 2 * (1 - math.cos(w * x))
+            acc = V / 2 * w * math.sin(w * x)
+        else:  # down
+            x = min(tau, tr)
+            s = V / 2 * (x + math.sin(w * x) / w)
+            sp = V / 2 * (1 + math.cos(w * x))
+            acc = -V / 2 * w * math.sin(w * x)
+        return start + s * d, sp * d, acc * d
 
     def _seg_state(self, seg: _Segment, tau: float):
         V, tr, tc = seg.vmax, seg.t_ramp, seg.t_cruise
@@ -136,6 +233,12 @@ class LeaderTrajectory:
         if k == "turn":
             return self._turn(t)
         # waypoints
+        if hasattr(self, "pieces"):  # corners: arc
+            for t0, dur, kind, data in self.pieces:
+                if t < t0 + dur:
+                    p, v, a = self._piece_state(kind, data, max(0.0, t - t0))
+                    return LeaderState(p, v, a)
+            return LeaderState(self.p_end.copy(), np.zeros(n), np.zeros(n))
         for seg in self.segments:
             if t < seg.t0 + seg.duration:
                 p, v, a = self._seg_state(seg, max(0.0, t - seg.t0))

@@ -213,6 +213,14 @@ def mission_from_dict(data: dict, source: str = "<dict>") -> Mission:
                 _check_vec(pt, dim, f"leader.acceleration.points[{k}]", source)
             if len(acc.points) < 1:
                 raise MissionError("needs at least one point", file=source, field="leader.acceleration.points")
+            if acc.corners == "arc":  # the arc geometry can fail (a reversal): say so at load
+                from fleetctl.laws.leader import LeaderTrajectory
+
+                try:
+                    LeaderTrajectory(acc, L.position, L.velocity)
+                except ValueError as e:
+                    msg = str(e).removeprefix("leader waypoints: ")
+                    raise MissionError(msg, file=source, field="leader.acceleration.corners") from None
     for k, ob in enumerate(m.obstacles):
         if ob.sphere is not None:
             _check_vec(ob.sphere.center, dim, f"obstacles[{k}].sphere.center", source)

@@ -127,13 +127,16 @@ class AccelSinusoid(_Accel):
 
 
 class AccelWaypoints(_Accel):
-    """Fly through ``points`` [m] at ``speed`` [m/s], turning corners with at most
-    ``max_accel`` [m/s²] (smooth, bounded acceleration); holds at the last point."""
+    """Fly through ``points`` [m] at ``speed`` [m/s] with at most ``max_accel`` [m/s²]; holds at
+    the last point. ``corners``: ``stop`` (default: stop at each point, smooth acceleration) or
+    ``arc`` (pass each corner on a tangent arc of radius V²/max_accel at constant speed; see
+    :mod:`fleetctl.laws.leader`)."""
 
     kind: Literal["waypoints"]
     points: list[Vector]
     speed: float = Field(..., gt=0)
     max_accel: float = Field(0.5, gt=0)
+    corners: Literal["stop", "arc"] = "stop"
 
 
 LeaderAccel = Annotated[
