@@ -25,7 +25,7 @@ import math
 
 import numpy as np
 
-__all__ = ["goal_holds", "goal_values", "goal_reached_time", "GoalTracker"]
+__all__ = ["goal_holds", "goal_values", "goal_reached_time", "goal_time_from_series", "GoalTracker"]
 
 _KEYS = ("velocity_spread", "position_spread", "leader_velocity_error")
 
@@ -75,6 +75,33 @@ def goal_reached_time(goal, t: np.ndarray, p: np.ndarray, v: np.ndarray, *, offs
     return None
 
 
+def goal_time_from_series(goal, t: np.ndarray, values: dict[str, np.ndarray]) -> float | None:
+    """:func:`goal_reached_time` from series of the goal's quantities already computed, each
+    (T,) over the samples t (T,) (e.g. the campaigns' compiled loop, which keeps the velocity
+    spread of every step). Every quantity the goal names must be given."""
+    missing = [k for k in _KEYS if getattr(goal, k) is not None and k not in values]
+    if missing:
+        raise ValueError(f"goal needs the series {', '.join(missing)}")
+    ok = np.ones(t.shape[0], dtype=bool)
+    for k in _KEYS:
+        if getattr(goal, k) is not None:
+            ok &= np.asarray(values[k]) < getattr(goal, k)
+    since = None
+    for k in range(t.shape[0]):
+        since, done = _hold_step(goal, since, float(t[k]), bool(ok[k]))
+        if done:
+            return float(t[k])
+    return None
+
+
+def _hold_step(goal, since: float | None, t: float, holds: bool) -> tuple[float | None, bool]:
+    """One sample of the hold rule: (the start of the current stretch, reached at t)."""
+    if not holds:
+        return None, False
+    since = t if since is None else since
+    return since, t >= goal.after_s and t - max(since, goal.after_s) >= goal.hold_s - 1e-9
+
+
 class GoalTracker:
     """Feeds one sample at a time: :meth:`update` returns True once the goal has held for
     ``hold_s`` (then ``reached_t`` is that time); ``values`` are the last sample's quantities."""
@@ -90,12 +117,7 @@ class GoalTracker:
             return True
         g = self.goal
         self.values = goal_values(g, p, v, offsets=offsets, leader_v=leader_v)
-        if not goal_holds(g, self.values):
-            self.since = None
-            return False
-        if self.since is None:
-            self.since = t
-        if t >= g.after_s and t - max(self.since, g.after_s) >= g.hold_s - 1e-9:
+        self.since, done = _hold_step(g, self.since, t, goal_holds(g, self.values))
+        if done:
             self.reached_t = t
-            return True
-        return False
+        return done

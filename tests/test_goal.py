@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fleetctl.goal import GoalTracker, goal_holds, goal_reached_time, goal_values
+from fleetctl.goal import GoalTracker, goal_holds, goal_reached_time, goal_time_from_series, goal_values
 from fleetctl.mission import mission_from_dict
 from fleetctl.mission.schema import Goal
 from fleetctl.sim import simulate
@@ -110,3 +110,16 @@ def test_sim_reports_when_the_goal_would_have_ended_the_flight():
     d = dict(CONSENSUS)
     d.pop("goal")
     assert simulate(mission_from_dict(d), duration=1.0).summary["goal_reached_t"] is None
+
+
+def test_the_series_form_agrees_with_the_tracker():
+    rng = np.random.default_rng(11)
+    t = np.round(np.arange(0, 10, 0.05), 10)
+    for _ in range(100):
+        s = rng.choice([0.05, 1.0], size=t.size, p=[0.85, 0.15])
+        v = np.zeros((t.size, 2, 1))
+        v[:, 0, 0], v[:, 1, 0] = s / 2, -s / 2
+        g = Goal(velocity_spread=0.1, hold_s=float(rng.choice([0.0, 0.2, 0.6])), after_s=float(rng.choice([0.0, 1.5])))
+        assert goal_time_from_series(g, t, {"velocity_spread": s}) == goal_reached_time(g, t, np.zeros_like(v), v)
+    with pytest.raises(ValueError, match="position_spread"):
+        goal_time_from_series(Goal(velocity_spread=0.1, position_spread=1.0), t, {"velocity_spread": s})

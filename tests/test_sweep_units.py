@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
@@ -66,3 +67,44 @@ def test_store_appends_atomically_and_dedups(tmp_path):
     final = st.consolidate()
     assert final.is_file() and not any(p.suffix == ".tmp" for p in tmp_path.joinpath("c").iterdir())
     assert pq.read_table(final).column("trial").to_pylist() == [0, 2]
+
+
+def test_campaign_rows_and_report_carry_the_missions_goal():
+    """A mission with a goal: each row says whether and when it was reached, the same from the
+    compiled loop (every step) as from the reference integrator, and the report adds a
+    goal_reached rate and the distribution of goal times; without a goal nothing changes."""
+    import pyarrow as pa
+    from conftest import REPO
+    from fleetctl.campaign import compiled
+    from fleetctl.campaign.report import GUARANTEES, summarize
+    from fleetctl.campaign.trial import run_trial
+    from fleetctl.mission import load_mission
+
+    base = load_mission(REPO / "tests" / "data" / "sweep_small.yaml")
+    th = {"collision_distance": 0.05, "alignment_tol": 0.05}
+    m = base.with_overrides({"goal": {"velocity_spread": 0.6, "hold_s": 0.3}})
+    assert compiled.supports(m)
+    # a goal the compiled loop cannot evaluate sends the mission to the reference integrator
+    assert not compiled.supports(base.with_overrides({"goal": {"position_spread": 1.0}}))
+    rows = []
+    for trial in range(12):
+        fast = run_trial(m, trial, 0, {}, 1000 + trial, th, engine="compiled")
+        ref = run_trial(m, trial, 0, {}, 1000 + trial, th, engine="reference")
+        assert fast["engine"] == "compiled" and ref["engine"] == "reference"
+        assert fast["goal_reached"] == ref["goal_reached"]
+        if fast["goal_reached"]:
+            assert fast["goal_time_s"] == pytest.approx(ref["goal_time_s"], abs=1e-9)
+        else:
+            assert fast["goal_time_s"] is None and ref["goal_time_s"] is None
+        rows.append(fast)
+    assert any(r["goal_reached"] for r in rows) and not all(r["goal_reached"] for r in rows)
+    rep = summarize(pa.Table.from_pylist(rows), {"varies": []})
+    assert rep["guarantees"] == list(GUARANTEES) + ["goal_reached"]
+    reached = [r["goal_time_s"] for r in rows if r["goal_reached"]]
+    assert rep["overall"]["goal_reached"] == pytest.approx(len(reached) / len(rows))
+    assert rep["goal_time_s"]["n"] == len(reached) and rep["goal_never_reached"] == len(rows) - len(reached)
+    assert rep["goal_time_s"]["median"] == pytest.approx(float(np.median(reached)))
+    plain = [run_trial(base, t, 0, {}, 1000 + t, th) for t in range(3)]
+    assert all(r["goal_reached"] is None and r["goal_time_s"] is None for r in plain)
+    rep0 = summarize(pa.Table.from_pylist(plain), {"varies": []})
+    assert rep0["guarantees"] == list(GUARANTEES) and "goal_time_s" not in rep0

@@ -45,9 +45,11 @@ from numba.extending import intrinsic
 
 def supports(mission) -> bool:
     """True when :func:`simulate_summary` covers the mission (law flocking, common radius, no
-    obstacles)."""
+    obstacles; a goal only on the velocity spread, the one series the loop keeps)."""
     m = mission.model
-    return m.law == "flocking" and not mission.directed_sensing and not m.obstacles
+    g = m.goal
+    goal_ok = g is None or (g.position_spread is None and g.leader_velocity_error is None)
+    return m.law == "flocking" and not mission.directed_sensing and not m.obstacles and goal_ok
 
 
 # ----------------------------------------------------------------------------------- kernels

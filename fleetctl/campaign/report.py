@@ -29,25 +29,36 @@ def _median(values: list) -> float | None:
     return float(np.median(vals)) if vals else None
 
 
+def guarantees(table: pa.Table) -> tuple[str, ...]:
+    """The guarantee columns of this campaign: GUARANTEES, plus ``goal_reached`` when the
+    mission has a goal."""
+    has_goal = any(x is not None for x in _col(table, "goal_reached"))
+    return GUARANTEES + (("goal_reached",) if has_goal else ())
+
+
 def summarize(table: pa.Table, manifest: dict, worst: int = 5) -> dict:
     """Rates and distributions as a JSON-able dict."""
+    gs = guarantees(table)
     n = table.num_rows
     errors = _col(table, "error")
     ok = [e is None for e in errors]
-    overall = {g: _rate([v for v, k in zip(_col(table, g), ok) if k]) for g in GUARANTEES}
+    overall = {g: _rate([v for v, k in zip(_col(table, g), ok) if k]) for g in gs}
     by_param = []
     for v in manifest["varies"]:
         col = _col(table, f"param.{v['path']}")
         for value in v["values"]:
             idx = [k for k, x in enumerate(col) if x == value and ok[k]]
             entry = {"path": v["path"], "value": value, "trials": len(idx)}
-            for g in GUARANTEES:
+            for g in gs:
                 gv = _col(table, g)
                 entry[g] = _rate([gv[k] for k in idx])
             mpd = _col(table, "min_pair_distance")
             ct = _col(table, "convergence_time_s")
             entry["min_pair_distance_median"] = _median([mpd[k] for k in idx])
             entry["convergence_time_median_s"] = _median([ct[k] for k in idx])
+            if "goal_reached" in gs:
+                gt = _col(table, "goal_time_s")
+                entry["goal_time_median_s"] = _median([gt[k] for k in idx])
             by_param.append(entry)
     # worst: failures first, then smallest min pair distance
     mpd = _col(table, "min_pair_distance")
@@ -55,7 +66,7 @@ def summarize(table: pa.Table, manifest: dict, worst: int = 5) -> dict:
     seeds = _col(table, "seed")
     score = []
     for k in range(n):
-        fails = sum(1 for g in GUARANTEES if _col(table, g)[k] is False) + (0 if ok[k] else 10)
+        fails = sum(1 for g in gs if _col(table, g)[k] is False) + (0 if ok[k] else 10)
         score.append((-fails, mpd[k] if mpd[k] is not None else -1.0, trials[k]))
     order = sorted(range(n), key=lambda k: score[k])[:worst]
     params_cols = [c for c in table.column_names if c.startswith("param.")]
@@ -64,12 +75,18 @@ def summarize(table: pa.Table, manifest: dict, worst: int = 5) -> dict:
         w = {"trial": trials[k], "seed": seeds[k], "error": errors[k],
              "min_pair_distance": mpd[k],
              "params": {c[6:]: table.column(c)[k].as_py() for c in params_cols}}
-        for g in GUARANTEES:
+        for g in gs:
             w[g] = _col(table, g)[k]
         worst_rows.append(w)
     ct = [x for x in _col(table, "convergence_time_s") if x is not None]
+    goal = {}
+    if "goal_reached" in gs:
+        gt = _col(table, "goal_time_s")
+        goal = {"goal_time_s": _dist([x for x, k in zip(gt, ok) if k and x is not None]),
+                "goal_never_reached": sum(1 for x, k in zip(_col(table, "goal_reached"), ok) if k and x is False)}
     return {
         "trials": n,
+        "guarantees": list(gs),
         "errors": sum(1 for e in errors if e is not None),
         "redraws_total": int(sum(x - 1 for x in _col(table, "n_draws") if x)),
         "overall": overall,
@@ -77,6 +94,7 @@ def summarize(table: pa.Table, manifest: dict, worst: int = 5) -> dict:
         "min_pair_distance": _dist([x for x in mpd if x is not None]),
         "convergence_time_s": _dist(ct),
         "never_converged": sum(1 for x in _col(table, "convergence_time_s") if x is None),
+        **goal,
         "worst": worst_rows,
     }
 
@@ -125,7 +143,7 @@ def write_figures(out: Path, table: pa.Table, manifest: dict, report: dict) -> l
         rows = [r for r in report["by_param"] if r["path"] == v["path"]]
         fig, ax = plt.subplots(figsize=(6, 3.5))
         xs = [str(r["value"]) for r in rows]
-        for g in GUARANTEES:
+        for g in report.get("guarantees", GUARANTEES):
             ys = [r[g] if r[g] is not None else np.nan for r in rows]
             ax.plot(xs, ys, marker="o", label=g.replace("_", " "))
         ax.set_ylim(-0.05, 1.05)
@@ -138,8 +156,11 @@ def write_figures(out: Path, table: pa.Table, manifest: dict, report: dict) -> l
         fig.savefig(p, dpi=110)
         plt.close(fig)
         paths.append(p)
-    for col, label, name in (("min_pair_distance", "minimum pair distance [m]", "min_separation_hist.png"),
-                             ("convergence_time_s", "velocity-alignment time [s]", "convergence_time_hist.png")):
+    hists = [("min_pair_distance", "minimum pair distance [m]", "min_separation_hist.png"),
+             ("convergence_time_s", "velocity-alignment time [s]", "convergence_time_hist.png")]
+    if "goal_reached" in report.get("guarantees", ()):
+        hists.append(("goal_time_s", "time to the mission's goal [s]", "goal_time_hist.png"))
+    for col, label, name in hists:
         vals = [x for x in _col(table, col) if x is not None]
         fig, ax = plt.subplots(figsize=(5, 3.2))
         if vals:

@@ -63,7 +63,8 @@ def run_trial(mission, trial: int, combo: int, params: dict[str, Any], seed: int
     ``thresholds``: ``collision_distance`` [m], ``alignment_tol`` [m/s]. Guarantee columns:
     ``no_collision`` (min pair distance above collision_distance, and obstacle clearance > 0),
     ``no_edge_lost``, ``bounds_respected`` (max ‖u_i‖/û_i <= 1 and the clamp never engaged),
-    ``alignment_reached`` (final velocity spread below alignment_tol).
+    ``alignment_reached`` (final velocity spread below alignment_tol), and, for a mission with a
+    ``goal``, ``goal_reached`` and ``goal_time_s`` (null otherwise).
     """
     from fleetctl.campaign import compiled
     from fleetctl.errors import FleetctlError
@@ -105,6 +106,20 @@ def run_trial(mission, trial: int, combo: int, params: dict[str, Any], seed: int
         row["convergence_time_s"] = settle_time(t_axis, spread, thresholds["alignment_tol"])
     else:
         row["convergence_time_s"] = convergence_time(np.asarray(res.t), np.asarray(res.v), thresholds["alignment_tol"])
+    # the mission's goal (fleetctl.goal): reached, and when (compiled: every step; reference:
+    # its recording stride); None without a goal
+    goal = m.model.goal
+    if goal is None:
+        row["goal_reached"] = row["goal_time_s"] = None
+    else:
+        if row["engine"] == "compiled":
+            from fleetctl.goal import goal_time_from_series
+
+            tg = goal_time_from_series(goal, t_axis, {"velocity_spread": spread})
+        else:
+            tg = s.get("goal_reached_t")
+        row["goal_reached"] = tg is not None
+        row["goal_time_s"] = tg
     row["error"] = None
     row["wall_s"] = time.perf_counter() - t0
     return row

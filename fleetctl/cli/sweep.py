@@ -88,7 +88,8 @@ def sweep_command(mission_path: Path | None, out: Path | None, trials: int, vary
     t.add_column("parameter")
     t.add_column("value")
     t.add_column("trials", justify="right")
-    for g in GUARANTEES:
+    gs = report.get("guarantees", GUARANTEES)
+    for g in gs:
         t.add_column(g.replace("_", " "), justify="right")
     t.add_column("min sep median", justify="right")
 
@@ -96,11 +97,11 @@ def sweep_command(mission_path: Path | None, out: Path | None, trials: int, vary
         return "-" if x is None else f"{100 * x:.1f}%"
 
     t.add_row("(all)", "", str(report["trials"] - report["errors"]),
-              *[pct(report["overall"][g]) for g in GUARANTEES],
+              *[pct(report["overall"][g]) for g in gs],
               f"{report['min_pair_distance'].get('median', float('nan')):.3f}")
     for r in report["by_param"]:
         mm = r["min_pair_distance_median"]
-        t.add_row(r["path"], str(r["value"]), str(r["trials"]), *[pct(r[g]) for g in GUARANTEES],
+        t.add_row(r["path"], str(r["value"]), str(r["trials"]), *[pct(r[g]) for g in gs],
                   "-" if mm is None else f"{mm:.3f}")
     console.print(t)
     if report["worst"]:
