@@ -112,6 +112,18 @@ class GoalTracker:
         self.reached_t: float | None = None
         self.values: dict[str, float] = {}
 
+    def progress(self, t: float) -> str:
+        """One line for a live view: each quantity against its tolerance and how long the goal
+        has held, e.g. ``goal v_spread=0.083/0.1 held 1.2/3.0s`` (empty before the first sample)."""
+        if not self.values:
+            return ""
+        short = {"velocity_spread": "v_spread", "position_spread": "p_spread", "leader_velocity_error": "leader_v_err"}
+        parts = [f"{short[k]}={x:.3g}/{getattr(self.goal, k):g}" for k, x in self.values.items()]
+        held = 0.0 if self.since is None else max(0.0, t - max(self.since, self.goal.after_s))
+        if self.reached_t is not None:
+            return "goal reached"
+        return "goal " + " ".join(parts) + f" held {held:.1f}/{self.goal.hold_s:g}s"
+
     def update(self, t: float, p, v, *, offsets=None, leader_v=None) -> bool:
         if self.reached_t is not None:
             return True

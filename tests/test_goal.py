@@ -74,6 +74,17 @@ def test_hold_rule_counts_an_unbroken_stretch_and_after_s():
         assert goal_reached_time(g, t, np.zeros_like(v), v) == want
 
 
+def test_tracker_progress_line():
+    tr = GoalTracker(Goal(velocity_spread=0.1, hold_s=3.0))
+    assert tr.progress(0.0) == ""
+    v = np.array([[0.02, 0.0], [-0.02, 0.0]])
+    tr.update(1.0, np.zeros((2, 2)), v)
+    tr.update(2.2, np.zeros((2, 2)), v)
+    assert tr.progress(2.2) == "goal v_spread=0.04/0.1 held 1.2/3s"  # 2·max‖v_i − v̄‖
+    tr.update(2.3, np.zeros((2, 2)), 10 * v)  # broken: the count restarts
+    assert tr.progress(2.3) == "goal v_spread=0.4/0.1 held 0.0/3s"
+
+
 def test_tracker_stays_reached():
     tr = GoalTracker(Goal(position_spread=1.0, hold_s=0.0))
     p = np.zeros((3, 2))

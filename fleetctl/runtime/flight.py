@@ -930,7 +930,8 @@ class Flight:
                        alive=self.alive, connectivity=cs,
                        min_sep=metrics.min_pair_distance(self.p3[idx]) if len(idx) > 1 else float("nan"),
                        rate_hz=1.0 / rec.mean() if rec.size else float("nan"),
-                       jitter_ms=1000 * rec.std() / max(self.clock.speed, 1e-9) if rec.size else float("nan"))
+                       jitter_ms=1000 * rec.std() / max(self.clock.speed, 1e-9) if rec.size else float("nan"),
+                       goal=self.goal.progress(t) if getattr(self, "goal", None) is not None else "")
         lv.update(fv)
 
     # ------------------------------------------------------------------ 5. end

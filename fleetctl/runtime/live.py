@@ -39,6 +39,7 @@ class FleetView:
     min_sep: float = float("nan")
     rate_hz: float = float("nan")
     jitter_ms: float = float("nan")
+    goal: str = ""  # progress towards the mission's goal, e.g. "goal v_spread=0.083/0.1 held 1.2/3.0s"
     message: str = ""
 
 
@@ -112,6 +113,7 @@ class LiveView:
         alive = int(np.sum(v.alive)) if v.alive is not None else len(v.sysid)
         return (f"[{v.phase}] t={v.t:7.2f}s alive={alive}/{len(v.sysid)} {v.connectivity} "
                 f"min_sep={v.min_sep:.2f}m loop={v.rate_hz:.1f}Hz jitter={v.jitter_ms:.1f}ms"
+                + (f" {v.goal}" if v.goal else "")
                 + (f" | {v.message}" if v.message else ""))
 
     def _table(self, v: FleetView):
