@@ -101,6 +101,16 @@ def _pairs_codegen(context, builder, signature, args):
     return arys[0], arys[3], agents
 
 
+def _lanes(builder, vecs, lane):
+    """The vector (vecs[0][lane], vecs[1][lane], ...): one column of the block whose rows are
+    ``vecs`` (LLVM turns these element moves into shuffles)."""
+    i32 = ir.IntType(32)
+    out = ir.Constant(ir.VectorType(ir.DoubleType(), len(vecs)), ir.Undefined)
+    for j, v in enumerate(vecs):
+        out = builder.insert_element(out, builder.extract_element(v, ir.Constant(i32, lane)), ir.Constant(i32, j))
+    return out
+
+
 @intrinsic
 def _gather4(typingctx, Y, ea, eb, k, D, dims):
     """Pairs k … k+3: D[:, k + j] = Y[ea[k + j]] − Y[eb[k + j]] (rows p then v), each agent row
@@ -117,20 +127,15 @@ def _gather4(typingctx, Y, ea, eb, k, D, dims):
         Yt, Dt = signature.args[0], signature.args[4]
         Ya, Da, agents = _pairs_codegen(context, builder, signature, args)
         i64 = ir.IntType(64)
-        i32 = ir.IntType(32)
         zero = ir.Constant(i64, 0)
         rows = []
         for a, b in agents:
             va = builder.load(_vec_ptr(context, builder, Yt, Ya, [a, zero], width), align=8)
             vb = builder.load(_vec_ptr(context, builder, Yt, Ya, [b, zero], width), align=8)
             rows.append(builder.fsub(va, vb))
-        vec4 = ir.VectorType(ir.DoubleType(), 4)
-        for c in range(width):  # LLVM turns these element moves into shuffles
-            out = ir.Constant(vec4, ir.Undefined)
-            for j in range(4):
-                out = builder.insert_element(out, builder.extract_element(rows[j], ir.Constant(i32, c)),
-                                             ir.Constant(i32, j))
-            builder.store(out, _vec_ptr(context, builder, Dt, Da, [ir.Constant(i64, c), args[3]], 4), align=8)
+        for c in range(width):  # column c of the 4 × 2n block is D's row c
+            builder.store(_lanes(builder, rows, c),
+                          _vec_ptr(context, builder, Dt, Da, [ir.Constant(i64, c), args[3]], 4), align=8)
         return context.get_dummy_value()
 
     return sig, codegen
@@ -151,16 +156,11 @@ def _scatter4(typingctx, G, ea, eb, k, U, dims):
         Gt, Ut = signature.args[0], signature.args[4]
         Ga, Ua, agents = _pairs_codegen(context, builder, signature, args)
         i64 = ir.IntType(64)
-        i32 = ir.IntType(32)
         zero = ir.Constant(i64, 0)
         grows = [builder.load(_vec_ptr(context, builder, Gt, Ga, [ir.Constant(i64, c), args[3]], 4), align=8)
                  for c in range(n)]
-        vecn = ir.VectorType(ir.DoubleType(), n)
         for j, (a, b) in enumerate(agents):
-            g = ir.Constant(vecn, ir.Undefined)
-            for c in range(n):
-                g = builder.insert_element(g, builder.extract_element(grows[c], ir.Constant(i32, j)),
-                                           ir.Constant(i32, c))
+            g = _lanes(builder, grows, j)  # pair j's g (n,): column j of G's four-pair block
             pa = _vec_ptr(context, builder, Ut, Ua, [a, zero], n)
             builder.store(builder.fsub(builder.load(pa, align=8), g), pa, align=8)
             pb = _vec_ptr(context, builder, Ut, Ua, [b, zero], n)
@@ -336,10 +336,7 @@ def _candidates(Y, cs, dims):
                 B = B2
             for kk in range(k, k_end):
                 j = order[kk]
-                s2 = 0.0
-                for c in range(n):
-                    dx = Y[i, c] - Y[j, c]
-                    s2 += dx * dx
+                s2 = _dist2(Y, i, j, dims)
                 A[m] = i
                 B[m] = j
                 m += (j > i) & (s2 < cs2)

@@ -52,6 +52,8 @@ from fleetctl.state import FleetState, LeaderState
 
 #: fleets at least this large evaluate the flocking law with the compiled kernels by default
 KERNEL_MIN_AGENTS = 64
+
+
 def _flocking_kernels():
     """fleetctl.laws._kernels, imported on first use (numba start-up is ~1-2 s)."""
     from fleetctl.laws import _kernels as K
