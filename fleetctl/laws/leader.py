@@ -38,6 +38,16 @@ import numpy as np
 from fleetctl.state import LeaderState
 
 
+def _ramp(V: float, tr: float, x: float, up: bool) -> tuple[float, float, float]:
+    """The cosine speed ramp between rest and V over tr seconds, x in [0, tr] from its start:
+    (distance covered [m], speed [m/s], acceleration along the path [m/s²]); ``up`` from rest
+    to V, else from V to rest. ‖a‖ peaks at V π / (2 tr)."""
+    w = math.pi / tr
+    if up:
+        return V / 2 * (x - math.sin(w * x) / w), V / 2 * (1 - math.cos(w * x)), V / 2 * w * math.sin(w * x)
+    return V / 2 * (x + math.sin(w * x) / w), V / 2 * (1 + math.cos(w * x)), -V / 2 * w * math.sin(w * x)
+
+
 @dataclass(frozen=True)
 class _Segment:
     t0: float
@@ -184,34 +194,19 @@ class LeaderTrajectory:
             c, s_ = math.cos(ph), math.sin(ph)
             return C + R * (c * e1 + s_ * e2), V * (-s_ * e1 + c * e2), -(V * V / R) * (c * e1 + s_ * e2)
         start, d, V, tr = data
-        w = math.pi / tr
-        if kind == "up":
-            x = min(tau, tr)
-            s = V / 2 * (x - math.sin(w * x) / w)
-            sp = V / 2 * (1 - math.cos(w * x))
-            acc = V / 2 * w * math.sin(w * x)
-        else:  # down
-            x = min(tau, tr)
-            s = V / 2 * (x + math.sin(w * x) / w)
-            sp = V / 2 * (1 + math.cos(w * x))
-            acc = -V / 2 * w * math.sin(w * x)
+        s, sp, acc = _ramp(V, tr, min(tau, tr), kind == "up")
         return start + s * d, sp * d, acc * d
 
     def _seg_state(self, seg: _Segment, tau: float):
         V, tr, tc = seg.vmax, seg.t_ramp, seg.t_cruise
-        w = math.pi / tr
         if tau < tr:
-            s = V / 2 * (tau - math.sin(w * tau) / w)
-            sp = V / 2 * (1 - math.cos(w * tau))
-            acc = V / 2 * w * math.sin(w * tau)
+            s, sp, acc = _ramp(V, tr, tau, True)
         elif tau < tr + tc:
             s = V * tr / 2 + V * (tau - tr)
             sp, acc = V, 0.0
         else:
-            x = min(tau - tr - tc, tr)
-            s = V * tr / 2 + V * tc + V / 2 * (x + math.sin(w * x) / w)
-            sp = V / 2 * (1 + math.cos(w * x))
-            acc = -V / 2 * w * math.sin(w * x)
+            s, sp, acc = _ramp(V, tr, min(tau - tr - tc, tr), False)
+            s = V * tr / 2 + V * tc + s
         d = seg.direction
         return seg.start + s * d, sp * d, acc * d
 
