@@ -12,9 +12,8 @@ import time
 import numpy as np
 
 from sitl_mock import MockConfig, MockFleet
-from test_run_e2e import HOME, SPEED, assert_landed, fly, read_record
+from test_run_e2e import HOME, SPEED, assert_landed, fly, read_record, run_cmd, write_mission
 from test_run_failures import cli, one_error_line
-from test_run_e2e import run_cmd, write_mission
 
 MIXED = {
     "name": "mixed-e2e", "law": "flocking", "dim": 2, "duration": 8.0, "dt": 0.02,

@@ -10,6 +10,8 @@ from typing import Any
 
 import numpy as np
 
+from fleetctl.goal import goal_time_from_series
+
 # summary fields copied into each row (scalars); anything missing becomes null
 SUMMARY_FIELDS = (
     "n_agents", "dim", "duration_s", "steps", "min_pair_distance", "min_obstacle_clearance",
@@ -113,8 +115,6 @@ def run_trial(mission, trial: int, combo: int, params: dict[str, Any], seed: int
         row["goal_reached"] = row["goal_time_s"] = None
     else:
         if row["engine"] == "compiled":
-            from fleetctl.goal import goal_time_from_series
-
             tg = goal_time_from_series(goal, t_axis, {"velocity_spread": spread})
         else:
             tg = s.get("goal_reached_t")

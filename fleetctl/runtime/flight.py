@@ -204,6 +204,9 @@ class Flight:
         kinds = m.agents.kind
         kinds = list(kinds) if isinstance(kinds, list) else [kinds] * self.N
         self.is_rover = np.array([k == "rover" for k in kinds], dtype=bool)  # (N,) ground vehicles
+        self.in_offboard = False  # every vehicle confirmed in OFFBOARD (the hold streamer steers them)
+        self.goal = None          # GoalTracker of the mission's goal, while flying
+        self.ended_by = None      # "duration" | "goal" when the outer loop ended by itself
 
     # ------------------------------------------------------------------ helpers
     def now(self) -> float:
@@ -576,7 +579,7 @@ class Flight:
             raise CommandRejected("switch to OFFBOARD rejected: " + ", ".join(
                 f"vehicle {self.name(k)} ({s}{self._why(k)})" for k, s in sorted(bad.items())) + "; the fleet was landed")
         self.phase = "offboard"
-        self.phase_offboard = True  # every vehicle confirmed in OFFBOARD: the hold streamer steers them
+        self.in_offboard = True
         self.event("offboard")
 
     def _why(self, k) -> str:
@@ -931,10 +934,15 @@ class Flight:
                        min_sep=metrics.min_pair_distance(self.p3[idx]) if len(idx) > 1 else float("nan"),
                        rate_hz=1.0 / rec.mean() if rec.size else float("nan"),
                        jitter_ms=1000 * rec.std() / max(self.clock.speed, 1e-9) if rec.size else float("nan"),
-                       goal=self.goal.progress(t) if getattr(self, "goal", None) is not None else "")
+                       goal=self.goal.progress(t) if self.goal is not None else "")
         lv.update(fv)
 
     # ------------------------------------------------------------------ 5. end
+    def _by_kind(self):
+        """(multicopter keys, rover keys) of the fleet, in agent order."""
+        return ([k for k, r in zip(self.keys, self.is_rover) if not r],
+                [k for k, r in zip(self.keys, self.is_rover) if r])
+
     def _alive_keys(self):
         al = getattr(self, "alive", np.ones(self.N, dtype=bool))
         return [k for i, k in enumerate(self.keys) if al[i]]
@@ -953,8 +961,7 @@ class Flight:
             self.event("hold not confirmed", detail=bad)
         if hold_s > 0:
             self.wait(lambda: False, hold_s, "hold", allow_interrupt=False)
-        air = [k for i, k in enumerate(keys) if not self.is_rover[i]]
-        ground = [k for i, k in enumerate(keys) if self.is_rover[i]]
+        air, ground = self._by_kind()
         if ground:  # rovers stop where they are (Hold) and disarm; they do not drive back
             self.link.command(ground, CMD_ARM, (0,))
         cmd = CMD_RTL if self.fl.end_action == "return" else CMD_LAND
@@ -996,7 +1003,7 @@ class Flight:
         altitude, to the nearest spot that far from every rover and from every other
         multicopter's spot (position setpoints in offboard, up to 20 s on the run clock);
         rovers hold still meanwhile. No-op without rovers or before OFFBOARD."""
-        if not self.is_rover.any() or not (~self.is_rover).any() or not getattr(self, "phase_offboard", False):
+        if not self.is_rover.any() or not (~self.is_rover).any() or not self.in_offboard:
             return
         alive = getattr(self, "alive", np.ones(self.N, dtype=bool))
         self.p3_now()
@@ -1053,8 +1060,7 @@ class Flight:
         self.event("landing the fleet", detail=why)
         keys = list(self.keys)
         self.link.set_mode(keys, "HOLD", timeout=1.0)
-        air = [k for i, k in enumerate(keys) if not self.is_rover[i]]
-        ground = [k for i, k in enumerate(keys) if self.is_rover[i]]
+        air, ground = self._by_kind()
         if ground:
             self.link.command(ground, CMD_ARM, (0,))
         if air:
@@ -1121,10 +1127,10 @@ class Flight:
             "leader_tracking_error_final": track, "leader_velocity_error_final": vel_err,
             "theorem_conditions": self.theorem,
             "goal": None if m.goal is None else m.goal.model_dump(),
-            "goal_reached_t": None if getattr(self, "goal", None) is None else self.goal.reached_t,
+            "goal_reached_t": None if self.goal is None else self.goal.reached_t,
             # run-only keys
             "exit": self.exit, "message": self.message,
-            "ended_by": getattr(self, "ended_by", None) if self.exit == "success" else None,
+            "ended_by": self.ended_by if self.exit == "success" else None,
             "setpoint_mode": self.fl.setpoint_mode, "rate_hz": self.rate,
             "clock": "vehicle" if isinstance(getattr(self, "clock", None), VehicleClock) else "wall",
             "loop": {
