@@ -34,10 +34,10 @@ import numpy as np
 from fleetctl import metrics
 from fleetctl.errors import FleetctlError, UsageError
 from fleetctl.goal import goal_reached_time
-from fleetctl.graph import is_connected, is_strongly_connected
 from fleetctl.laws import build_controller
 from fleetctl.laws.obstacles import parse_obstacles
 from fleetctl.mission.sampling import initial_state
+from fleetctl.sim.summary import SummaryAccumulator, build_summary, graph_directed
 from fleetctl.state import FleetState
 from fleetctl.theory import check_mission
 from fleetctl.theory.directed import directed_summary
@@ -108,11 +108,6 @@ def auto_record_every(steps: int, n_agents: int, dim: int) -> int:
     return max(1, math.ceil(steps / (max_frames - 1)))
 
 
-def _edge_keys(topo) -> np.ndarray:
-    nb = topo.neighbours
-    return np.sort(nb.dst.astype(np.int64) * nb.n_agents + nb.src.astype(np.int64))
-
-
 _DENSE_MAX = 128
 
 
@@ -170,25 +165,13 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
             still uses the default checker).
 
     Returns:
-        :class:`SimResult`; ``summary`` holds ``mission, law, n_agents, dim, duration_s, dt,
-        steps, seed, n_draws, wall_s, min_pair_distance`` [m, over all steps],
-        ``min_obstacle_clearance`` [m, null without obstacles], ``edges_lost`` (links removed
-        over the run; an undirected link counts once), ``edges_added``, ``n_switches``,
-        ``connected_throughout``, ``strongly_connected_throughout`` (null for undirected
-        graphs), ``max_input_ratio`` (max over agents and steps of ‖u_i‖/û_i, null without
-        bounds), ``clamp_engaged_steps``, ``final_velocity_spread`` and
-        ``final_position_spread`` (max ‖v_i − v_j‖, max ‖p_i − p_j‖ at the end),
-        ``energy_initial``, ``energy_final``, ``energy_increase_max`` (largest increase
-        E(t) − E(s), s ≤ t, of the law's collective energy within one interval of fixed
-        topology), ``energy_increase_max_relative`` (the same divided by max(|E(t0)|, 1e-12)),
-        ``min_sigma`` (smallest σ_i (4.19) over recorded samples, null without),
-        ``leader_tracking_error_final`` (max over informed agents of ‖p_i − δ_i − p_0‖ at the
-        end [m], null without leader), ``leader_velocity_error_final`` (max over all agents of
-        ‖v_i − v_0‖ [m/s]), ``theorem_conditions`` (the ``fleetctl check`` object for the
-        initial state; null with ``check=False``), ``goal`` (the mission's goal,
-        null without) and ``goal_reached_t`` (when the goal had held for its ``hold_s``, at
-        the recording stride [s]; null without a goal or if never; the simulation still goes
-        to the end, :mod:`fleetctl.goal`).
+        :class:`SimResult`; ``summary`` is the dict of :class:`fleetctl.sim.summary.Summary`
+        (keys :data:`~fleetctl.sim.summary.SIM_KEYS`; README "summary.json fields"), built by
+        :func:`~fleetctl.sim.summary.build_summary` from the figures this loop feeds a
+        :class:`~fleetctl.sim.summary.SummaryAccumulator` at every step (σ_i and
+        ``goal_reached_t`` at the recording stride), plus, for ``flocking-directed``, the
+        Section 4.2 extras of :func:`fleetctl.theory.directed.directed_summary`.
+        ``theorem_conditions`` is null with ``check=False``.
     """
     wall0 = time.perf_counter()
     ctrl = build_controller(mission) if controller is None else controller
@@ -224,8 +207,6 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
     lp_rec = np.empty((T, n)) if has_leader else None
     lv_rec = np.empty((T, n)) if has_leader else None
 
-    clamp_steps = 0
-
     def accel(t, p, v, a_prev, topo):
         """(u_raw, acceleration) at a stage: u from the law, clamped as last guard."""
         st = FleetState(t=t, p=p, v=v, a=a_prev)
@@ -244,29 +225,23 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
     obstacles = parse_obstacles(mission.model.obstacles)
     proximity = mission.model.law != "consensus-digraph"
     k_full = max(k_rec, 20)  # all-pairs distance stride for large proximity fleets
-    directed = bool(mission.model.law in ("consensus-digraph", "flocking-directed")
-                    or mission.directed_sensing)
+    # the running summary figures (fleetctl.sim.summary: the definitions every engine shares)
+    acc = SummaryAccumulator(directed=graph_directed(mission))
 
     p = np.array(state.p, float)
     v = np.array(state.v, float)
     a_prev = np.zeros_like(p) if state.a is None else np.array(state.a, float)
     topo = ctrl.init_topology(FleetState(t=0.0, p=p, v=v, a=a_prev))
-    keys0 = _edge_keys(topo)
-    keys = keys0
     edges_initial = np.vstack([topo.neighbours.src, topo.neighbours.dst]).astype(np.int64)
-    connected_all = is_connected(topo.neighbours)
-    strong_all = is_strongly_connected(topo.neighbours) if directed else None
-    removed = 0
-    added = 0
+    acc.graph(topo.neighbours)
     switch_times: list[float] = []
-    min_pair = _min_pair(p)
-    clearance = obstacles.min_clearance(p) if obstacles else None
+    acc.min_pair(_min_pair(p))
+    if obstacles:
+        acc.clearance(obstacles.min_clearance(p))
     u0, a_start, c_start = accel(0.0, p, v, a_prev, topo)
-    max_ratio = metrics.input_ratio(u0, bounds) if bounds is not None else None
+    acc.inputs(u0, bounds)
     E = float(ctrl.energy(FleetState(t=0.0, p=p, v=v, a=a_prev), topo, leader0))
-    E0 = E
-    interval_min = E
-    inc_max = 0.0
+    acc.energy(E)
     r = 0  # next record slot
 
     def record(k, t, p, v, u, E, topo):
@@ -279,6 +254,7 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
         ne_rec[r] = topo.neighbours.n_edges
         s = ctrl.sigma(FleetState(t=t, p=p, v=v), topo)
         s_rec[r] = np.nan if s is None else s
+        acc.sigma(s)
         if has_leader:
             L = ctrl.leader(t)
             lp_rec[r] = L.p
@@ -302,8 +278,7 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
         _, a4, c4 = accel(t + h, p4, v4, a_prev, topo)
         p = p + (h / 6.0) * (v + 2 * v2 + 2 * v3 + v4)
         v = v + (h / 6.0) * (a1 + 2 * a2 + 2 * a3 + a4)
-        if c1 or c2 or c3 or c4:
-            clamp_steps += 1
+        acc.clamp(c1 or c2 or c3 or c4)
         if not (np.isfinite(p).all() and np.isfinite(v).all()):
             raise SimulationDiverged(
                 f"{mission.source}: simulation diverged at t = {t + h:.6g} s (non-finite positions or "
@@ -314,102 +289,46 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
         L1 = ctrl.leader(t1)
         # energy at the end of the step, still under the step's topology
         E_end = float(ctrl.energy(st1, topo, L1))
-        inc_max = max(inc_max, E_end - interval_min)
-        interval_min = min(interval_min, E_end)
         new = ctrl.update_topology(topo, st1)
-        if new is not topo:
-            nk = _edge_keys(new)
-            if nk.shape != keys.shape or not np.array_equal(nk, keys):
-                removed += int(np.setdiff1d(keys, nk, assume_unique=True).size)
-                added += int(np.setdiff1d(nk, keys, assume_unique=True).size)
-                switch_times.append(t1)
-                keys = nk
-                connected_all = connected_all and is_connected(new.neighbours)
-                if directed:
-                    strong_all = strong_all and is_strongly_connected(new.neighbours)
-                topo = new
-                E_end = float(ctrl.energy(st1, topo, L1))
-                interval_min = E_end
-            else:
-                topo = new
-        E = E_end
+        if new is not topo and acc.topology(new.neighbours):  # the edge set changed: a switch
+            switch_times.append(t1)
+            topo = new
+            E = float(ctrl.energy(st1, topo, L1))
+            acc.energy(E, before=E_end)
+        else:
+            topo = new
+            E = E_end
+            acc.energy(E)
         if N <= _DENSE_MAX or not proximity or (k + 1) % k_full == 0 or k + 1 == steps:
-            min_pair = min(min_pair, _min_pair(p))
+            acc.min_pair(_min_pair(p))
         else:
             # large proximity-graph fleets: every pair closer than r − ε is an edge after the
             # hysteresis update (Definition 3.2), so the edge minimum is exact where it matters
             # (near collisions); all pairs are measured every k_full steps as well
-            min_pair = min(min_pair, _min_edge(p, topo))
-        if clearance is not None:
-            clearance = min(clearance, obstacles.min_clearance(p))
+            acc.min_pair(_min_edge(p, topo))
+        if obstacles:
+            acc.clearance(obstacles.min_clearance(p))
         u_start, a_start, c_start = accel(t1, p, v, a_prev, topo)
-        if bounds is not None:
-            max_ratio = max(max_ratio, metrics.input_ratio(u_start, bounds))
+        acc.inputs(u_start, bounds)
         if progress is not None and ((k + 1) % every == 0 or k + 1 == steps):
             progress(k + 1, steps)
     record(steps, T_end, p, v, u_start, E, topo)
     assert r == T
 
-    symmetric = not directed
-    lost = removed // 2 if symmetric else removed
-    gained = added // 2 if symmetric else added
-    final_leader = ctrl.leader(T_end)
-    track = vel_err = None
-    if final_leader is not None:
-        offs = np.zeros((N, n)) if mission.model.offsets is None else np.asarray(mission.model.offsets, float)
-        informed = np.asarray(mission.model.leader.informed, int) - 1 if mission.model.leader is not None else np.arange(N)
-        dev = np.linalg.norm(p - offs - final_leader.p, axis=1)
-        track = float(dev[informed].max())
-        vel_err = float(np.linalg.norm(v - final_leader.v, axis=1).max())
     theorem = None
     if check is not False:
         theorem = (check_mission if check is None else check)(
             mission, FleetState(t=0.0, p=np.array(state.p), v=np.array(state.v), a=state.a)).to_dict()
-    has_energy = bool(np.isfinite(e_rec).all())
-    sig_min = None
-    if np.isfinite(s_rec).any():
-        sig_min = float(np.nanmin(s_rec))
-    summary = {
-        "mission": mission.model.name,
-        "law": mission.model.law,
-        "n_agents": int(N),
-        "dim": int(n),
-        "duration_s": T_end,
-        "dt": dt,
-        "steps": int(steps),
-        "seed": seed,
-        "n_draws": int(n_draws),
-        "record_every": int(k_rec),
-        "wall_s": None,
-        "min_pair_distance": _finite(min_pair),
-        "min_obstacle_clearance": clearance,
-        "edges_initial": int(keys0.size // 2 if symmetric else keys0.size),
-        "edges_final": int(keys.size // 2 if symmetric else keys.size),
-        "edges_lost": int(lost),
-        "edges_added": int(gained),
-        "n_switches": len(switch_times),
-        "connected_throughout": bool(connected_all),
-        "strongly_connected_throughout": None if strong_all is None else bool(strong_all),
-        "max_input_ratio": max_ratio,
-        "clamp_engaged_steps": int(clamp_steps),
-        "final_velocity_spread": metrics.velocity_spread(v),
-        "final_position_spread": metrics.position_spread(p),
-        "energy_initial": E0,
-        "energy_final": E,
-        # laws without a collective energy (fixed-digraph consensus) give NaN: reported as null
-        "energy_increase_max": float(inc_max) if has_energy else None,
-        "energy_increase_max_relative": float(inc_max / max(abs(E0), 1e-12)) if has_energy else None,
-        "min_sigma": sig_min,
-        "leader_tracking_error_final": track,
-        "leader_velocity_error_final": vel_err,
-        "theorem_conditions": theorem,
+    summary_args = dict(
+        n_agents=N, dim=n, duration_s=T_end, dt=dt, steps=steps, seed=seed, n_draws=n_draws, record_every=k_rec,
+        p=p, v=v, leader=ctrl.leader(T_end), theorem=theorem,
         # when the mission's goal (if any) would have ended a flight, at the recording stride
-        "goal": None if mission.model.goal is None else mission.model.goal.model_dump(),
-        "goal_reached_t": _goal_time(mission, t_rec, p_rec, v_rec, lv_rec),
-    }
+        goal_reached_t=_goal_time(mission, t_rec, p_rec, v_rec, lv_rec))
+    extras = {}
     if mission.model.law == "flocking-directed":  # Section 4.2 extras: γ̃, α(t), energy series, drift
-        summary.update(directed_summary(SimpleNamespace(t=t_rec, p=p_rec, v=v_rec, energy=e_rec), mission))
-    summary["wall_s"] = time.perf_counter() - wall0
+        extras = directed_summary(SimpleNamespace(t=t_rec, p=p_rec, v=v_rec, energy=e_rec), mission)
+    summary = build_summary(mission, acc.totals(), wall_s=time.perf_counter() - wall0, **summary_args).to_dict()
+    summary.update(extras)
     return SimResult(
         t=t_rec, p=p_rec, v=v_rec, u=u_rec, energy=e_rec, sigma=s_rec, n_edges=ne_rec,
         leader_p=lp_rec, leader_v=lv_rec, switch_times=np.asarray(switch_times, float),
@@ -426,6 +345,3 @@ def _goal_time(mission, t, p, v, leader_v):
         return None
     return goal_reached_time(goal, t, p, v, offsets=mission.model.offsets, leader_v=leader_v)
 
-
-def _finite(x: float):
-    return float(x) if math.isfinite(x) else None
