@@ -210,7 +210,7 @@ def test_loop_flies_to_the_duration_and_sends_every_vehicle_velocity_setpoints()
     # the fleet moved east with the initial velocities (ENU x = NED east)
     assert out.hist_p[-1, 0, 0] - out.hist_p[0, 0, 0] > 0.3
     assert status.alive is out.alive and out.alive.all()
-    assert out.stats.edges_initial is not None and out.stats.min_phys > 1.0
+    assert out.stats.totals().edges_initial is not None and out.stats.min_phys > 1.0
     assert out.ideal_p0 is not None and np.allclose(out.v_start, [[0.3, 0], [0, 0.3], [0, 0]])
 
 

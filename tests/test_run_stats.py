@@ -13,58 +13,69 @@ from fleetctl.mission import mission_from_dict
 from fleetctl.runtime.law import flight_controller
 from fleetctl.runtime.law import last_guard
 from fleetctl.runtime.monitors import SeparationWatch, SepBreach, breach_decision, theorem_monitor
-from fleetctl.runtime.stats import PHASES, FleetStats, PhaseTimes, TickTimes, edge_changes, edge_keys
+from fleetctl.runtime.stats import PHASES, FleetStats, PhaseTimes, TickTimes
 from fleetctl.state import FleetState
 
 
-def nb(pairs):
-    """Neighbour set of directed edges (src, dst)."""
+def nb(pairs, n=6):
+    """Neighbour set of directed edges (src, dst) among n agents."""
     src = np.array([s for s, _ in pairs], dtype=np.int32)
     dst = np.array([d for _, d in pairs], dtype=np.int32)
-    return SimpleNamespace(src=src, dst=dst)
-
-
-def test_edge_keys_are_sorted_and_identify_edges():
-    k = edge_keys(nb([(1, 0), (0, 1), (2, 1)]), 3)
-    assert list(k) == [0 * 3 + 1, 1 * 3 + 0, 1 * 3 + 2]
-    assert k.dtype == np.int64
+    return SimpleNamespace(src=src, dst=dst, n_agents=n)
 
 
 @settings(max_examples=80, deadline=None)
 @given(st.sets(st.tuples(st.integers(0, 5), st.integers(0, 5))), st.sets(st.tuples(st.integers(0, 5), st.integers(0, 5))))
 def test_edge_changes_count_set_differences(a, b):
-    ka, kb = edge_keys(nb(sorted(a)), 6), edge_keys(nb(sorted(b)), 6)
-    assert edge_changes(ka, kb) == (len(a - b), len(b - a))
+    s = FleetStats(directed=True)
+    s.observe_graph(nb(sorted(a)))
+    assert s.observe_topology(nb(sorted(b))) == (a != b)
+    t = s.totals()
+    assert (t.edges_lost, t.edges_added, t.n_switches) == (len(a - b), len(b - a), int(a != b))
+    assert (t.edges_initial, t.edges_final) == (len(a), len(b))
 
 
 def test_fleet_stats_edges_initial_final_and_undirected_pairs():
-    s = FleetStats()
-    both = edge_keys(nb([(0, 1), (1, 0), (1, 2), (2, 1)]), 3)
-    s.observe_edges(both, None, undirected=True)
-    assert (s.edges_initial, s.edges_final, s.edges_lost, s.edges_added) == (2, 2, 0, 0)
-    fewer = edge_keys(nb([(0, 1), (1, 0)]), 3)
-    s.observe_edges(fewer, both, undirected=True)
-    assert (s.edges_initial, s.edges_final, s.edges_lost, s.edges_added) == (2, 1, 2, 0)
-    # a new graph (after a lost vehicle: prev None) keeps the initial count
-    s.observe_edges(both, None, undirected=True)
-    assert s.edges_initial == 2 and s.edges_lost == 2
-    d = FleetStats()
-    d.observe_edges(both, None, undirected=False)
-    assert d.edges_initial == 4
+    s = FleetStats(directed=False)
+    both = nb([(0, 1), (1, 0), (1, 2), (2, 1)], 3)
+    s.observe_graph(both)
+    t = s.totals()
+    assert (t.edges_initial, t.edges_final, t.edges_lost, t.edges_added, t.n_switches) == (2, 2, 0, 0, 0)
+    fewer = nb([(0, 1), (1, 0)], 3)
+    assert s.observe_topology(fewer)
+    t = s.totals()  # an undirected link counts once
+    assert (t.edges_initial, t.edges_final, t.edges_lost, t.edges_added, t.n_switches) == (2, 1, 1, 0, 1)
+    # a new topology object with the same edges is no switch
+    assert not s.observe_topology(nb([(1, 0), (0, 1)], 3))
+    assert s.totals().n_switches == 1
+    # a new graph (after a lost vehicle) keeps the initial count and counts no edge change
+    s.observe_graph(nb([(0, 1), (1, 0)], 2))
+    t = s.totals()
+    assert (t.edges_initial, t.edges_final, t.edges_lost, t.edges_added, t.n_switches) == (2, 1, 1, 0, 1)
+    d = FleetStats(directed=True)
+    d.observe_graph(both)
+    assert d.totals().edges_initial == 4
 
 
-def test_fleet_stats_energy_and_sigma():
+def test_fleet_stats_energy_sigma_inputs_and_clamp():
     s = FleetStats()
-    assert s.e0 is None and s.min_sigma is None
+    s.observe_graph(nb([(0, 1), (1, 0)], 2))
+    t = s.totals()
+    assert t.energy_initial is None and t.min_sigma is None and t.max_input_ratio is None
     for e in (3.0, 2.0, 2.5):
         s.observe_energy(e)
-    assert (s.e0, s.e_last) == (3.0, 2.5)
+    t = s.totals()
+    assert (t.energy_initial, t.energy_final) == (3.0, 2.5)
+    assert t.energy_increase_max == pytest.approx(0.5)  # 2.5 above the interval's minimum 2.0
     s.observe_sigma(None)
-    assert s.min_sigma is None
-    s.observe_sigma(0.4)
-    s.observe_sigma(0.7)
-    s.observe_sigma(0.1)
-    assert s.min_sigma == 0.1
+    assert s.totals().min_sigma is None
+    for x in (0.4, 0.7, 0.1):
+        s.observe_sigma(x)
+    assert s.totals().min_sigma == 0.1
+    s.observe_inputs(np.array([[3.0, 4.0], [0.0, 1.0]]), np.array([2.0, 2.0]), clamped=True)
+    s.observe_inputs(np.array([[0.0, 1.0], [0.0, 1.0]]), np.array([2.0, 2.0]), clamped=False)
+    t = s.totals()  # the ratio of the law's input before the guard
+    assert t.max_input_ratio == pytest.approx(2.5) and t.clamp_steps == 1
 
 
 def test_tick_times_summary_and_phase_labels():

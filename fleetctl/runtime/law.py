@@ -49,8 +49,8 @@ def last_guard(u: np.ndarray, bounds: np.ndarray | None):
 
 class ActiveLaw:
     """The law on the agents ``idx`` still in it: controller, masses (n,) [kg], bounds (n,)
-    [N] or None, the theorem monitor and its energy tap, the topology in force and the
-    previous tick's edge keys."""
+    [N] or None, the theorem monitor and its energy tap, the topology in force, and whether
+    its first evaluation is still to come (``new_graph``: the statistics then start a graph)."""
 
     def __init__(self, ctrl, mission, idx: np.ndarray, topo, monitor_params: MonitorParams):
         self.ctrl = ctrl
@@ -59,17 +59,24 @@ class ActiveLaw:
         self.bounds = None if ctrl.input_bounds is None else np.asarray(ctrl.input_bounds, float)
         self.monitor, self.energy = theorem_monitor(ctrl, mission, monitor_params)
         self.topo = topo
-        self.prev_edges = None
+        self.new_graph = True
 
     def step(self, state: FleetState, stats: FleetStats):
-        """One evaluation: (u (n, dim) [N] after the last guard, leader state or None)."""
+        """One evaluation: (u (n, dim) [N] after the last guard, leader state or None). Feeds
+        ``stats`` the topology in force (the first one of this law as a new graph; at a switch
+        also the energy at ``state`` under the topology that was in force until now, which
+        closes its interval) and the inputs before the guard."""
         ctrl = self.ctrl
-        topo = ctrl.update_topology(self.topo, state)
-        if topo is not self.topo:
-            stats.switches += 1
-        self.topo = topo
+        old = self.topo
+        topo = ctrl.update_topology(old, state)
         leader = ctrl.leader(state.t)
-        u, clamped = last_guard(np.asarray(ctrl.inputs(state, topo, leader), float), self.bounds)
-        if clamped:
-            stats.clamp += 1
+        if self.new_graph:
+            stats.observe_graph(topo.neighbours)
+            self.new_graph = False
+        elif topo is not old and stats.observe_topology(topo.neighbours):
+            stats.observe_energy_before_switch(float(ctrl.energy(state, old, leader)))
+        self.topo = topo
+        u_law = np.asarray(ctrl.inputs(state, topo, leader), float)
+        u, clamped = last_guard(u_law, self.bounds)
+        stats.observe_inputs(u_law, self.bounds, clamped)
         return u, leader

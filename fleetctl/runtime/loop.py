@@ -39,7 +39,7 @@ from fleetctl.runtime.preflight import Preflight, check_theorems
 from fleetctl.runtime.safety import Watchdog, geofence_outside, subset_mission
 from fleetctl.runtime.shaping import ShapingParams, make_shaper
 from fleetctl.runtime.states import RawTelemetry
-from fleetctl.runtime.stats import FleetStats, PhaseTimes, TickTimes, edge_keys
+from fleetctl.runtime.stats import FleetStats, PhaseTimes, TickTimes
 from fleetctl.state import FleetState
 
 
@@ -137,7 +137,7 @@ class OuterLoop:
         self.observers = default_observers(ctx) if observers is None else list(observers)
         self.monitor_params = monitor_params
         self.sysids = ctx.sysids
-        self.stats = FleetStats()
+        self.stats = FleetStats.for_mission(ctx.mission)
         self.times = TickTimes()
         self.phases = PhaseTimes()
         self.hist_t: list = []
@@ -150,7 +150,6 @@ class OuterLoop:
         self.goal = GoalTracker(goal) if goal is not None else None
         self.law: ActiveLaw | None = None
         mission, fl = ctx.mission, ctx.flight
-        self.undirected = mission.model.law in ("consensus-proximity", "flocking") and not mission.directed_sensing
         self.obstacles = parse_obstacles(mission.model.obstacles)
         self.offsets = None if mission.model.offsets is None else np.asarray(mission.model.offsets, float)
         self.separation = SeparationWatch(fl.min_separation)
@@ -206,7 +205,7 @@ class OuterLoop:
             ctrl = flight_controller(sub)
         except (MissionError, ValueError) as e:
             return "hold-all", f"cannot continue without the lost vehicle(s): {e}"
-        self.stats.min_pair = min(self.stats.min_pair, self.law.monitor.min_distance)
+        self.stats.observe_min_pair(self.law.monitor.min_distance)
         dim = ctx.dim
         st = FleetState(t, frames.flatten(snap.p3[keep], dim), frames.flatten(snap.v3[keep], dim), self.a_prev[keep])
         self.law = ActiveLaw(ctrl, sub, keep, ctrl.init_topology(st), self.monitor_params)
@@ -255,7 +254,7 @@ class OuterLoop:
             dt = min(max(t - last_t, P.min_dt_s), P.max_dt_periods * period)
             last_t = t
             going = self._tick(shaper, now, t, dt, w0, w_dr)
-        self.stats.min_pair = min(self.stats.min_pair, self.law.monitor.min_distance)
+        self.stats.observe_min_pair(self.law.monitor.min_distance)
         return self.outcome()
 
     def _policy(self, hit) -> bool:
@@ -313,10 +312,7 @@ class OuterLoop:
                 breaches.append(b)
         # fleet statistics from flown telemetry
         if self.obstacles:
-            stats.min_clear = min(stats.min_clear, self.obstacles.min_clearance(p))
-        ek = edge_keys(topo.neighbours, len(idx))
-        stats.observe_edges(ek, law.prev_edges, self.undirected)
-        law.prev_edges = ek
+            stats.observe_clearance(self.obstacles.min_clearance(p))
         stats.observe_energy(law.energy.value)
         stats.observe_sigma(min_sigma(law.ctrl, state, topo))
         # observers

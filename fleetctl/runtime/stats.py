@@ -4,18 +4,19 @@
   sent), the work time (to the end of the tick's decisions) and the period Δt on the run
   clock; :meth:`TickTimes.summary` is summary.json's ``loop`` block.
 - :class:`PhaseTimes`: wall time per part of the tick, labelled by :data:`PHASES`.
-- :class:`FleetStats`: minimum separations and clearance, input clamps, edge changes,
-  topology switches, energies, σ_i, late setpoints; what the summary reports.
-- :func:`edge_keys` / :func:`edge_changes`: the neighbour graph as sorted integer keys and
-  how many edges a tick lost and added.
+- :class:`FleetStats`: the fleet figures of a flight, tick by tick: the summary's running
+  figures (a :class:`fleetctl.sim.summary.SummaryAccumulator`, the one set of definitions
+  ``fleetctl sim`` and the compiled engine share) plus run's own physical separation and late
+  setpoints.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
+
+from fleetctl.sim.summary import SummaryAccumulator, Totals, graph_directed
 
 # The parts of a tick, in summary.json's order (``loop.phase_ms_mean``), and what each times:
 #   drain            receive what arrived since the last tick (link.drain)
@@ -72,63 +73,69 @@ class TickTimes:
         }
 
 
-def edge_keys(nb, n: int) -> np.ndarray:
-    """Sorted int64 keys ``dst·n + src`` of the directed edges of a neighbour set ``nb``
-    (``.src``, ``.dst`` (E,) agent indices) among ``n`` agents."""
-    return np.sort(nb.dst.astype(np.int64) * n + nb.src)
-
-
-def edge_changes(prev: np.ndarray, cur: np.ndarray) -> tuple[int, int]:
-    """(edges lost, edges added) from sorted keys ``prev`` to ``cur``."""
-    if cur.size == prev.size and np.array_equal(cur, prev):
-        return 0, 0
-    return int(np.setdiff1d(prev, cur).size), int(np.setdiff1d(cur, prev).size)
-
-
-@dataclass
 class FleetStats:
-    """Figures of one flight from flown telemetry (what summary.json reports).
+    """Figures of one flight from flown telemetry (what summary.json reports), fed by the tick.
+
+    The summary's figures go to ``acc``, a :class:`~fleetctl.sim.summary.SummaryAccumulator`
+    (definitions in :mod:`fleetctl.sim.summary`): the topology in force (:meth:`observe_graph`
+    for the first one of a set of agents, :meth:`observe_topology` after each update), the law's
+    inputs before the last guard and whether it engaged (:meth:`observe_inputs`), the energy
+    (:meth:`observe_energy`, after the tick's topology; at a switch first
+    :meth:`observe_energy_before_switch`), σ_i (:meth:`observe_sigma`), the
+    monitors' minimum pair distance (:meth:`observe_min_pair`), obstacle clearance
+    (:meth:`observe_clearance`); :meth:`totals` reads them.
 
     Attributes:
-        min_pair: smallest distance between agents in the law's frame [m] (the monitors').
-        min_phys: smallest 3-D distance between vehicles [m]. min_clear: smallest obstacle
-            clearance [m]. clamp: ticks where the last guard scaled an input down.
-        edges_lost, edges_added: over the flight; edges_initial, edges_final: edge counts
-            (undirected laws count pairs). switches: ticks that produced a new topology object.
-        e0, e_last: energy at the first / last tick. min_sigma: smallest σ_i (4.19).
+        min_phys: smallest 3-D distance between vehicles [m] (run-only).
         late_setpoints: gaps longer than the setpoint-gap limit.
+
+    Args:
+        directed: the law's topology is a digraph (:func:`fleetctl.sim.summary.graph_directed`).
     """
 
-    min_pair: float = math.inf
-    min_phys: float = math.inf
-    min_clear: float = math.inf
-    clamp: int = 0
-    edges_lost: int = 0
-    edges_added: int = 0
-    edges_initial: int | None = None
-    edges_final: int | None = None
-    switches: int = 0
-    e0: float | None = None
-    e_last: float | None = None
-    min_sigma: float | None = None
-    late_setpoints: int = 0
+    def __init__(self, directed: bool = False):
+        self.acc = SummaryAccumulator(directed)
+        self.min_phys = math.inf
+        self.late_setpoints = 0
+        self._before: float | None = None
 
-    def observe_edges(self, keys: np.ndarray, prev: np.ndarray | None, undirected: bool) -> None:
-        """One tick's edge keys (:func:`edge_keys`) after ``prev`` (None: first tick of a graph)."""
-        if prev is not None:
-            lost, added = edge_changes(prev, keys)
-            self.edges_lost += lost
-            self.edges_added += added
-        count = int(keys.size // 2 if undirected else keys.size)
-        if prev is None and self.edges_initial is None:
-            self.edges_initial = count
-        self.edges_final = count
+    @classmethod
+    def for_mission(cls, mission) -> "FleetStats":
+        return cls(graph_directed(mission))
+
+    def observe_graph(self, nb) -> None:
+        """The first topology in force over a set of agents (the fleet, or those left after a
+        lost vehicle): no edge counted lost or added, no switch."""
+        self.acc.graph(nb)
+
+    def observe_topology(self, nb) -> bool:
+        """The topology in force after a tick's update; True iff its edge set changed."""
+        return self.acc.topology(nb)
+
+    def observe_inputs(self, u: np.ndarray, bounds, clamped: bool) -> None:
+        """The tick's inputs u (n, dim) [N] before the last guard, bounds (n,) [N] or None, and
+        whether the guard scaled any down."""
+        self.acc.inputs(u, bounds)
+        self.acc.clamp(clamped)
+
+    def observe_energy_before_switch(self, e: float) -> None:
+        """At a switch: the energy at the tick's state under the previous topology (the end of
+        the interval the switch closed), counted with the tick's :meth:`observe_energy`."""
+        self._before = e
 
     def observe_energy(self, e: float) -> None:
-        if self.e0 is None:
-            self.e0 = e
-        self.e_last = e
+        """The energy at the tick's state under the topology in force."""
+        self.acc.energy(e, before=self._before)
+        self._before = None
 
-    def observe_sigma(self, s: float | None) -> None:
-        if s is not None:
-            self.min_sigma = s if self.min_sigma is None else min(self.min_sigma, s)
+    def observe_sigma(self, s) -> None:
+        self.acc.sigma(s)
+
+    def observe_min_pair(self, d: float) -> None:
+        self.acc.min_pair(d)
+
+    def observe_clearance(self, c: float) -> None:
+        self.acc.clearance(c)
+
+    def totals(self) -> Totals:
+        return self.acc.totals()

@@ -2,12 +2,11 @@
 
 :func:`flight_summary` takes what the phases returned (preflight's theorem report, the outer
 loop's :class:`~fleetctl.runtime.loop.LoopOutcome`, or None when the flight never got there)
-and computes every key from those explicit inputs. :func:`compare_ideal` runs ``fleetctl sim``
-from the flown initial state for the ``ideal`` key.
-
-Two known differences from ``fleetctl sim``'s summary are kept as they are for now:
-``leader_tracking_error_final`` ignores the mission's offsets, and ``n_switches`` counts every
-tick whose topology update returned a new object.
+and computes every key from those explicit inputs: the common keys with the one summary builder
+(:func:`fleetctl.sim.summary.build_summary`, the definitions ``fleetctl sim`` and the compiled
+engine use) from the figures the outer loop fed :class:`~fleetctl.runtime.stats.FleetStats`
+and the last tick's state of the vehicles still flying. :func:`compare_ideal` runs
+``fleetctl sim`` from the flown initial state for the ``ideal`` key.
 """
 
 from __future__ import annotations
@@ -16,8 +15,8 @@ import math
 
 import numpy as np
 
-from fleetctl import metrics
 from fleetctl.link import frames
+from fleetctl.sim.summary import RUN_KEYS, build_summary
 from fleetctl.state import FleetState
 
 
@@ -66,43 +65,15 @@ def flight_summary(mission, *, wall_s: float, theorem, flown, exit: str | None, 
     v_last = None if last_v3 is None else frames.flatten(last_v3, dim)
     mon = None if mon_obj is None else mon_obj.summary()
     leader = flown.ctrl.leader(hist_t[-1]) if flown is not None and len(hist_t) else None
-    track = vel_err = None
-    if leader is not None and last is not None:
-        h = flown.full_ctrl.informed
-        if np.any(h & fin):
-            off = np.zeros((N, dim))  # the offsets are not subtracted (a known difference from sim)
-            track = float(np.max(np.linalg.norm(last[h & fin] - off[h & fin] - leader.p, axis=1)))
-        vel_err = float(np.max(np.linalg.norm(v_last[fin] - leader.v, axis=1)))
-    e0, e1 = s.e0, s.e_last
     goal = None if flown is None else flown.goal
+    # the common keys: over the vehicles still flying at the end (fin)
+    common = build_summary(
+        mission, s.totals(), n_agents=N, dim=dim, duration_s=float(hist_t[-1]) if len(hist_t) else 0.0,
+        dt=1.0 / float(fl.rate_hz), steps=int(len(times.latency)), seed=int(m.seed), n_draws=1, record_every=1,
+        p=None if last is None else last[fin], v=None if v_last is None else v_last[fin], leader=leader, agents=fin,
+        theorem=theorem, goal_reached_t=None if goal is None else goal.reached_t, wall_s=round(wall_s, 3))
     return {
-        "mission": m.name, "law": m.law, "n_agents": N, "dim": dim,
-        "duration_s": float(hist_t[-1]) if len(hist_t) else 0.0,
-        "dt": 1.0 / float(fl.rate_hz), "steps": int(len(times.latency)), "seed": int(m.seed), "n_draws": 1,
-        "wall_s": round(wall_s, 3),
-        "min_pair_distance": _finite(s.min_pair),
-        "min_physical_separation": _finite(s.min_phys),
-        "min_obstacle_clearance": _finite(s.min_clear),
-        "edges_lost": s.edges_lost, "edges_added": s.edges_added,
-        "edges_initial": s.edges_initial, "edges_final": s.edges_final,
-        "record_every": 1,
-        "n_switches": s.switches,
-        "connected_throughout": None if mon is None else mon["breach_ticks"]["connectivity"] == 0,
-        "strongly_connected_throughout": (None if mon is None or m.law != "flocking-directed"
-                                          else mon["breach_ticks"]["connectivity"] == 0),
-        "max_input_ratio": None if mon is None else mon["max_input_ratio"],
-        "clamp_engaged_steps": s.clamp,
-        "final_velocity_spread": None if v_last is None else metrics.velocity_spread(v_last[fin]),
-        "final_position_spread": None if last is None else metrics.position_spread(last[fin]),
-        "energy_initial": e0, "energy_final": e1,
-        "energy_increase_max": None if mon is None else mon["max_energy_increase"],
-        "energy_increase_max_relative": (None if mon is None or e0 is None or mon["max_energy_increase"] is None
-                                         else mon["max_energy_increase"] / max(abs(e0), 1e-12)),
-        "min_sigma": s.min_sigma,
-        "leader_tracking_error_final": track, "leader_velocity_error_final": vel_err,
-        "theorem_conditions": theorem,
-        "goal": None if m.goal is None else m.goal.model_dump(),
-        "goal_reached_t": None if goal is None else goal.reached_t,
+        **common.to_dict(RUN_KEYS, extra={"min_physical_separation": _finite(s.min_phys)}),
         # run-only keys
         "exit": exit, "message": message,
         "ended_by": ended_by if exit == "success" else None,
