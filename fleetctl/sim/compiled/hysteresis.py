@@ -8,7 +8,8 @@ builds a watch list; until an agent has moved margin/2 (margin = skin/2) since t
 the watched candidates can switch or set a new minimum pair distance, so the steps in between
 run :func:`hysteresis_watched` over those alone. Every pair closer than r is a candidate, so the
 result is the one the reference's hysteresis (fleetctl.graph.hysteresis) gives on the same
-positions.
+positions (tests/test_compiled_kernels.py follows both along random walks; they could differ only
+for a pair within 1 ulp of r or r − ε, where s² < r² and the reference's s < r may round apart).
 
 The on-pairs are kept as a list ea, eb (ne,) int64 sorted by (a, b) with their weights EW (ne,)
 = (ω_a κ_a + ω_b κ_b)/2 (each pair's share of the energy (4.9), 1 with the laws' gains);

@@ -10,13 +10,15 @@ reference in :mod:`fleetctl.laws`, one function per reference function.
 - :func:`log_cosh`: the leader potential of the energy (4.25), reference ``log_cosh`` as
   ``flocking_energy`` uses it.
 
-They are fast, not bit-identical: the tanh is a branch-free rational within 2.5 ulp of numpy's
-(tests/test_sweep_compiled.py), φ(s)/s and ψ(s) share one denominator (one division per pair),
-the leader term multiplies by 1/ℓ_ξ and 1/σ_v instead of dividing, and the kernels' FMA
-contraction (:mod:`fleetctl.sim.compiled.jit`) rounds a·b + c once where numpy rounds twice, so
-even :func:`psi`, numpy's formula, differs from ``FlockingAPF.psi`` in the last bit for some
-arguments (:func:`log_cosh` has no a·b + c and matches bit for bit). Compare them to the
-reference to a few ulp. The loop's summary agrees with ``fleetctl sim`` to round-off, not bit
+They are fast, not bit-identical: the tanh is a branch-free rational within 3 ulp of numpy's,
+φ(s)/s and ψ(s) share one denominator (one division per pair), the leader term multiplies by
+1/ℓ_ξ and 1/σ_v instead of dividing, and the kernels' FMA contraction
+(:mod:`fleetctl.sim.compiled.jit`) rounds a·b + c once where numpy rounds twice, so even
+:func:`psi`, numpy's formula, differs from ``FlockingAPF.psi`` in the last bit for some
+arguments (:func:`log_cosh` has no a·b + c and matches bit for bit). tests/test_compiled_kernels.py
+compares each with its reference on random arguments: φ/s within 8 ulp, ψ within 6 (apf_nd) and
+3 (psi), tanh within 3, the leader term within 6 ulp of the sum of its two terms' magnitudes,
+ln cosh exact. The loop's summary agrees with ``fleetctl sim`` to round-off, not bit
 for bit. The collision indicator σ_i (4.19) is not
 computed: the loop reports the minimum pair distance, whose positivity σ_i > 0 indicates.
 
@@ -45,8 +47,8 @@ def tanh_nd(x):
     double precision; m = round(−2x/ln 2), ρ the reduced argument, |ρ| ≤ ln2/2). Cephes's exp
     writes e^ρ = B/A with A = Q(ρ²) − ρP(ρ²), B = Q(ρ²) + ρP(ρ²), so, with s = 2^m,
     tanh x = ((1 − s)Q − (1 + s)ρP) / ((1 + s)Q − (1 − s)ρP). For |x| < 0.17 (m = 0) the
-    numerator is exactly −2ρP, so small arguments keep full relative precision. Within 2.5 ulp
-    of numpy's tanh everywhere (tests/test_sweep_compiled.py).
+    numerator is exactly −2ρP, so small arguments keep full relative precision. Within 3 ulp
+    of numpy's tanh everywhere (tests/test_sweep_compiled.py, tests/test_compiled_kernels.py).
     """
     y = -2.0 * min(max(x, -22.0), 22.0)
     m = math.floor(y * 1.4426950408889634 + 0.5)
@@ -60,7 +62,7 @@ def tanh_nd(x):
 
 @njit(**INL)
 def tanh(x):
-    """tanh(x) within 2.5 ulp of numpy's (see :func:`tanh_nd`)."""
+    """tanh(x) within 3 ulp of numpy's (see :func:`tanh_nd`)."""
     a, b = tanh_nd(x)
     return a / b
 
