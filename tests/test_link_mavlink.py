@@ -479,14 +479,15 @@ def test_mavlink_fleet_link_satisfies_the_fleet_link_protocol():
 
 
 def test_the_runtime_uses_only_fleet_link_members():
-    """Every ``link.X`` the flight runtime touches is a member of FleetLink."""
+    """Every ``link.X`` the flight runtime (every module of fleetctl/runtime) touches is a
+    member of FleetLink."""
     import re
     from pathlib import Path
 
-    import fleetctl.runtime.flight as flight
+    import fleetctl.runtime as runtime
     from fleetctl.link.base import FleetLink
 
-    src = Path(flight.__file__).read_text(encoding="utf-8")
+    src = "\n".join(f.read_text(encoding="utf-8") for f in sorted(Path(runtime.__file__).parent.glob("*.py")))
     used = set(re.findall(r"(?<!fleetctl\.)\blink\.([A-Za-z_]\w*)", src))
     assert {"pump", "command", "vehicles", "streamer", "send_setpoints"} <= used  # the scan sees them
     assert used <= _protocol_members(FleetLink), used - _protocol_members(FleetLink)

@@ -17,6 +17,7 @@ from typing import Callable, Iterable, NamedTuple, Protocol, runtime_checkable
 import numpy as np
 
 from fleetctl.link.frames import GeoPoint
+from fleetctl.link.mirror import MirrorSet
 from fleetctl.link.transport import LinkSpec
 
 # HEARTBEAT types of vehicles that drive in the plane (MAV_TYPE_GROUND_ROVER, MAV_TYPE_SURFACE_BOAT)
@@ -140,12 +141,15 @@ class FleetLink(Protocol):
         streamer: callable run every ``stream_period`` during ``pump`` (setpoint streams that
             must not pause while the runtime waits), or None.
         stream_period: period of ``streamer`` [s].
+        mirrors: the ground-station mirrors (:class:`~fleetctl.link.mirror.MirrorSet`; false
+            when there are none): their counts for the live view and the summary.
     """
 
     specs: list[LinkSpec]
     vehicles: dict[VehicleKey, Telemetry]
     streamer: Callable[[], None] | None
     stream_period: float
+    mirrors: MirrorSet
 
     def open(self) -> "FleetLink":
         """Open every connection (the constructor opens nothing); returns self."""

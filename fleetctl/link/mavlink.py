@@ -17,7 +17,9 @@
 - Stream rates: :meth:`request_streams` sends SET_MESSAGE_INTERVAL for what the loop needs and
   turns the rest down (PX4 sends ~350 msg/s per vehicle on the onboard link; parsing that for
   100 vehicles in Python would not fit in a 20 Hz loop).
-- Every packet in and out is written to the tlog if one is given.
+- Every packet in and out is written to the tlog if one is given, and handed unchanged to the
+  ground-station mirrors if any (:mod:`fleetctl.link.mirror`; what they send back is filtered
+  by its command policy and forwarded raw to the vehicles it addresses).
 
 Setpoints are SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_LOCAL_NED (each vehicle's own local
 frame, NED, m, m/s, m/s²; acceleration gravity-compensated as PX4 expects).
@@ -36,6 +38,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from fleetctl.errors import CommandRejected, LinkError
 from fleetctl.link.base import MODES, Telemetry, VehicleKey
 from fleetctl.link.frames import GeoPoint
+from fleetctl.link.mirror import Mirror, MirrorSet
 from fleetctl.link.transport import LinkSpec, make_transport, parse_link
 
 # MAV_CMD
@@ -163,11 +166,13 @@ class MavlinkFleetLink:
         on_message: optional callback ``(Telemetry, msg)`` for every parsed message.
         fast: use the fast receive/send paths (default); False = pymavlink for everything
             (the benchmark's baseline; always the case on signed links).
+        mirrors: :class:`~fleetctl.link.mirror.Mirror` endpoints (ground stations) that get
+            every packet in and out; opened and closed with the link.
     """
 
     def __init__(self, urls: Iterable[str], *, clock=None, source_system: int = 245,
                  source_component: int = 190, signing_key: bytes | None = None, tlog=None,
-                 on_message: Callable | None = None, fast: bool = True):
+                 on_message: Callable | None = None, fast: bool = True, mirrors: Iterable[Mirror] = ()):
         specs: list[LinkSpec] = []
         for u in urls:
             specs.extend(parse_link(u))
@@ -192,6 +197,9 @@ class MavlinkFleetLink:
         self.rx_bytes = 0
         self.tx_packets = 0
         self.bad_signature = 0
+        self.mirrors = MirrorSet(list(mirrors))
+        self._mir: MirrorSet | None = None   # the mirrors once open (None: the hot paths skip them)
+        self._mirror_fds: dict[int, Mirror] = {}
 
     # ---------------------------------------------------------------- connections
     def open(self) -> "MavlinkFleetLink":
@@ -203,6 +211,10 @@ class MavlinkFleetLink:
                     self._setup_signing(lk, i)
                 self.links.append(lk)
                 self._fdmap[lk.transport.fileno()] = lk
+            if self.mirrors:
+                self.mirrors.open(len(self.links))
+                self._mirror_fds = dict(self.mirrors.by_fd)
+                self._mir = self.mirrors
         except Exception:
             self.close()
             raise
@@ -217,6 +229,10 @@ class MavlinkFleetLink:
         s.allow_unsigned_callback = lambda mav, msgid: msgid == mavlink.MAVLINK_MSG_ID_RADIO_STATUS
 
     def close(self) -> None:
+        if self._mir is not None:
+            self._mir.close()
+        self._mir = None
+        self._mirror_fds = {}
         for lk in self.links:
             try:
                 lk.transport.close()
@@ -239,6 +255,8 @@ class MavlinkFleetLink:
         self.tx_packets += 1
         if self.tlog is not None:
             self.tlog.write(buf)
+        if self._mir is not None:
+            self._mir.put(lk.index, buf)
 
     def send_to(self, key: VehicleKey, msg) -> None:
         """Send a pymavlink message object to one vehicle (its own address on UDP-in links)."""
@@ -265,7 +283,7 @@ class MavlinkFleetLink:
         """Receive and process for up to ``timeout`` seconds (wall); run heartbeats and the
         setpoint streamer when due. Returns at the deadline (never early if timeout > 0)."""
         deadline = time.monotonic() + max(0.0, timeout)
-        fds = list(self._fdmap)
+        fds = list(self._fdmap) + list(self._mirror_fds)
         while True:
             now = time.monotonic()
             if now >= self._next_hb:
@@ -283,7 +301,13 @@ class MavlinkFleetLink:
             except InterruptedError:  # pragma: no cover - signals
                 ready = []
             for fd in ready:
-                self._drain(self._fdmap[fd])
+                lk = self._fdmap.get(fd)
+                if lk is not None:
+                    self._drain(lk)
+                else:
+                    self._from_mirror(self._mirror_fds[fd])
+            if self._mir is not None and timeout > 0:
+                self._mir.flush()  # waiting: what the mirrors queued goes out now
             if time.monotonic() >= deadline:
                 if self.tlog is not None:
                     self.tlog.maybe_flush()
@@ -326,6 +350,7 @@ class MavlinkFleetLink:
         """
         i, L = 0, len(data)
         out = []
+        mir, li = self._mir, lk.index
         while i < L:
             if data[i] != 0xFD or i + 12 > L:
                 out.append((data[i:], False))
@@ -363,6 +388,8 @@ class MavlinkFleetLink:
                 ms, x, y, z, vx, vy, vz = _LPN_STRUCT.unpack_from(body)
                 if self.tlog is not None:
                     self.tlog.write(pkt)
+                if mir is not None:
+                    mir.put(li, pkt)
                 tel.pos_ned = (x, y, z)
                 tel.vel_ned = (vx, vy, vz)
                 tel.pos_t = now
@@ -370,8 +397,11 @@ class MavlinkFleetLink:
                 self._boot(tel, ms)
             elif msgid in _HANDLERS:
                 out.append((pkt, True))
-            elif self.tlog is not None:
-                self.tlog.write(pkt)
+            else:
+                if self.tlog is not None:
+                    self.tlog.write(pkt)
+                if mir is not None:
+                    mir.put(li, pkt)
         return out
 
     def _handle(self, lk: _Link, m, addr, fast_counted: bool = False) -> None:
@@ -382,6 +412,8 @@ class MavlinkFleetLink:
             return
         if self.tlog is not None:
             self.tlog.write(m.get_msgbuf())
+        if self._mir is not None:
+            self._mir.put(lk.index, m.get_msgbuf())
         sysid = m.get_srcSystem()
         compid = m.get_srcComponent()
         key = VehicleKey(lk.index, sysid)
@@ -393,6 +425,8 @@ class MavlinkFleetLink:
                 return
             tel = Telemetry(key=key, link_url=lk.spec.url, compid=compid)
             self.vehicles[key] = tel
+            if self._mir is not None:
+                self._mir.on_vehicle(key)
         if compid != tel.compid and mid != mavlink.MAVLINK_MSG_ID_COMMAND_ACK:
             return  # other components of the system (camera, gimbal ...)
         if addr is not None:
@@ -412,6 +446,21 @@ class MavlinkFleetLink:
             h(self, tel, m, now)
         if self.on_message is not None:
             self.on_message(tel, m)
+
+    # ground-station mirrors ----------------------------------------------------
+    def _from_mirror(self, m: Mirror) -> None:
+        msgs = m.receive()
+        if msgs:
+            self.mirrors.handle(m, msgs, self._forward_raw)
+
+    def _forward_raw(self, key: VehicleKey, raw: bytes) -> None:
+        """Raw bytes from a ground station to vehicle ``key`` (its own address), logged."""
+        tel = self.vehicles.get(key)
+        if tel is None:
+            return
+        self.links[key.link].transport.send(raw, tel.addr)
+        if self.tlog is not None:
+            self.tlog.write(raw)
 
     # handlers ------------------------------------------------------------------
     def _on_heartbeat(self, tel: Telemetry, m, now: float) -> None:
@@ -457,6 +506,11 @@ class MavlinkFleetLink:
         tel.sys_status_t = now
 
     def _on_ack(self, tel: Telemetry, m, now: float) -> None:
+        # an ACK addressed to another system answers someone else's command (a ground station
+        # on a mirror): not ours (PX4 addresses ACKs to the command's sender; 0 = old senders)
+        tgt = getattr(m, "target_system", 0) or 0
+        if tgt and tgt != self.srcsys:
+            return
         tel.acks[m.command] = (m.result, time.monotonic())
 
     def _on_statustext(self, tel: Telemetry, m, now: float) -> None:
@@ -648,6 +702,7 @@ class MavlinkFleetLink:
         masks = mask.tolist()
         vs = self.vehicles
         tlog = self.tlog
+        mir = self._mir
         t_wall = time.time()
         for i in range(n):
             k = keys[i]
@@ -664,6 +719,8 @@ class MavlinkFleetLink:
             t.tx_packets += 1
             if tlog is not None:
                 tlog.write(buf, t_wall)
+            if mir is not None:
+                mir.put(k.link, buf)
 
 
 _SPTLN = mavlink.MAVLink_set_position_target_local_ned_message
