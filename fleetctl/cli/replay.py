@@ -1,10 +1,11 @@
 """``fleetctl replay LOG [--out DIR] [--mission FILE] [--radius R] [--reevaluate] [--animate]
-[--stream URL --speed K]``
+[--export FILE.mcap] [--stream URL --speed K]``
 
 LOG is a ``.tlog``, a PX4 ``.ulg``, a ``record.jsonl`` or a run directory
 (:func:`fleetctl.logs.replay.replay`). Writes ``DIR/summary.json`` and figures, prints a table.
 With ``--stream`` the tlog's packets are re-sent with their original timing divided by K
-(:func:`fleetctl.logs.stream.stream_tlog`) instead.
+(:func:`fleetctl.logs.stream.stream_tlog`) instead. ``--export FILE.mcap`` also writes the flight
+for Foxglove (:mod:`fleetctl.logs.foxglove`).
 Exit codes: 0 something usable was found; 2 nothing usable, or a bad argument.
 """
 
@@ -72,7 +73,7 @@ def parse_origin(text: Optional[str]):
 
 def run_replay(log: Path, out: Optional[Path], mission_path: Optional[Path], radius: Optional[float],
                tick: Optional[float], animate: bool, animate_format: str, reevaluate: bool, figures: bool,
-               origin: Optional[str] = None, log_time: bool = False) -> dict:
+               origin: Optional[str] = None, log_time: bool = False, export: Optional[Path] = None) -> dict:
     """The body of ``fleetctl replay`` (tests call it too): returns summary.json's dict."""
     from fleetctl.logs.replay import replay
 
@@ -82,6 +83,8 @@ def run_replay(log: Path, out: Optional[Path], mission_path: Optional[Path], rad
         raise UsageError(f"--tick: must be > 0 s, got {tick:g}")
     if animate_format not in ("gif", "mp4"):
         raise UsageError(f"--animate-format: gif or mp4, not {animate_format!r}")
+    if export is not None and Path(export).suffix.lower() != ".mcap":
+        raise UsageError(f"--export {export}: the file name must end in .mcap")
     mission = None
     if mission_path is not None:
         from fleetctl.mission import load_mission
@@ -104,12 +107,16 @@ def run_replay(log: Path, out: Optional[Path], mission_path: Optional[Path], rad
         res = replay(log, out=out, mission=mission, radius=radius, tick_dt=tick, origin=parse_origin(origin),
                      time_base="log" if log_time else "auto",
                      animate=animate, animate_format=animate_format, reevaluate=reevaluate, figures=figures,
-                     log=lambda s: err_console.print(f"warning: {s}"), progress=progress)
+                     export=export, log=lambda s: err_console.print(f"warning: {s}"), progress=progress)
     s = res.summary
     line = s.get("skipped", {}).get("line", "")
     if line:
         err_console.print(f"{Path(log).name}: {line}")
     print_summary(s)
+    if s.get("export"):
+        e = s["export"]
+        console.print(f"Foxglove MCAP: [bold]{e['path']}[/] ({e['positions']} positions, {e['frames']} fleet ticks; "
+                      "layout: docs/foxglove/fleetctl.json)")
     console.print(f"outputs in [bold]{out}[/]")
     return s
 
@@ -129,6 +136,7 @@ def register(app: typer.Typer) -> None:
         animate: bool = typer.Option(False, "--animate", help="also write an animation of the fleet with its graph edges"),
         animate_format: str = typer.Option("gif", "--animate-format", help="gif (Pillow) or mp4 (needs imageio-ffmpeg)"),
         no_figures: bool = typer.Option(False, "--no-figures", help="skip the PNG figures"),
+        export: Optional[Path] = typer.Option(None, "--export", help="also write the flight to FILE.mcap for Foxglove (positions, graph, inputs, metrics)"),
         stream: Optional[str] = typer.Option(None, "--stream", help="re-send the tlog's packets to this link, e.g. udpout://127.0.0.1:14550"),
         speed: float = typer.Option(1.0, "--speed", help="with --stream: time scale K (4 = four times faster)"),
     ) -> None:
@@ -146,4 +154,4 @@ def register(app: typer.Typer) -> None:
                           f"{st.wall_s:.1f} s; max lateness {st.max_late_s * 1000:.1f} ms; {st.skipped_line}")
             return
         run_replay(log, out, mission, radius, tick, animate, animate_format, reevaluate, not no_figures, origin,
-                   log_time)
+                   log_time, export)

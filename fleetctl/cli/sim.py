@@ -1,8 +1,10 @@
-"""``fleetctl sim MISSION [--out DIR] [--duration S] [--seed K] [--no-plots] [--record-every K]``
+"""``fleetctl sim MISSION [--out DIR] [--duration S] [--seed K] [--no-plots] [--record-every K]
+[--export FILE.mcap [--origin LAT,LON,ALT]]``
 
 Integrates the mission's closed loop on the ideal agent models (:func:`fleetctl.sim.simulate`),
 shows a progress bar on stderr, writes ``DIR/summary.json``, ``DIR/trajectory.npz`` and the
-figures atomically (:func:`fleetctl.sim.write_outputs`) and prints a summary table.
+figures atomically (:func:`fleetctl.sim.write_outputs`) and prints a summary table; ``--export``
+also writes the run for Foxglove (:func:`fleetctl.logs.foxglove.export_sim`).
 Exit codes: 0 done; 2 bad mission, bad argument, or preconditions that never held on redraw.
 """
 
@@ -53,7 +55,8 @@ def summary_table(summary: dict, title: str) -> Table:
 
 
 def run_sim(mission_path: Path, out: Optional[Path], duration: Optional[float], seed: Optional[int],
-            plots: bool, record_every: Optional[int], show_progress: bool = True) -> dict:
+            plots: bool, record_every: Optional[int], show_progress: bool = True, export: Optional[Path] = None,
+            origin: Optional[str] = None) -> dict:
     """The body of ``fleetctl sim`` (also used by tests): returns the summary dict."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
@@ -64,6 +67,13 @@ def run_sim(mission_path: Path, out: Optional[Path], duration: Optional[float], 
         raise UsageError(f"--duration: must be a positive number of seconds, got {duration:g}")
     if record_every is not None and record_every < 1:
         raise UsageError(f"--record-every: must be >= 1, got {record_every}")
+    if export is not None and Path(export).suffix.lower() != ".mcap":
+        raise UsageError(f"--export {export}: the file name must end in .mcap")
+    if origin is not None and export is None:
+        raise UsageError("--origin places the mission on the map of --export: give --export FILE.mcap too")
+    from fleetctl.cli.replay import parse_origin
+
+    geo = parse_origin(origin)
     mission = load_mission(mission_path)
     out = Path(out) if out is not None else Path("runs") / Path(mission_path).stem
     from fleetctl.sim.output import _check_target
@@ -82,6 +92,12 @@ def run_sim(mission_path: Path, out: Optional[Path], duration: Optional[float], 
             result = simulate(mission, seed=seed, duration=duration, progress=progress, record_every=record_every)
     write_outputs(result, out, plots=plots)
     console.print(summary_table(result.summary, f"{mission.model.name} ({mission.model.law}, N = {result.summary['n_agents']})"))
+    if export is not None:
+        from fleetctl.link.frames import GeoPoint
+        from fleetctl.logs.foxglove import export_sim
+
+        e = export_sim(result, export, origin=None if geo is None else GeoPoint(*geo))
+        console.print(f"Foxglove MCAP: [bold]{e['path']}[/] ({e['frames']} frames; layout: docs/foxglove/fleetctl.json)")
     console.print(f"outputs in [bold]{out}[/]")
     return result.summary
 
@@ -96,6 +112,8 @@ def register(app: typer.Typer) -> None:
         seed: Optional[int] = typer.Option(None, "--seed", help="seed of the initial-condition draw (default: the mission's)"),
         no_plots: bool = typer.Option(False, "--no-plots", help="skip the figures"),
         record_every: Optional[int] = typer.Option(None, "--record-every", help="keep every k-th step in trajectory.npz (default: automatic, bounded memory)"),
+        export: Optional[Path] = typer.Option(None, "--export", help="also write the run to FILE.mcap for Foxglove (the channels of fleetctl run --foxglove)"),
+        origin: Optional[str] = typer.Option(None, "--origin", help="with --export: LAT,LON,ALT of the mission frame on the map (default: PX4 SITL's home, 47.397742,8.545594,488)"),
     ) -> None:
         """Simulate MISSION on the ideal agent models; write summary.json, trajectory.npz and figures."""
-        run_sim(mission, out, duration, seed, not no_plots, record_every)
+        run_sim(mission, out, duration, seed, not no_plots, record_every, export=export, origin=origin)

@@ -58,9 +58,11 @@ def ned_to_enu(x) -> np.ndarray:
     return _swap(x)
 
 
-def yaw_ned_to_enu(yaw_ned: float) -> float:
-    """Heading [rad] clockwise from north (NED yaw) -> counter-clockwise from east (ENU yaw)."""
-    return float(np.arctan2(np.cos(yaw_ned), np.sin(yaw_ned)))
+def yaw_ned_to_enu(yaw_ned):
+    """Heading [rad] clockwise from north (NED yaw) -> counter-clockwise from east (ENU yaw);
+    a float for a scalar, an array for an array (NaN stays NaN)."""
+    y = np.arctan2(np.cos(yaw_ned), np.sin(yaw_ned))
+    return float(y) if np.ndim(y) == 0 else y
 
 
 @dataclass(frozen=True)
@@ -136,6 +138,12 @@ def origin_from_global_and_local(global_lat: float, global_lon: float, global_al
     return cand
 
 
+def reference_from_origin(origin: GeoPoint, origin_enu) -> GeoPoint:
+    """The mission frame's geodetic origin that places a vehicle whose local origin is
+    ``origin`` (geodetic) at ``origin_enu`` (3,) [m; ENU] (inverse of :func:`origin_enu_from_geo`)."""
+    return origin_from_global_and_local(origin.lat, origin.lon, origin.alt, enu_to_ned(origin_enu))
+
+
 def origin_from_home(home: GeoPoint, home_local_ned) -> GeoPoint:
     """A vehicle's local origin from HOME_POSITION (home geodetic + home's local x, y, z NED)."""
     return origin_from_global_and_local(home.lat, home.lon, home.alt, home_local_ned)
@@ -175,3 +183,60 @@ def flatten(x3, dim: int) -> np.ndarray:
 def layer_altitudes(n: int, altitude: float, stagger: float) -> np.ndarray:
     """Per-vehicle altitudes (n,) [m above the reference]: ``altitude + k·stagger`` for k = 0..n-1."""
     return altitude + stagger * np.arange(n, dtype=float)
+
+
+def mission_to_geo(ref: GeoPoint, p_enu) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mission ENU position(s) (..., 3) [m] -> (lat [deg], lon [deg], alt [m AMSL]) with the
+    mission frame's geodetic origin ``ref`` (PX4 reproject; inverse of the projection that
+    places the vehicles' origins)."""
+    return ned_to_geo(ref, enu_to_ned(p_enu))
+
+
+def quaternion_yaw_enu(yaw_enu) -> np.ndarray:
+    """Rotation(s) about +z (up) by ``yaw_enu`` [rad, counter-clockwise from east] as
+    quaternions (..., 4) ordered (x, y, z, w): the orientation of a body whose forward axis
+    points along ``yaw_enu`` in the ENU mission frame."""
+    y = np.asarray(yaw_enu, dtype=float)
+    out = np.zeros(y.shape + (4,))
+    out[..., 2] = np.sin(y / 2)
+    out[..., 3] = np.cos(y / 2)
+    return out
+
+
+def quaternion_frd_ned_to_flu_enu(roll, pitch, yaw) -> np.ndarray:
+    """PX4 attitude (roll, pitch, yaw [rad]: the FRD body in NED, ZYX Euler angles as in
+    ATTITUDE) -> orientation of the FLU body (x forward, y left, z up) in the ENU mission
+    frame as quaternions (..., 4) ordered (x, y, z, w). R_enu_flu = T · R_ned_frd · F with
+    T = the ENU<->NED swap and F = diag(1, -1, -1)."""
+    r, p, y = (np.asarray(a, dtype=float) for a in (roll, pitch, yaw))
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    # R_ned_frd (ZYX): rows n, e, d
+    R = np.empty(np.broadcast(r, p, y).shape + (3, 3))
+    R[..., 0, 0] = cp * cy
+    R[..., 0, 1] = sr * sp * cy - cr * sy
+    R[..., 0, 2] = cr * sp * cy + sr * sy
+    R[..., 1, 0] = cp * sy
+    R[..., 1, 1] = sr * sp * sy + cr * cy
+    R[..., 1, 2] = cr * sp * sy - sr * cy
+    R[..., 2, 0] = -sp
+    R[..., 2, 1] = sr * cp
+    R[..., 2, 2] = cr * cp
+    M = R[..., [1, 0, 2], :]          # T · R: rows (e, n, u) = (n-row -> e ...), u = -d
+    M[..., 2, :] *= -1.0
+    M[..., :, 1] *= -1.0              # · F: body y, z flip (FRD -> FLU)
+    M[..., :, 2] *= -1.0
+    return _quat_from_matrix(M)
+
+
+def _quat_from_matrix(M) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) -> unit quaternions (..., 4) (x, y, z, w), w >= 0."""
+    m00, m11, m22 = M[..., 0, 0], M[..., 1, 1], M[..., 2, 2]
+    w = np.sqrt(np.maximum(0.0, 1 + m00 + m11 + m22)) / 2
+    x = np.sqrt(np.maximum(0.0, 1 + m00 - m11 - m22)) / 2
+    y = np.sqrt(np.maximum(0.0, 1 - m00 + m11 - m22)) / 2
+    z = np.sqrt(np.maximum(0.0, 1 - m00 - m11 + m22)) / 2
+    x = np.copysign(x, M[..., 2, 1] - M[..., 1, 2])
+    y = np.copysign(y, M[..., 0, 2] - M[..., 2, 0])
+    z = np.copysign(z, M[..., 1, 0] - M[..., 0, 1])
+    q = np.stack([x, y, z, w], axis=-1)
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)

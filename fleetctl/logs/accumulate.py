@@ -171,6 +171,9 @@ class FleetAccumulator:
         self.strong_all: bool | None = None if not self.directed else True
         self.min_lambda2 = math.inf
         self.max_input_ratio: float | None = None
+        #: optional ``on_ticks(rows, V, alive)`` called with every batch of fleet ticks (the tick
+        #: rows of TICK_FIELDS + p, velocities (K, N, 3), alive (K, N)), e.g. an MCAP export
+        self.on_ticks = None
 
     # ------------------------------------------------------------------ feeding
     def add(self, tel: Telemetry) -> None:
@@ -316,6 +319,8 @@ class FleetAccumulator:
                 self.connected_ticks += int(m["connected"].sum())
                 self.min_lambda2 = min(self.min_lambda2, float(np.nanmin(m["lambda2"])))
         self.ticks.extend(out)
+        if self.on_ticks is not None:
+            self.on_ticks(out, V, alive)
 
     # ------------------------------------------------------------------ results
     def fleet_summary(self) -> dict:

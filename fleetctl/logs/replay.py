@@ -27,6 +27,7 @@ import numpy as np
 
 from fleetctl.errors import ReplayError
 from fleetctl.jsonutil import json_safe
+from fleetctl.link.frames import GeoPoint
 from fleetctl.logs.accumulate import FleetAccumulator
 
 ULOG_MAGIC = b"ULog\x01\x12\x35"
@@ -115,7 +116,8 @@ def _fleet_params(mission, n: int, radius):
 
 def replay(path, *, out=None, mission=None, radius: float | None = None, tick_dt: float | None = None,
            origin=None, time_base: str = "auto", animate: bool = False, reevaluate: bool = False, figures: bool = True, cap: int = 20000,
-           chunk_bytes: int = 4 << 20, animate_format: str = "gif", log=None, progress=None) -> ReplayResult:
+           chunk_bytes: int = 4 << 20, animate_format: str = "gif", export=None, log=None,
+           progress=None) -> ReplayResult:
     """Replay a log (see module docstring) and return a :class:`ReplayResult`.
 
     Args:
@@ -134,6 +136,9 @@ def replay(path, *, out=None, mission=None, radius: float | None = None, tick_dt
         animate: also write ``fleet.gif`` (or mp4) of the fleet with its graph edges.
         reevaluate: run the mission's law on the logged states (needs a mission).
         figures: write the PNG figures.
+        export: path of an MCAP file to write the flight to (Foxglove's channels,
+            :mod:`fleetctl.logs.foxglove`: every logged position sample, every setpoint, the
+            fleet's graph and metrics at every tick), or None.
         log: ``log(str)`` for warnings; progress: ``progress(phase, done, total)`` (tlog bytes).
     Raises:
         ReplayError (exit 2) when nothing usable was found.
@@ -190,13 +195,19 @@ def replay(path, *, out=None, mission=None, radius: float | None = None, tick_dt
         elif mission is not None and mission.model.flight.origins:
             for k, o in enumerate(mission.model.flight.origins[: len(sysids)]):
                 fallback[sysids[k]] = np.pad(np.asarray(o, float), (0, 3 - len(o)))
-        from fleetctl.link.frames import GeoPoint
 
         ref = None
         if origin is not None:
             ref = GeoPoint(*map(float, origin))
         elif header is not None and header.get("reference"):
             ref = GeoPoint(*map(float, header["reference"]))
+        elif src and any(s in scan.origins for s in src):
+            # the record's origins are relative to a reference it does not name: the one that
+            # puts a vehicle's geodetic origin (from the tlog) at its recorded origin_enu
+            s0 = min(s for s in src if s in scan.origins)
+            from fleetctl.link import frames
+
+            ref = frames.reference_from_origin(scan.origins[s0], fallback[s0])
         ref = ref or scan.default_ref()
         org = origins_enu(scan, ref=ref, fallback=fallback)
         if src:  # the record's origins are what run used: prefer them
@@ -208,6 +219,7 @@ def replay(path, *, out=None, mission=None, radius: float | None = None, tick_dt
         t0 = scan.t_first
         acc = FleetAccumulator(sysids, tick_dt=tick_dt, radius=r, mass=mass, input_bound=bounds, dim=dim,
                                cap=cap, tick_cap=min(4000, cap), t0=t0)
+        exporter = _exporter(export, acc, ref, [{"sysid": s} for s in sysids], mission, header)
         if reevaluate and header is None:
             from fleetctl.logs.reevaluate import TlogReevaluator
 
@@ -223,6 +235,8 @@ def replay(path, *, out=None, mission=None, radius: float | None = None, tick_dt
             if progress is not None:
                 progress("replay", reader.bytes_read, reader.stats.bytes_total)
             acc.add(tel)
+            if exporter is not None:
+                exporter.add(tel)
             if reev is not None:
                 reev.add(tel)
         stats = reader.stats
@@ -245,10 +259,18 @@ def replay(path, *, out=None, mission=None, radius: float | None = None, tick_dt
         t0 = float(first.pos["t"][0]) if first is not None and first.pos.size else 0.0
         acc = FleetAccumulator(list(range(N)), tick_dt=tick_dt, radius=r, mass=mass, input_bound=bounds,
                                dim=dim, cap=cap, tick_cap=min(4000, cap), t0=t0)
+        ref = GeoPoint(*map(float, origin)) if origin is not None else (
+            GeoPoint(*map(float, header["reference"])) if header.get("reference") else None)
+        exporter = _exporter(export, acc, ref, [{"sysid": s, "link": v.get("link")} for s, v in
+                                                zip(sysids, header["vehicles"])], mission, header)
         for tel in ([first] if first is not None else []):
             acc.add(tel)
+            if exporter is not None:
+                exporter.add(tel)
         for tel in chunks:
             acc.add(tel)
+            if exporter is not None:
+                exporter.add(tel)
         summary["skipped"] = {"record": rs.stats.to_dict(),
                               "line": f"kept {rs.stats.ticks} ticks; skipped {rs.stats.bad_lines} lines, {rs.stats.bad_bytes} bytes"}
         summary["events"] = rs.events[:100]
@@ -263,7 +285,11 @@ def replay(path, *, out=None, mission=None, radius: float | None = None, tick_dt
         t0 = min([a["t"][0] for a in (tel.pos, tel.mode, tel.att, tel.sp) if a.size], default=0.0)
         acc = FleetAccumulator(sysids, tick_dt=tick_dt, radius=r, mass=mass, input_bound=bounds, dim=dim,
                                cap=cap, tick_cap=min(4000, cap), t0=t0)
+        exporter = _exporter(export, acc, None if origin is None else GeoPoint(*map(float, origin)),
+                             [{"sysid": info.sysid}], mission, header)
         acc.add(tel)
+        if exporter is not None:
+            exporter.add(tel)
         summary["ulog"] = info.to_dict()
         summary["skipped"] = {"file_corruption": info.file_corruption, "dropouts": info.dropouts,
                               "missing_topics": info.missing,
@@ -272,6 +298,11 @@ def replay(path, *, out=None, mission=None, radius: float | None = None, tick_dt
                               + (f"; missing topics: {', '.join(info.missing)}" if info.missing else "")}
         sysid_of = None
 
+    if exporter is not None:
+        summary["export"] = exporter.close()
+        if exporter.ch.loc is None:
+            note(f"{summary['export']['path']}: no geodetic origin for this log (give --origin): "
+                 "no /vehicle/*/location channels")
     notes = []
     if mission is not None and mission.n_agents != len(sysids):
         notes.append(f"the mission has {mission.n_agents} agents, the log {len(sysids)} vehicles: "
@@ -326,6 +357,24 @@ def replay(path, *, out=None, mission=None, radius: float | None = None, tick_dt
             json.dump(json_safe(summary), f, indent=2, allow_nan=False)
     summary["wall_s"] = time.perf_counter() - wall0
     return res
+
+
+def _exporter(export, acc: FleetAccumulator, ref, meta: list, mission, header):
+    """The MCAP export of ``replay(export=...)`` fed by ``acc``'s ticks, or None."""
+    if export is None:
+        return None
+    from fleetctl.laws.obstacles import parse_obstacles
+    from fleetctl.logs.foxglove import ReplayExport
+
+    obstacles = parse_obstacles(mission.model.obstacles) if mission is not None else None
+    kind = (header or {}).get("setpoint_mode", "velocity")
+    ex = ReplayExport(export, acc.vids, ref=ref, labels=[f"sysid {m['sysid']}" for m in meta],
+                      meta=[{k: v for k, v in m.items() if v is not None} for m in meta],
+                      mass=acc.mass, bounds=acc.bounds, radius=acc.radius,
+                      min_separation=float(mission.model.flight.min_separation) if mission is not None else 0.3,
+                      obstacles=obstacles if obstacles else None, setpoint_kind=kind)
+    acc.on_ticks = ex.ticks
+    return ex
 
 
 def write_timeseries(res: ReplayResult, out: Path) -> str:
