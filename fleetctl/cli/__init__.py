@@ -56,7 +56,7 @@ def main() -> None:
     # typer vendors its own click, so the usage errors are recognised by their interface
     # (ClickException: exit_code + format_message), not by an import of a private module
     try:
-        rv = app(standalone_mode=False)
+        rv = app(args=optional_values(sys.argv[1:]), standalone_mode=False)
     except Exception as e:
         name = type(e).__name__
         if name == "NoArgsIsHelpError":
@@ -74,6 +74,25 @@ def main() -> None:
         err_console.print(f"[bold red]error:[/] {msg}{where}", markup=True, highlight=False)
         sys.exit(e.exit_code)
     sys.exit(rv if isinstance(rv, int) else 0)
+
+
+#: options whose value may be left out, and the value they then take (click in typer has no
+#: optional option values)
+OPTIONAL_VALUES = {"--foxglove": "8765"}
+
+
+def optional_values(args: list[str]) -> list[str]:
+    """``--foxglove`` not followed by a port (end of line, or an argument that is not a
+    [HOST:]PORT) becomes ``--foxglove=8765``."""
+    out = []
+    for k, a in enumerate(args):
+        if a in OPTIONAL_VALUES:
+            nxt = args[k + 1] if k + 1 < len(args) else None
+            if nxt is None or nxt.startswith("-") or not nxt.rpartition(":")[2].isdigit():
+                out.append(f"{a}={OPTIONAL_VALUES[a]}")
+                continue
+        out.append(a)
+    return out
 
 
 if __name__ == "__main__":  # pragma: no cover

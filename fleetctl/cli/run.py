@@ -25,10 +25,23 @@ def _origin(text: str | None):
 
 def run_command(mission_path: Path, connect: list[str], out: Path | None, speed: float, clock: str,
                 force: bool, duration: float | None, wait: float, signing_key: Path | None,
-                origin: str | None, live: str, formup: str, mock_args: list[str]) -> int:
+                origin: str | None, live: str, formup: str, mock_args: list[str], mirror: list[str] = (),
+                mirror_commands: bool = False, foxglove: str | None = None, figures: bool = True) -> int:
     """Library entry of the command; returns the exit code (0 success, 3 aborted, 130 interrupted)."""
+    from fleetctl.errors import LinkError
+    from fleetctl.link.mirror import parse_mirror
     from fleetctl.mission import load_mission
     from fleetctl.runtime.flight import RunOptions, run_mission
+    from fleetctl.runtime.foxglove_live import parse_address
+
+    for u in mirror:
+        try:
+            parse_mirror(u)
+        except LinkError as e:
+            raise UsageError(str(e)) from None
+    if mirror_commands and not mirror:
+        raise UsageError("--mirror-commands: give a ground station with --mirror URL")
+    fox = None if foxglove is None else parse_address(foxglove)
 
     if not speed > 0:
         raise UsageError(f"--speed must be > 0, got {speed:g}")
@@ -46,13 +59,22 @@ def run_command(mission_path: Path, connect: list[str], out: Path | None, speed:
     opts = RunOptions(connect=list(connect), out=str(out) if out else None, speed=speed, clock=clock,
                       force=force, duration=duration, wait_s=wait,
                       signing_key=str(signing_key) if signing_key else None, origin=_origin(origin),
-                      live=live, formup=formup, mock_args=list(mock_args))
+                      live=live, formup=formup, mock_args=list(mock_args), mirror=list(mirror),
+                      mirror_commands=mirror_commands, foxglove=fox, figures=figures)
     res = run_mission(mission, opts)
     s = res.summary
     ended = " (goal reached)" if s.get("ended_by") == "goal" else ""
     line = (f"{res.exit}{ended}: {s.get('steps', 0)} ticks, min separation "
             f"{_fmt(s.get('min_pair_distance'))} m, edges lost {s.get('edges_lost')}, "
             f"p99 tick {_fmt((s.get('loop') or {}).get('tick_latency_ms_p99'))} ms; logs in {res.out_dir}")
+    fig = s.get("figures") or {}
+    if fig.get("files"):
+        line += f"; figures in {fig['wall_s']:.1f} s"
+    elif fig.get("error"):
+        line += f"; figures failed ({fig['error']})"
+    for m in s.get("mirror") or []:
+        line += (f"; mirror {m['url']}: {m['tx_packets']} packets out, "
+                 + (f"{m['dropped_total']} command(s) dropped" if m["commands"] == "dropped" else "commands forwarded"))
     if res.exit == "success":
         console.print(line, markup=False, highlight=False)
     else:
@@ -81,8 +103,12 @@ def register(app: typer.Typer) -> None:
         live: str = typer.Option("auto", "--live", help="Live view: auto, rich, plain, off."),
         formup: str = typer.Option("auto", "--formup", help="auto: fly to the mission's initial positions first; skip: start where the vehicles are."),
         mock_arg: list[str] = typer.Option([], "--mock-arg", help="Extra argument for the bundled mock (repeatable), e.g. --mock-arg=--loss --mock-arg=0.2."),
+        mirror: list[str] = typer.Option([], "--mirror", help="Mirror every vehicle's MAVLink to a ground station (repeatable), e.g. udpout://127.0.0.1:14550 for QGroundControl; add ?links=I,J-K to mirror only those --connect links (one network). Read-only: commands from it are dropped and counted."),
+        mirror_commands: bool = typer.Option(False, "--mirror-commands", help="Let the mirrored ground stations command the vehicles (see README: the station then competes with the outer loop)."),
+        foxglove: Optional[str] = typer.Option(None, "--foxglove", metavar="[HOST:]PORT", help="Serve the flight live to Foxglove over WebSocket (default 127.0.0.1:8765 when given without a value)."),
+        no_figures: bool = typer.Option(False, "--no-figures", help="Do not draw the flight's figures into --out at the end."),
     ) -> None:
         """Fly a mission over MAVLink: the distributed law as the outer loop, with safety, a live view and logs."""
         code = run_command(mission, connect, out, speed, clock, force, duration, wait, signing_key, origin,
-                           live, formup, mock_arg)
+                           live, formup, mock_arg, mirror, mirror_commands, foxglove, not no_figures)
         raise typer.Exit(code)

@@ -160,6 +160,8 @@ class FlightContext:
         origin_enu: (N, 3) [m] each vehicle's local-frame origin in the mission frame (ENU),
             None until preflight located them; ref: the mission frame's geodetic origin.
         states: where the fleet state comes from (telemetry today); sink: where setpoints go.
+        foxglove: the live Foxglove server (:class:`~fleetctl.runtime.foxglove_live.FoxgloveLive`)
+            or None.
     """
 
     mission: Mission
@@ -176,6 +178,7 @@ class FlightContext:
     ref: GeoPoint | None = None
     states: TelemetryStates | None = None
     sink: LinkSetpoints | None = None
+    foxglove: object = None
 
     # -- growing
     def with_vehicles(self, keys) -> "FlightContext":

@@ -38,6 +38,7 @@ from fleetctl.errors import FleetctlError
 from fleetctl.jsonutil import json_safe
 from fleetctl.runtime import preflight
 from fleetctl.runtime.context import Abort, EventLog, FleetStatus, Interrupt, Interrupted, agent_kinds
+from fleetctl.runtime.figures import flight_figures
 from fleetctl.runtime.formup import formup
 from fleetctl.runtime.landing import end_flight
 from fleetctl.runtime.live import LiveView
@@ -64,6 +65,18 @@ def _fly(loop: OuterLoop):
         return prof.runcall(loop.run)
     finally:
         prof.dump_stats(path)
+
+
+def watch_summary(session: Session, figures: dict | None) -> dict:
+    """summary.json's keys of the watching tools: ``mirror`` (per ground-station mirror: URL,
+    packets, commands forwarded / dropped by name), ``mirror_warnings``, ``foxglove`` (URL,
+    clients, ticks published / skipped) and ``figures`` (files, wall time), null when off."""
+    link = session.link
+    ms = None if link is None or not link.mirrors else link.mirrors
+    return {"mirror": None if ms is None else ms.summary(),
+            "mirror_warnings": [] if ms is None else list(ms.warnings),
+            "foxglove": None if session.foxglove is None else session.foxglove.summary(),
+            "figures": figures}
 
 
 def _join(message: str, more: str) -> str:
@@ -130,7 +143,13 @@ def run_mission(mission, opts: RunOptions | None = None) -> RunResult:
         try:
             if flown is None and loop is not None:
                 flown = loop.outcome()  # an error mid-flight: what was flown until then
-            ideal = compare_ideal(mission, flown)
+            ideal_run: list = []
+            ideal = compare_ideal(mission, flown, keep=ideal_run)
+            figures = None
+            if session.out is not None and opts.figures and flown is not None and len(flown.hist_t) >= 2:
+                figures = flight_figures(mission, session.out, session.rec, log, ideal=ideal,
+                                         ideal_result=ideal_run[0] if ideal_run else None,
+                                         min_physical=flown.stats.min_phys)
             summ = flight_summary(
                 mission, wall_s=time.monotonic() - wall0, theorem=None if pre is None else pre.theorem,
                 flown=flown, exit=exit, message=message, ended_by=ended_by, vehicle_clock=session.vehicle_clock,
@@ -139,6 +158,7 @@ def run_mission(mission, opts: RunOptions | None = None) -> RunResult:
                 events=log.events, ideal=ideal,
                 last_v3=None if ctx is None or ctx.states is None or ctx.states.latest is None
                 else ctx.states.latest.v3)
+            summ.update(watch_summary(session, figures))
             if session.out is not None:
                 (session.out / "summary.json").write_text(json.dumps(json_safe(summ), indent=2, allow_nan=False))
         except Exception as e:  # pragma: no cover - never hide the real error

@@ -41,6 +41,7 @@ class FleetView:
     jitter_ms: float = float("nan")
     goal: str = ""  # progress towards the mission's goal, e.g. "goal v_spread=0.083/0.1 held 1.2/3.0s"
     message: str = ""
+    watch: str = ""  # ground-station mirrors and Foxglove clients
 
 
 class LiveView:
@@ -114,6 +115,7 @@ class LiveView:
         return (f"[{v.phase}] t={v.t:7.2f}s alive={alive}/{len(v.sysid)} {v.connectivity} "
                 f"min_sep={v.min_sep:.2f}m loop={v.rate_hz:.1f}Hz jitter={v.jitter_ms:.1f}ms"
                 + (f" {v.goal}" if v.goal else "")
+                + (f" | {v.watch}" if v.watch else "")
                 + (f" | {v.message}" if v.message else ""))
 
     def _table(self, v: FleetView):

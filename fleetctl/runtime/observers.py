@@ -7,9 +7,10 @@ The loop builds one :class:`Tick` per tick and calls every observer twice:
 - ``on_idle(tick)``: at the end of a tick that did not end the loop, for work that may wait
   (flushing files, drawing).
 
-Observers must not raise into the loop and must be cheap in ``on_tick``. Where the next
-steps plug in: a Foxglove server or a ground-station mirror is another observer in the list
-:func:`default_observers` returns.
+Observers must not raise into the loop and must be cheap in ``on_tick``. The live Foxglove
+server (``--foxglove``, :mod:`fleetctl.runtime.foxglove_live`) is the third observer of
+:func:`default_observers`; the ground-station mirror (``--mirror``) sits in the link, below the
+loop (:mod:`fleetctl.link.mirror`), and the live view shows its counts.
 """
 
 from __future__ import annotations
@@ -117,9 +118,27 @@ class LiveViewObserver:
             min_sep=metrics.min_pair_distance(k.p3[idx]) if len(idx) > 1 else float("nan"),
             rate_hz=1.0 / rec.mean() if rec.size else float("nan"),
             jitter_ms=1000 * rec.std() / max(ctx.clock.speed, 1e-9) if rec.size else float("nan"),
-            goal=k.goal.progress(k.t) if k.goal is not None else ""))
+            goal=k.goal.progress(k.t) if k.goal is not None else "", watch=watch_line(ctx)))
+
+
+def watch_line(ctx) -> str:
+    """The live view's words on who watches: ground-station mirrors (stations heard, commands
+    dropped) and the Foxglove server (clients)."""
+    parts = []
+    ms = ctx.link.mirrors
+    if ms:
+        st = sum(len(m.stats.stations) for m in ms.mirrors)
+        parts.append(f"mirror: {st} station(s), {ms.dropped_total()} command(s) dropped"
+                     if not any(m.allow_commands for m in ms.mirrors) else f"mirror: {st} station(s), commands on")
+    if ctx.foxglove is not None:
+        parts.append(f"foxglove: {len(ctx.foxglove.clients)} client(s) at {ctx.foxglove.url}")
+    return "; ".join(parts)
 
 
 def default_observers(ctx) -> list:
-    """The observers of ``fleetctl run``: the mission record, then the live view."""
-    return [Recorder(ctx.rec, ctx.dim), LiveViewObserver(ctx)]
+    """The observers of ``fleetctl run``: the mission record, the live view, and the live
+    Foxglove server when ``--foxglove`` is on."""
+    obs = [Recorder(ctx.rec, ctx.dim), LiveViewObserver(ctx)]
+    if ctx.foxglove is not None:
+        obs.append(ctx.foxglove.observer(ctx))
+    return obs

@@ -33,6 +33,11 @@ class RunOptions:
             pymavlink decoding/packing every message, like a plain pymavlink ground station;
             the benchmark's baseline).
         takeoff_timeout_s, land_timeout_s: how long take-off / landing may take [s, run clock].
+        mirror: ground-station URLs that get every vehicle's MAVLink traffic
+            (:mod:`fleetctl.link.mirror`); mirror_commands: forward the stations' commands
+            to the vehicles (default: dropped and counted).
+        foxglove: (host, port) of the live Foxglove server, or None (port 0 = any free port).
+        figures: write the flight's figures into ``out`` at the end (:mod:`fleetctl.runtime.figures`).
     """
 
     connect: list = field(default_factory=list)
@@ -51,6 +56,10 @@ class RunOptions:
     streams: str = "tuned"
     takeoff_timeout_s: float = 60.0
     land_timeout_s: float = 60.0
+    mirror: list = field(default_factory=list)
+    mirror_commands: bool = False
+    foxglove: tuple | None = None
+    figures: bool = True
 
 
 @dataclass

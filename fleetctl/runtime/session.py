@@ -17,6 +17,7 @@ from fleetctl.errors import MissionError
 from fleetctl.link import frames
 from fleetctl.link.frames import GeoPoint
 from fleetctl.link.mavlink import MavlinkFleetLink, load_signing_key
+from fleetctl.link.mirror import Mirror, parse_mirror
 from fleetctl.runtime.clock import VehicleClock, WallClock
 from fleetctl.runtime.context import FlightContext
 
@@ -41,7 +42,8 @@ class Session:
     """The resources of one flight; attributes are None until opened.
 
     Attributes: out (output directory), mock, clock, tlog, rec, link, ref (the mission frame's
-    geodetic origin when known before preflight: ``--origin`` or the mock's home).
+    geodetic origin when known before preflight: ``--origin`` or the mock's home), foxglove
+    (the live Foxglove server, ``--foxglove``).
     """
 
     def __init__(self):
@@ -52,6 +54,7 @@ class Session:
         self.rec = None
         self.link: MavlinkFleetLink | None = None
         self.ref = None
+        self.foxglove = None
 
     @property
     def vehicle_clock(self) -> bool:
@@ -59,7 +62,8 @@ class Session:
 
     def open(self, mission, opts, log, interrupt, is_rover: np.ndarray) -> FlightContext:
         """Output directory, the bundled mock (without ``--connect``), the run clock, tlog and
-        record writers, and the link (sockets open, nothing sent yet)."""
+        record writers, the link with its ground-station mirrors (sockets open, nothing sent
+        yet), the live Foxglove server."""
         n, dim = mission.n_agents, int(mission.model.dim)
         if is_rover.any() and dim == 3:
             raise MissionError("rovers drive in the plane: a mission with rovers needs dim 1 or 2",
@@ -71,6 +75,7 @@ class Session:
         from fleetctl.logs.tlog import TlogWriter
 
         key = load_signing_key(opts.signing_key) if opts.signing_key else None
+        mirrors = [Mirror(parse_mirror(u), allow_commands=opts.mirror_commands) for u in opts.mirror]
         connect = list(opts.connect)
         ref = GeoPoint(*opts.origin) if opts.origin else None
         if not connect:
@@ -97,15 +102,27 @@ class Session:
         self.rec = RecordWriter(out / "record.jsonl").open()
         log.attach(self.clock, self.rec)
         self.link = MavlinkFleetLink(connect, clock=self.clock, signing_key=key, tlog=self.tlog,
-                                     fast=opts.streams != "naive")
+                                     fast=opts.streams != "naive", mirrors=mirrors)
         rate = float(mission.model.flight.rate_hz)
         self.link.stream_period = 1.0 / (max(rate, 10.0) * max(self.clock.speed, 1.0))
         self.link.open()
+        for m in mirrors:
+            log.say(f"mirroring every vehicle's MAVLink to {m.spec.url} "
+                    + ("(commands from it are FORWARDED)" if m.allow_commands else "(read-only: commands dropped)"))
+        if opts.foxglove is not None:
+            from fleetctl.runtime.foxglove_live import FoxgloveLive
+
+            self.foxglove = FoxgloveLive(*opts.foxglove).start()
+            log.say(f"Foxglove live at {self.foxglove.url} (open it in Foxglove: Open connection > Foxglove WebSocket; "
+                    "layout docs/foxglove/fleetctl.json)")
         return FlightContext(mission=mission, opts=opts, link=self.link, clock=self.clock, rec=self.rec, log=log,
-                             interrupt=interrupt, mock=self.mock, is_rover=is_rover, ref=ref)
+                             interrupt=interrupt, mock=self.mock, is_rover=is_rover, ref=ref, foxglove=self.foxglove)
 
     def close(self, t_end: float, exit: str) -> None:
-        """Record end line (``t_end`` mission time, ``exit``), then link, tlog, mock."""
+        """Record end line (``t_end`` mission time, ``exit``), then the Foxglove server, link,
+        tlog, mock."""
+        if self.foxglove is not None:
+            self.foxglove.stop()
         if self.rec is not None:
             self.rec.end(t_end, exit)
             self.rec.close()

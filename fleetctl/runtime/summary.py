@@ -117,11 +117,12 @@ def flight_summary(mission, *, wall_s: float, theorem, flown, exit: str | None, 
     }
 
 
-def compare_ideal(mission, flown) -> dict | None:
+def compare_ideal(mission, flown, keep: list | None = None) -> dict | None:
     """Distance between the flown trajectories and ``fleetctl sim`` from the same initial
     state (the mission positions when formed up there, else the flown t = 0 positions; the
     commanded initial velocities): RMS, max and final max over ticks and vehicles [m]. None
-    for fewer than 2 ticks, after a lost vehicle, or for N > 50."""
+    for fewer than 2 ticks, after a lost vehicle, or for N > 50. ``keep``: a list the ideal
+    run (SimResult) is appended to, for the run's figures."""
     if flown is None or len(flown.hist_t) < 2 or flown.lost or mission.n_agents > 50:
         return None
     try:
@@ -133,6 +134,8 @@ def compare_ideal(mission, flown) -> dict | None:
         st = FleetState(0.0, p0, v0)
         dur = float(hist_t[-1])
         res = simulate(mission, duration=max(dur, mission.model.dt * 2), state=st, record_every=1)
+        if keep is not None:
+            keep.append(res)
         ts = np.asarray(res.t)
         d = []
         for k, t in enumerate(hist_t):
