@@ -298,3 +298,18 @@ def test_optional_foxglove_value_on_the_command_line():
     assert optional_values(["run", "m.yaml", "--foxglove", "--force"]) == ["run", "m.yaml", "--foxglove=8765", "--force"]
     assert optional_values(["run", "m.yaml", "--foxglove", "9000"]) == ["run", "m.yaml", "--foxglove", "9000"]
     assert optional_values(["run", "m.yaml", "--foxglove", "0.0.0.0:9000"]) == ["run", "m.yaml", "--foxglove", "0.0.0.0:9000"]
+
+
+def test_a_missing_foxglove_sdk_is_one_line(monkeypatch, tmp_path):
+    import sys
+
+    from fleetctl.cli import app
+
+    monkeypatch.setitem(sys.modules, "foxglove", None)   # as if not installed
+    mp = tmp_path / "m.yaml"
+    mp.write_text(json.dumps(FLOCK))
+    r = CliRunner().invoke(app, ["sim", str(mp), "--out", str(tmp_path / "s"), "--no-plots", "--duration", "0.5",
+                                 "--export", str(tmp_path / "s.mcap")])
+    assert r.exit_code == 1
+    lines = [ln for ln in r.output.splitlines() if "error" in ln]
+    assert len(lines) == 1 and "foxglove-sdk" in lines[0] and "Traceback" not in r.output

@@ -145,7 +145,11 @@ def test_command_policy_drops_what_commands_and_forwards_what_reads():
         (("manual_control_encode", 1, 0, 0, 500, 0, 0), "drop"),
         (("rc_channels_override_encode", 1, 1, *([1500] * 8)), "drop"),
         (("set_position_target_local_ned_encode", 0, 1, 1, 1, 3527, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0), "drop"),
-        (("file_transfer_protocol_encode", 0, 1, 1, [0] * 251), "drop"),
+        (("command_long_encode", 1, 1, 410, 0, 0, 0, 0, 0, 0, 0, 0), "forward"),   # GET_HOME_POSITION
+        (("file_transfer_protocol_encode", 0, 1, 1, [0, 0, 0, 4] + [0] * 247), "forward"),  # OpenFileRO
+        (("file_transfer_protocol_encode", 0, 1, 1, [0, 0, 0, 15] + [0] * 247), "forward"),  # BurstReadFile
+        (("file_transfer_protocol_encode", 0, 1, 1, [0, 0, 0, 7] + [0] * 247), "drop"),  # WriteFile
+        (("file_transfer_protocol_encode", 0, 1, 1, [0, 0, 0, 8] + [0] * 247), "drop"),  # RemoveFile
     ]
     for (enc, *args), want in cases:
         m = _msg(enc, *args)
@@ -153,6 +157,8 @@ def test_command_policy_drops_what_commands_and_forwards_what_reads():
         assert what == want, (enc, what, name)
         if enc == "command_long_encode":
             assert name.startswith("COMMAND_LONG:MAV_CMD_")
+        if enc == "file_transfer_protocol_encode" and want == "drop":
+            assert name.startswith("FILE_TRANSFER_PROTOCOL:opcode ")
     arm = _msg("command_long_encode", 1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
     assert classify(arm, True, {1: []}) == ("forward", "COMMAND_LONG:MAV_CMD_COMPONENT_ARM_DISARM")
     # a station that sends a vehicle's own packets back (loop) is an echo, even with commands on

@@ -17,15 +17,16 @@ Inbound (from the ground station): each packet is parsed and classified by
 
 - ``ignore``: the station's own HEARTBEAT and link housekeeping (RADIO_STATUS), and echoes of
   packets whose source is one of the mirrored vehicles (a station that forwards traffic back);
-- ``forward``: requests that only read (:data:`READ_ONLY_MESSAGES`, and COMMAND_LONG/INT with
-  a command of :data:`READ_ONLY_COMMANDS`): parameter and mission downloads, REQUEST_MESSAGE,
-  PING. The vehicles answer fleetctl's link and the answers come back through the mirror;
+- ``forward``: requests that only read (:data:`READ_ONLY_MESSAGES`, COMMAND_LONG/INT with a
+  command of :data:`READ_ONLY_COMMANDS`, MAVLink FTP with a reading opcode of
+  :data:`READ_ONLY_FTP`): parameter and mission downloads, REQUEST_MESSAGE, GET_HOME_POSITION,
+  PING, file listings and downloads (QGroundControl and MAVProxy fetch parameters that way). The
+  vehicles answer fleetctl's link and the answers come back through the mirror;
 - ``drop`` (counted per message and command name): everything else, i.e. whatever can command
   a vehicle or change what the outer loop relies on: COMMAND_LONG/INT (arm, mode, take-off,
   land, SET_MESSAGE_INTERVAL ...), SET_MODE, SET_POSITION_TARGET_*, SET_ATTITUDE_TARGET,
   MANUAL_CONTROL, RC_CHANNELS_OVERRIDE, MISSION uploads and clears, PARAM_SET,
-  REQUEST_DATA_STREAM (changes stream rates), FILE_TRANSFER_PROTOCOL (writes files), unknown
-  messages. With ``allow_commands`` (``--mirror-commands``) everything but echoes is forwarded.
+  REQUEST_DATA_STREAM (changes stream rates), FTP writes and removals, unknown messages. With ``allow_commands`` (``--mirror-commands``) everything but echoes is forwarded.
 
 Forwarded packets go to the vehicle(s) they target (``target_system``; 0 or a message without
 a target = every vehicle the mirror covers), raw, through the vehicle's own link.
@@ -62,7 +63,12 @@ READ_ONLY_MESSAGES = frozenset({
 READ_ONLY_COMMANDS = frozenset({
     mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAV_CMD_GET_MESSAGE_INTERVAL,
     mavlink.MAV_CMD_REQUEST_PROTOCOL_VERSION, mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+    mavlink.MAV_CMD_GET_HOME_POSITION,
 })
+#: MAVLink FTP opcodes that only read (None, TerminateSession, ResetSessions, ListDirectory,
+#: OpenFileRO, ReadFile, CalcFileCRC32, BurstReadFile); the others create, write or remove
+READ_ONLY_FTP = frozenset({0, 1, 2, 3, 4, 5, 14, 15})
+_FTP = mavlink.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL
 #: the station's own housekeeping: neither forwarded nor counted as a command
 IGNORED_MESSAGES = frozenset({mavlink.MAVLINK_MSG_ID_HEARTBEAT, mavlink.MAVLINK_MSG_ID_RADIO_STATUS})
 _COMMANDS = (mavlink.MAVLINK_MSG_ID_COMMAND_LONG, mavlink.MAVLINK_MSG_ID_COMMAND_INT)
@@ -133,6 +139,10 @@ def classify(msg, allow_commands: bool, vehicle_sysids) -> tuple[str, str]:
     name = msg.get_type()
     if mid in _COMMANDS:
         name = f"{name}:{command_name(int(msg.command))}"
+    elif mid == _FTP:
+        op = int(msg.payload[3]) if len(msg.payload) > 3 else -1
+        if op not in READ_ONLY_FTP:
+            name = f"{name}:opcode {op}"
     if msg.get_srcSystem() in vehicle_sysids:
         return "ignore", "echo"
     if allow_commands:
@@ -140,6 +150,8 @@ def classify(msg, allow_commands: bool, vehicle_sysids) -> tuple[str, str]:
     if mid in IGNORED_MESSAGES:
         return "ignore", name
     if mid in READ_ONLY_MESSAGES or (mid in _COMMANDS and int(msg.command) in READ_ONLY_COMMANDS):
+        return "forward", name
+    if mid == _FTP and len(msg.payload) > 3 and int(msg.payload[3]) in READ_ONLY_FTP:
         return "forward", name
     return "drop", name
 

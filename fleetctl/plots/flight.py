@@ -17,7 +17,15 @@ from pathlib import Path
 
 import numpy as np
 
-from fleetctl.plots import _colors, _plt, _save, _series_agents
+from fleetctl.plots import _colors, _plt, _series_agents
+
+
+def _write(fig, path: Path, **adjust) -> Path:
+    """Fixed margins (no tight_layout: it lays the text out twice, the slow part), 100 dpi."""
+    fig.subplots_adjust(**adjust)
+    fig.savefig(path, dpi=100)
+    _plt().close(fig)
+    return path
 
 
 def separation_figure(out: Path, t, min_sep, lambda2, connected, vel_spread, *, min_separation: float,
@@ -52,7 +60,7 @@ def separation_figure(out: Path, t, min_sep, lambda2, connected, vel_spread, *, 
     ax.set_ylabel("[m/s]")
     ax.set_title("velocity spread max ‖v_i − v_j‖")
     ax.set_xlabel("t [s]")
-    return _save(fig, Path(out) / "separation.png")
+    return _write(fig, Path(out) / "separation.png", left=0.1, right=0.97, bottom=0.07, top=0.95, hspace=0.3)
 
 
 def ideal_figure(out: Path, t, p, ideal_t, ideal_p, *, stats: dict | None = None) -> Path:
@@ -92,4 +100,4 @@ def ideal_figure(out: Path, t, p, ideal_t, ideal_p, *, stats: dict | None = None
     else:
         a1.set_title("distance to the ideal run")
     a1.set_ylim(bottom=0)
-    return _save(fig, Path(out) / "ideal.png")
+    return _write(fig, Path(out) / "ideal.png", left=0.06, right=0.98, bottom=0.1, top=0.93, wspace=0.2)
