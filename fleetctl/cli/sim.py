@@ -79,6 +79,10 @@ def run_sim(mission_path: Path, out: Optional[Path], duration: Optional[float], 
     from fleetctl.sim.output import _check_target
 
     _check_target(out)  # fail before spending time integrating
+    if export is not None:
+        from fleetctl.logs.foxglove import _fox
+
+        _fox()  # a missing foxglove-sdk is one line before the integration, not after it
     with Progress(TextColumn("[bold]sim[/] {task.description}"), BarColumn(), TextColumn("{task.percentage:>5.1f}%"),
                   TimeElapsedColumn(), TimeRemainingColumn(), console=err_console,
                   disable=not show_progress, transient=True) as bar:
