@@ -29,7 +29,7 @@ import yaml
 from conftest import free_udp_ports
 from sitl_mock import MockConfig, MockFleet
 
-pytest.importorskip("foxglove")
+import foxglove  # noqa: E402,F401  (a dependency: a broken install fails here, never skips)
 
 HOME = (47.397742, 8.545594, 488.0)
 SPEED = 1.5

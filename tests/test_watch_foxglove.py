@@ -20,7 +20,7 @@ from fleetctl.link.frames import GeoPoint
 from fleetctl.mission import load_mission, mission_from_dict
 from foxglove_client import WsClient, read_mcap
 
-pytest.importorskip("foxglove")
+import foxglove  # noqa: E402,F401  (a dependency: a broken install fails here, never skips)
 
 FLOCK = {
     "name": "flock4-fox", "law": "flocking", "dim": 2, "duration": 4.0,
