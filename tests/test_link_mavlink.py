@@ -490,3 +490,50 @@ def test_the_runtime_uses_only_fleet_link_members():
     used = set(re.findall(r"(?<!fleetctl\.)\blink\.([A-Za-z_]\w*)", src))
     assert {"pump", "command", "vehicles", "streamer", "send_setpoints"} <= used  # the scan sees them
     assert used <= _protocol_members(FleetLink), used - _protocol_members(FleetLink)
+
+
+@pytest.mark.parametrize("fast", [True, False])
+def test_ground_truth_from_hil_state_quaternion(udp_ports, fast):
+    """PX4 SITL streams its simulator's truth as HIL_STATE_QUATERNION (degE7, mm, cm/s): both
+    receive paths give the same Telemetry.truth_*, a CRC-corrupted copy is dropped, a message
+    before the simulator has a position (lat = lon = 0) leaves it unset."""
+    (port,) = udp_ports(1)
+    link = MavlinkFleetLink([f"udpin://127.0.0.1:{port}"], fast=fast).open()
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    mav = mavlink.MAVLink(None, srcSystem=3, srcComponent=1)
+
+    def pk(msg):
+        b = msg.pack(mav)
+        mav.seq = (mav.seq + 1) % 256
+        return b
+
+    def hsq(lat, lon, alt, vx, vy, vz):
+        return pk(mav.hil_state_quaternion_encode(123, [1, 0, 0, 0], 0, 0, 0, lat, lon, alt, vx, vy, vz,
+                                                  0, 0, 0, 0, 0))
+
+    try:
+        s.sendto(pk(mav.heartbeat_encode(2, 12, 1, 0, 3)), ("127.0.0.1", port))
+        link.pump(0.2)
+        t = link.vehicles[(0, 3)]
+        s.sendto(hsq(0, 0, 0, 0, 0, 0), ("127.0.0.1", port))
+        link.pump(0.2)
+        assert t.truth_geo is None and t.truth_t == -np.inf
+        bad = bytearray(hsq(473977432, 85455942, 489000, 1, 2, 3))
+        bad[-2] ^= 0xFF
+        good = hsq(473977432, 85455942, 494321, 123, -45, -6)
+        s.sendto(bytes(bad) + good, ("127.0.0.1", port))
+        link.pump(0.2)
+        assert t.truth_geo == pytest.approx((47.3977432, 8.5455942, 494.321), abs=1e-9)
+        assert t.truth_vel_ned == pytest.approx((1.23, -0.45, -0.06))
+        assert np.isfinite(t.truth_t)
+    finally:
+        link.close()
+        s.close()
+
+
+def test_truth_is_requested_only_when_asked():
+    from fleetctl.link.mavlink import MSG_HIL_STATE_QUATERNION, default_stream_rates
+
+    assert MSG_HIL_STATE_QUATERNION == 115
+    assert MSG_HIL_STATE_QUATERNION not in default_stream_rates(20.0)
+    assert default_stream_rates(20.0, truth_hz=20.0)[MSG_HIL_STATE_QUATERNION] == 20.0

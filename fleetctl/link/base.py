@@ -74,6 +74,10 @@ class Telemetry:
     yaw: float = float("nan")
     time_boot_ms: int = -1
     global_pos: tuple | None = None          # (lat deg, lon deg, alt m AMSL, relative_alt m)
+    # ground truth of a simulator (HIL_STATE_QUATERNION: PX4 SITL, the mock), never an estimate:
+    truth_geo: tuple | None = None           # (lat deg, lon deg, alt m AMSL), true
+    truth_vel_ned: tuple | None = None       # (vn, ve, vd) [m/s], true
+    truth_t: float = -np.inf                 # link-clock time of the newest truth sample [s]
     global_local_pair: tuple | None = None   # (lat, lon, alt, pos_ned(3,)) taken together
     gps_origin: GeoPoint | None = None
     home: GeoPoint | None = None

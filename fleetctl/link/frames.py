@@ -141,6 +141,13 @@ def origin_from_home(home: GeoPoint, home_local_ned) -> GeoPoint:
     return origin_from_global_and_local(home.lat, home.lon, home.alt, home_local_ned)
 
 
+def geo_to_mission(ref: GeoPoint, lat, lon, alt) -> np.ndarray:
+    """Geodetic point(s) (lat, lon [deg], alt [m AMSL]; scalars or (N,)) -> mission ENU
+    position(s) (3,) or (N, 3) [m] about the mission reference ``ref`` (e.g. a simulator's true
+    position, HIL_STATE_QUATERNION, placed in the frame the estimates are flown in)."""
+    return ned_to_enu(geo_to_ned(ref, lat, lon, alt))
+
+
 def local_to_mission(p_local_ned, origin_enu) -> np.ndarray:
     """Local NED position(s) (..., 3) of vehicle(s) with ``origin_enu`` (..., 3) -> mission ENU."""
     return np.asarray(origin_enu, dtype=float) + ned_to_enu(p_local_ned)

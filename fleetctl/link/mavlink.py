@@ -56,10 +56,17 @@ _IGN_ACC = 64 | 128 | 256
 _IGN_YAW = 1024
 _IGN_YAW_RATE = 2048
 
+#: the ground truth a simulator streams when asked (PX4 SITL; real vehicles send nothing)
+MSG_HIL_STATE_QUATERNION = mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION
+
+
 #: message id -> rate [Hz] the run loop asks for (<=0 disables); see request_streams()
-def default_stream_rates(rate_hz: float = 20.0) -> dict[int, float]:
+def default_stream_rates(rate_hz: float = 20.0, truth_hz: float = 0.0) -> dict[int, float]:
+    """The loop's streams: LOCAL_POSITION_NED at max(30, 1.5·rate_hz), housekeeping at ≤ 1 Hz,
+    the rest off; ``truth_hz`` > 0 also asks for HIL_STATE_QUATERNION (a simulator's ground
+    truth, for the records only) at that rate."""
     lp = max(30.0, 1.5 * rate_hz)
-    return {
+    rates = {
         mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: lp,
         mavlink.MAVLINK_MSG_ID_ATTITUDE: 1.0,
         mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 1.0,
@@ -77,6 +84,9 @@ def default_stream_rates(rate_hz: float = 20.0) -> dict[int, float]:
         mavlink.MAVLINK_MSG_ID_ESTIMATOR_STATUS: -1,
         mavlink.MAVLINK_MSG_ID_TIMESYNC: -1,
     }
+    if truth_hz > 0:
+        rates[MSG_HIL_STATE_QUATERNION] = float(truth_hz)
+    return rates
 
 
 def load_signing_key(path: str) -> bytes:
@@ -368,6 +378,16 @@ class MavlinkFleetLink:
                 tel.pos_t = now
                 tel.pos_boot_ms = ms
                 self._boot(tel, ms)
+            elif msgid == _HSQ:
+                if _crc(pkt[1:10 + plen] + _HSQ_CRC_EXTRA) != (pkt[10 + plen] | (pkt[11 + plen] << 8)):
+                    continue
+                if self.tlog is not None:
+                    self.tlog.write(pkt)
+                body = pkt[10:10 + plen]
+                if plen < _HSQ_STRUCT.size:
+                    body = body + bytes(_HSQ_STRUCT.size - plen)
+                f = _HSQ_STRUCT.unpack_from(body)
+                _set_truth(tel, f[8], f[9], f[10], f[11], f[12], f[13], now)
             elif msgid in _HANDLERS:
                 out.append((pkt, True))
             elif self.tlog is not None:
@@ -436,6 +456,9 @@ class MavlinkFleetLink:
         if tel.position_valid and abs(m.time_boot_ms - tel.pos_boot_ms) <= 5 and (m.lat or m.lon):
             tel.global_local_pair = (m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3, np.array(tel.pos_ned))
         self._boot(tel, m.time_boot_ms)
+
+    def _on_truth(self, tel: Telemetry, m, now: float) -> None:
+        _set_truth(tel, m.lat, m.lon, m.alt, m.vx, m.vy, m.vz, now)
 
     def _on_origin(self, tel: Telemetry, m, now: float) -> None:
         tel.gps_origin = GeoPoint.from_e7(m.latitude, m.longitude, m.altitude)
@@ -709,6 +732,21 @@ _ACK = mavlink.MAVLINK_MSG_ID_COMMAND_ACK
 _LPN_CRC_EXTRA = bytes([mavlink.MAVLink_local_position_ned_message.crc_extra])
 _LPN_STRUCT = mavlink.MAVLink_local_position_ned_message.unpacker  # "<Iffffff", 28 bytes
 
+_HSQ = MSG_HIL_STATE_QUATERNION
+_HSQ_CRC_EXTRA = bytes([mavlink.MAVLink_hil_state_quaternion_message.crc_extra])
+_HSQ_STRUCT = mavlink.MAVLink_hil_state_quaternion_message.unpacker  # "<Q4ffffiiihhhHHhhh", 64 bytes
+
+
+def _set_truth(tel: Telemetry, lat_e7: int, lon_e7: int, alt_mm: int, vx_cms: int, vy_cms: int, vz_cms: int,
+               now: float) -> None:
+    """HIL_STATE_QUATERNION's true position (degE7, degE7, mm AMSL) and velocity (cm/s NED)."""
+    if lat_e7 == 0 and lon_e7 == 0:
+        return  # not initialised yet
+    tel.truth_geo = (lat_e7 * 1e-7, lon_e7 * 1e-7, alt_mm * 1e-3)
+    tel.truth_vel_ned = (vx_cms * 0.01, vy_cms * 0.01, vz_cms * 0.01)
+    tel.truth_t = now
+
+
 _HANDLERS = {
     mavlink.MAVLINK_MSG_ID_HEARTBEAT: MavlinkFleetLink._on_heartbeat,
     mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: MavlinkFleetLink._on_local,
@@ -721,4 +759,5 @@ _HANDLERS = {
     mavlink.MAVLINK_MSG_ID_COMMAND_ACK: MavlinkFleetLink._on_ack,
     mavlink.MAVLINK_MSG_ID_STATUSTEXT: MavlinkFleetLink._on_statustext,
     mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: MavlinkFleetLink._on_system_time,
+    mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION: MavlinkFleetLink._on_truth,
 }
