@@ -42,7 +42,7 @@ def test_altitude_holds_are_p_and_pd_loops_with_bounds():
 
 
 def test_velocity_shaper_integrates_the_law_and_holds_altitude_in_2d():
-    p = ShapingParams(mode="velocity", velocity_leash=1.0)
+    p = ShapingParams(mode="velocity", velocity_leash=1.0, drag_coefficient=0.0)
     z_ref = np.array([3.0, 4.0, 5.0])
     sh = VelocityShaper(p, 2, z_ref, v_cmd0=np.array([[0.3, 0.0], [0.0, 0.0], [0.0, 0.0]]))
     p3 = np.array([[0, 0, 3.0], [1, 0, 3.5], [2, 0, 5.0]])
@@ -72,7 +72,7 @@ def test_velocity_shaper_leashes_to_the_measured_velocity_and_freezes_inactive_r
 
 
 def test_acceleration_shaper_sends_the_law_with_a_pd_altitude_hold():
-    sh = AccelerationShaper(ShapingParams(mode="acceleration"), 2, np.array([5.0, 5.0]))
+    sh = AccelerationShaper(ShapingParams(mode="acceleration", drag_coefficient=0.0), 2, np.array([5.0, 5.0]))
     acc = np.array([[0.5, -0.5], [0.0, 1.0]])
     p3 = np.array([[0, 0, 4.0], [0, 0, 5.0]])
     v3 = np.array([[0, 0, 0.5], [0, 0, 0.0]])
@@ -84,12 +84,12 @@ def test_acceleration_shaper_sends_the_law_with_a_pd_altitude_hold():
 
 
 def test_3d_missions_get_no_altitude_hold():
-    sh = VelocityShaper(ShapingParams(), 3, np.full(2, 99.0), v_cmd0=np.zeros((2, 3)))
+    sh = VelocityShaper(ShapingParams(drag_coefficient=0.0), 3, np.full(2, 99.0), v_cmd0=np.zeros((2, 3)))
     acc = np.array([[0, 0, 1.0], [0, 0, -1.0]])
     out = sh.shape(np.array([0, 1]), acc, np.zeros((2, 3)), np.zeros((2, 3)), np.zeros((2, 3)), dt=0.1)
     np.testing.assert_allclose(out.vel3[:, 2], [0.1, -0.1])
     np.testing.assert_allclose(out.acc3, acc)
-    sa = AccelerationShaper(ShapingParams(mode="acceleration"), 3, np.full(2, 99.0))
+    sa = AccelerationShaper(ShapingParams(mode="acceleration", drag_coefficient=0.0), 3, np.full(2, 99.0))
     np.testing.assert_allclose(sa.shape(np.array([0, 1]), acc, None, np.zeros((2, 3)), np.zeros((2, 3)), 0.1).acc3, acc)
 
 
@@ -100,7 +100,7 @@ def test_params_from_a_mission_and_the_factory():
                            "flight": {"setpoint_mode": "acceleration", "velocity_leash": 0.7}})
     p = ShapingParams.from_flight(m.model.flight)
     assert p.mode == "acceleration" and p.velocity_leash == pytest.approx(0.7)
-    assert p == ShapingParams(mode="acceleration", velocity_leash=0.7)
+    assert p == ShapingParams(mode="acceleration", velocity_leash=0.7, drag_coefficient=1.0)
     assert isinstance(make_shaper(p, 2, np.zeros(2), np.zeros((2, 2))), AccelerationShaper)
     sh = make_shaper(ShapingParams(), 2, np.zeros(2), np.ones((2, 2)))
     assert isinstance(sh, VelocityShaper) and np.all(sh.v_cmd == 1.0)

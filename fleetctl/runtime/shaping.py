@@ -6,16 +6,28 @@ with the measured state, and a shaper returns :class:`Setpoints` (mission ENU, (
 - :class:`VelocityShaper` (``flight.setpoint_mode: velocity``, the default): the commanded
   velocity integrates the law, v_cmd ← v_cmd + a_i·Δt, and is kept within
   ``velocity_leash`` of the measured velocity (the vehicle cannot lag it by more); sent with
-  a_i as acceleration feed-forward. v_cmd starts at the mission's initial velocities.
-- :class:`AccelerationShaper` (``acceleration``): a_i as the (gravity-compensated)
-  acceleration setpoint.
+  the acceleration feed-forward a_i + k·v_cmd, where k·v_cmd cancels the vehicle's linear drag
+  (``flight.drag_coefficient`` k; PX4 SIH: 1 s⁻¹). Without it PX4's velocity PID only works the
+  drag off with its integrator: a 1 m/s step reaches 90 % after 4-10 s instead of 0.8-0.9 s
+  (docs/px4_reference.md), so v_cmd = ∫a_i would be flown late. v_cmd starts at the mission's
+  initial velocities. With ``flight.error_compensation`` the horizontal velocity setpoint is
+  v_cmd + (v̂ − ṽ): PX4 closes its velocity loop on its own estimate v̂, whose error e_v
+  (0.14 m/s RMS tuned, 0.3 default on SIH) the vehicle flies as a real velocity error and
+  integrates into drift; shifting the setpoint by the state filter's estimate of e_v (v̂ − ṽ,
+  ṽ the filter's true velocity) makes PX4's loop act on v_cmd − ṽ instead, so the true velocity
+  follows v_cmd. On the PX4 SIH recordings the 30 s integral of the filter's velocity error is
+  0.21 m median against 0.69 m for the telemetry's (tuned EKF2; 0.57 against 2.13 m default).
+- :class:`AccelerationShaper` (``acceleration``): a_i + k·v (the same drag compensation, on the
+  measured velocity) as the (gravity-compensated) acceleration setpoint; PX4 closes no
+  velocity or altitude loop then.
 - 2-D missions hold each vehicle's altitude ``z_ref`` (:func:`altitude_hold_velocity`, a P
   loop, in velocity mode; :func:`altitude_hold_acceleration`, a PD loop, in acceleration
   mode); in velocity mode the vertical feed-forward stays unset (NaN).
 
-All gains are named in :class:`ShapingParams`. Where the next steps plug in: a
-drag-compensating feed-forward, or an outer correction of the acceleration tracking error on
-real PX4, is another shaper with the same ``shape`` contract (built in :func:`make_shaper`).
+Every shaper also returns the acceleration it expects the vehicle to make (``expected``: the
+law's a_i horizontally, the altitude loop's vertically), the input of the state filter.
+All gains are named in :class:`ShapingParams`; another shaper has the same ``shape``
+contract (built in :func:`make_shaper`).
 """
 
 from __future__ import annotations
@@ -39,6 +51,11 @@ class ShapingParams:
 
     mode: str = "velocity"
     velocity_leash: float = 1.0
+    drag_coefficient: float = 1.0
+    error_compensation: bool = True
+    max_compensation: float = 0.6
+    vel_tau: float = 0.4
+    alt_tau: float = 0.3
     alt_kp: float = 1.2
     alt_vz_max: float = 1.5
     alt_acc_kp: float = 2.0
@@ -47,8 +64,9 @@ class ShapingParams:
 
     @classmethod
     def from_flight(cls, flight) -> "ShapingParams":
-        """From a mission's ``flight:`` section (mode and leash; the altitude gains are fixed)."""
-        return cls(mode=flight.setpoint_mode, velocity_leash=float(flight.velocity_leash))
+        """From a mission's ``flight:`` section (mode, leash, drag; the altitude gains are fixed)."""
+        return cls(mode=flight.setpoint_mode, velocity_leash=float(flight.velocity_leash),
+                   drag_coefficient=float(flight.drag_coefficient), error_compensation=bool(flight.error_compensation))
 
 
 @dataclass(frozen=True, eq=False)
@@ -59,11 +77,14 @@ class Setpoints:
         vel3: (n, 3) velocity setpoints [m/s; ENU] or None (acceleration mode).
         acc3: (n, 3) acceleration setpoints / feed-forward [m/s²; ENU]; NaN = unset.
         recorded: (n, dim) the setpoint the mission record logs (v_cmd, or a_i).
+        expected: (n, 3) the acceleration the vehicle is expected to make [m/s²; ENU] (the
+            state filter's input).
     """
 
     vel3: np.ndarray | None
     acc3: np.ndarray
     recorded: np.ndarray
+    expected: np.ndarray | None = None
 
 
 def leashed(v_cmd: np.ndarray, v: np.ndarray, leash: float) -> np.ndarray:
@@ -100,16 +121,28 @@ class VelocityShaper:
         self.v_cmd = v_cmd0.copy()
 
     def shape(self, idx: np.ndarray, acc: np.ndarray, v: np.ndarray, p3: np.ndarray, v3: np.ndarray,
-              dt: float) -> Setpoints:
+              dt: float, v3_telemetry: np.ndarray | None = None) -> Setpoints:
         """``idx`` (n,) active agents; ``acc`` (n, dim) a_i [m/s²]; ``v`` (n, dim) their
-        measured velocities; ``p3``, ``v3`` (N, 3) the whole fleet [ENU]; ``dt`` [s]."""
-        vc = leashed(self.v_cmd[idx] + acc * dt, v, self.p.velocity_leash)
+        measured (filtered) velocities; ``p3``, ``v3`` (N, 3) the whole fleet [ENU]; ``dt`` [s];
+        ``v3_telemetry`` (N, 3) the autopilot's own velocity estimates when ``v3`` comes from a
+        state filter (None: no error compensation)."""
+        p = self.p
+        vc = leashed(self.v_cmd[idx] + acc * dt, v, p.velocity_leash)
         self.v_cmd[idx] = vc
         vel3 = frames.lift(vc, self.dim, 0.0)
-        acc3 = frames.lift(acc, self.dim, np.nan)
+        if p.error_compensation and v3_telemetry is not None:
+            h = min(self.dim, 2)
+            corr = v3_telemetry[idx, :h] - v3[idx, :h]
+            nrm = np.linalg.norm(corr, axis=1, keepdims=True)
+            corr = corr * np.minimum(1.0, p.max_compensation / np.maximum(nrm, 1e-9))
+            vel3[:, :h] += np.nan_to_num(corr)
+        acc3 = frames.lift(acc + p.drag_coefficient * vc, self.dim, np.nan)
+        expected = frames.lift(acc + (vc - v) / p.vel_tau, self.dim, 0.0)
         if self.dim < 3:
-            vel3[:, 2] = altitude_hold_velocity(self.z_ref[idx], p3[idx, 2], self.p.alt_kp, self.p.alt_vz_max)
-        return Setpoints(vel3, acc3, self.v_cmd[idx])
+            vz = altitude_hold_velocity(self.z_ref[idx], p3[idx, 2], p.alt_kp, p.alt_vz_max)
+            vel3[:, 2] = vz
+            expected[:, 2] = (vz - v3[idx, 2]) / p.alt_tau
+        return Setpoints(vel3, acc3, self.v_cmd[idx], expected)
 
 
 class AccelerationShaper:
@@ -121,13 +154,16 @@ class AccelerationShaper:
         self.dim = dim
         self.z_ref = z_ref
 
-    def shape(self, idx, acc, v, p3, v3, dt) -> Setpoints:
-        acc3 = frames.lift(acc, self.dim, 0.0)
+    def shape(self, idx, acc, v, p3, v3, dt, v3_telemetry=None) -> Setpoints:
+        p = self.p
+        acc3 = frames.lift(acc + p.drag_coefficient * v if p.drag_coefficient else acc, self.dim, 0.0)
+        expected = frames.lift(acc, self.dim, 0.0)
         if self.dim < 3:
-            p = self.p
-            acc3[:, 2] = altitude_hold_acceleration(self.z_ref[idx], p3[idx, 2], v3[idx, 2], p.alt_acc_kp,
-                                                    p.alt_acc_kd, p.alt_az_max)
-        return Setpoints(None, acc3, acc)
+            az = altitude_hold_acceleration(self.z_ref[idx], p3[idx, 2], v3[idx, 2], p.alt_acc_kp,
+                                            p.alt_acc_kd, p.alt_az_max)
+            acc3[:, 2] = az
+            expected[:, 2] = az
+        return Setpoints(None, acc3, acc, expected)
 
 
 def make_shaper(params: ShapingParams, dim: int, z_ref: np.ndarray, v_start: np.ndarray):
