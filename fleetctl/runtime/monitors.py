@@ -4,12 +4,16 @@
   lost edges, input bound, obstacle clearance, energy non-increase with a 5 % tolerance), with
   an :class:`EnergyTap` that keeps the energy it evaluates so the tick computes it once.
 - :class:`SeparationWatch`: the physical minimum separation on 3-D positions (2-D missions
-  may fly in altitude layers), a breach when it starts.
+  may fly in altitude layers), a breach when the estimated distance minus the uncertainty
+  margin (2u, u = ``flight.position_uncertainty``, the RMS error of a relative position
+  estimate) drops below ``flight.min_separation``; also the true minimum separation when a
+  simulator streams ground truth (recorded, never acted on).
 - :func:`breach_decision`: which breaches (and a geofence breach) trigger ``on_breach``.
 
-Where the next steps plug in: on real PX4, monitors act on distance minus an uncertainty
-margin; :meth:`SeparationWatch.update` is where a margin from the state filter's uncertainty
-would be subtracted (today there is none: the state is raw telemetry).
+Why a margin: each vehicle's position is its own estimate, and two estimates' relative error
+is measured on PX4 SIH at 0.11 m RMS horizontally with a tuned EKF2 and 0.33 m with PX4's
+default (each vehicle with its own GPS_GLOBAL_ORIGIN; docs/px4_reference.md): a monitor on the
+estimated distance alone would let the true distance fall below the threshold unseen.
 """
 
 from __future__ import annotations
@@ -65,25 +69,44 @@ class SepBreach:
     bound: float
     kind: str = "separation"
 
+    margin: float = 0.0
+
     @property
     def detail(self) -> str:
+        if self.margin > 0:
+            return (f"two vehicles are {self.value:.3g} m apart by their estimates, {self.value - self.margin:.3g} m "
+                    f"allowing {self.margin:.3g} m for the estimate error (< {self.bound:g} m)")
         return f"two vehicles are {self.value:.3g} m apart (< {self.bound:g} m)"
 
 
 class SeparationWatch:
-    """Smallest 3-D distance between vehicles against ``bound`` [m]; a breach is reported
-    when it starts (not again while it lasts)."""
+    """Smallest 3-D distance between vehicles, minus ``margin`` [m], against ``bound`` [m]; a
+    breach is reported when it starts (not again while it lasts)."""
 
-    def __init__(self, bound: float):
+    def __init__(self, bound: float, margin: float = 0.0):
         self.bound = float(bound)
+        self.margin = float(margin)
         self.active = False
 
     def update(self, t: float, p3: np.ndarray):
-        """``p3`` (n, 3) [m], n ≥ 2. Returns (distance [m], SepBreach or None)."""
+        """``p3`` (n, 3) estimated positions [m], n ≥ 2. Returns (distance [m], SepBreach or
+        None)."""
         d = metrics.min_pair_distance(p3)
-        breach = SepBreach(t, d, self.bound) if d < self.bound and not self.active else None
-        self.active = d < self.bound
+        low = d - self.margin < self.bound
+        breach = SepBreach(t, d, self.bound, margin=self.margin) if low and not self.active else None
+        self.active = low
         return d, breach
+
+
+def true_min_separation(p3_true: np.ndarray | None) -> float:
+    """Smallest 3-D distance between the vehicles that send ground truth (``p3_true`` (n, 3)
+    [m], NaN rows for the others); NaN when fewer than two do."""
+    if p3_true is None:
+        return float("nan")
+    ok = np.all(np.isfinite(p3_true), axis=1)
+    if int(ok.sum()) < 2:
+        return float("nan")
+    return metrics.min_pair_distance(p3_true[ok])
 
 
 def breach_decision(breaches: list, act_on, geofence_hit: bool, on_breach: str):

@@ -19,8 +19,10 @@ import numpy as np
 from fleetctl.errors import MissionError
 
 
-def geofence_outside(geofence, p3: np.ndarray, dim: int) -> np.ndarray:
-    """Indices of vehicles outside ``geofence`` (mission ENU, p3 (N, 3) [m]); empty if none.
+def geofence_outside(geofence, p3: np.ndarray, dim: int, margin: float = 0.0) -> np.ndarray:
+    """Indices of vehicles outside ``geofence`` (mission ENU, p3 (N, 3) [m]) or within
+    ``margin`` [m] of its outside (the allowance for the position estimate's error); empty if
+    none.
 
     A ``box`` has one [lo, hi] pair per mission dimension (2-D boxes bound east/north only,
     3-D boxes also up). A cylinder is vertical: ``cylinder_center`` (east, north[, ...]),
@@ -28,18 +30,19 @@ def geofence_outside(geofence, p3: np.ndarray, dim: int) -> np.ndarray:
     """
     if geofence is None:
         return np.zeros(0, dtype=int)
+    m = float(margin)
     out = np.zeros(p3.shape[0], dtype=bool)
     if geofence.box is not None:
         b = np.asarray(geofence.box, float)
         k = min(b.shape[0], 3)
-        out |= np.any((p3[:, :k] < b[:k, 0]) | (p3[:, :k] > b[:k, 1]), axis=1)
+        out |= np.any((p3[:, :k] < b[:k, 0] + m) | (p3[:, :k] > b[:k, 1] - m), axis=1)
     if geofence.cylinder_radius is not None:
         c = np.asarray(geofence.cylinder_center or [0.0, 0.0], float)[:2]
         if c.size < 2:
             c = np.array([c[0], 0.0])
-        out |= np.linalg.norm(p3[:, :2] - c, axis=1) > geofence.cylinder_radius
+        out |= np.linalg.norm(p3[:, :2] - c, axis=1) > geofence.cylinder_radius - m
     if geofence.z_max is not None:
-        out |= p3[:, 2] > geofence.z_max
+        out |= p3[:, 2] > geofence.z_max - m
     return np.nonzero(out)[0]
 
 

@@ -91,8 +91,11 @@ class FleetStats:
 
     Attributes:
         min_pair: smallest distance between agents in the law's frame [m] (the monitors').
-        min_phys: smallest 3-D distance between vehicles [m]. min_clear: smallest obstacle
-            clearance [m]. clamp: ticks where the last guard scaled an input down.
+        min_phys: smallest 3-D distance between vehicles [m] (estimated); min_margined: the
+            same minus the separation monitor's uncertainty margin [m]; min_true: the smallest
+            true 3-D distance (ground truth from a simulator; inf without) [m].
+        min_clear: smallest obstacle clearance [m]. clamp: ticks where the last guard scaled
+            an input down.
         edges_lost, edges_added: over the flight; edges_initial, edges_final: edge counts
             (undirected laws count pairs). switches: ticks that produced a new topology object.
         e0, e_last: energy at the first / last tick. min_sigma: smallest σ_i (4.19).
@@ -101,6 +104,8 @@ class FleetStats:
 
     min_pair: float = math.inf
     min_phys: float = math.inf
+    min_margined: float = math.inf
+    min_true: float = math.inf
     min_clear: float = math.inf
     clamp: int = 0
     edges_lost: int = 0
