@@ -281,8 +281,11 @@ def test_loop_acceleration_mode_sends_accelerations_only():
 class Biased:
     """A state filter that shifts every position by +1 m east (a stand-in for an estimator)."""
 
-    def estimate(self, snap):
+    def estimate(self, snap, now):
         return Snapshot(snap.p3 + [1.0, 0.0, 0.0], snap.v3, snap.hb_t, snap.pos_t, snap.rx_t)
+
+    def commanded(self, idx, acc3, now):
+        pass
 
 
 def test_the_law_sees_the_state_filter_not_raw_telemetry():
@@ -374,7 +377,8 @@ def test_summary_before_the_loop_has_every_key_and_no_figures():
     s = flight_summary(m, wall_s=1.0, theorem=None, flown=None, exit="aborted", message="x", ended_by=None,
                        vehicle_clock=False, links=[], events=[], ideal=None, last_v3=None)
     keys = ["mission", "law", "n_agents", "dim", "duration_s", "dt", "steps", "seed", "n_draws", "wall_s",
-            "min_pair_distance", "min_physical_separation", "min_obstacle_clearance", "edges_lost", "edges_added",
+            "min_pair_distance", "min_physical_separation", "min_separation_margined", "separation_margin_m",
+            "min_true_separation", "truth_vehicles", "min_obstacle_clearance", "edges_lost", "edges_added",
             "edges_initial", "edges_final", "record_every", "n_switches", "connected_throughout",
             "strongly_connected_throughout", "max_input_ratio", "clamp_engaged_steps", "final_velocity_spread",
             "final_position_spread", "energy_initial", "energy_final", "energy_increase_max",

@@ -255,12 +255,34 @@ class Flight(_Strict):
             (default) and ``edge_lost``, ``energy_increase`` (off by default: on real vehicles
             edges at the hysteresis threshold and energy rises of a few percent come from
             tracking errors, not from the law).
-        min_separation: separation monitor threshold [m]. Default 0.3.
+        min_separation: the smallest true distance between vehicles [m] (also ``sim``'s and
+            the campaigns' collision distance, hence the thesis-scale default 0.3); ``run``'s
+            separation monitor breaches when an estimated distance minus the margin
+            2·``position_uncertainty`` is below it (with the defaults: at 0.96 m estimated).
         geofence: optional geofence.
         origins: per-vehicle local-frame origins in mission ENU [m] (for vehicles without GPS).
         velocity_leash: velocity mode: max ‖v_cmd − v_measured‖ [m/s]. Default 1.
         formup_speed: form-up horizontal setpoint speed [m/s]. Default 2.
         layer_gap: vertical gap between form-up layers [m] (plus min_separation). Default 1.
+        drag_coefficient: the vehicles' linear drag k [1/s] (a_drag = −k·v), compensated in the
+            setpoints' acceleration (velocity mode: k·v_cmd feed-forward; acceleration mode:
+            k·v). Default 1 (PX4 SIH's quadrotor, SIH_KDV 1 N/(m/s) on 1 kg); 0: none.
+        error_compensation: velocity mode: shift the horizontal velocity setpoint by the state
+            filter's estimate of the autopilot's velocity error, so that the vehicle's true
+            velocity (not its estimate) follows the law (needs ``state_filter: kalman``).
+            Default true.
+        state_filter: ``kalman`` (per-vehicle Kalman filter of the truth behind the autopilot's
+            estimate; default) or ``raw`` (the telemetry as it comes).
+        estimate_error: the autopilot's estimate-error model of the state filter: ``tuned``
+            (PX4 SIH with EKF2 matched to its IMU noise: 0.08 m horizontal RMS per vehicle;
+            default) or ``px4-default`` (PX4's default EKF2 on SIH: 0.24 m).
+        position_uncertainty: RMS error u of the estimated relative position of two vehicles
+            [m] the monitors allow for: the separation monitor acts on distance − 2u, the
+            geofence on each position moved 2u/√2 outwards. Default 0.33 (measured on PX4 SIH
+            with PX4's default EKF2, each vehicle with its own origin; 0.11 with the tuned
+            EKF2; about 0.7 for two 0.5 m GPS-grade estimates).
+        formup_tolerance: the outer loop starts once every vehicle is within this of its
+            mission position (and slower than 0.2 m/s), or after 10 s of trying [m]. Default 0.2.
     """
 
     rate_hz: float = Field(20.0, gt=0, le=200)
@@ -279,6 +301,12 @@ class Flight(_Strict):
     velocity_leash: float = Field(1.0, gt=0)
     formup_speed: float = Field(2.0, gt=0)
     layer_gap: float = Field(1.0, gt=0)
+    drag_coefficient: float = Field(1.0, ge=0, le=20)
+    state_filter: Literal["kalman", "raw"] = "kalman"
+    error_compensation: bool = True
+    estimate_error: Literal["tuned", "px4-default"] = "tuned"
+    position_uncertainty: float = Field(0.33, ge=0)
+    formup_tolerance: float = Field(0.2, gt=0)
 
 
 class MissionModel(_Strict):

@@ -185,7 +185,7 @@ class FlightContext:
         """The context with the vehicles' origins, and the state source and setpoint sink for
         them (default: the link's telemetry and setpoints; an agent passes its own source)."""
         return dataclasses.replace(self, origin_enu=origin_enu, ref=ref,
-                                   states=states or TelemetryStates(self.link, self.keys, origin_enu),
+                                   states=states or TelemetryStates(self.link, self.keys, origin_enu, ref),
                                    sink=sink or LinkSetpoints(self.link, self.keys, origin_enu))
 
     # -- the mission's numbers

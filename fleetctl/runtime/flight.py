@@ -44,7 +44,7 @@ from fleetctl.runtime.live import LiveView
 from fleetctl.runtime.loop import OuterLoop
 from fleetctl.runtime.options import EXIT_CODES, RunOptions, RunResult
 from fleetctl.runtime.session import Session
-from fleetctl.runtime.summary import compare_ideal, flight_summary, link_stats
+from fleetctl.runtime.summary import compare_ideal, flight_summary, ideal_line, link_stats
 from fleetctl.runtime.takeoff import takeoff
 
 __all__ = ["EXIT_CODES", "RunOptions", "RunResult", "run_mission"]
@@ -99,7 +99,7 @@ def run_mission(mission, opts: RunOptions | None = None) -> RunResult:
         if interrupt.count:
             raise Interrupted()
         air = takeoff(ctx, pre.target_p, pre.alt, pre.formup, status)
-        formup(ctx, air.hold, pre.target_p, air.plan.final_z, air.plan.movers)
+        formup(ctx, air.hold, pre.target_p, air.plan.final_z, air.plan.movers, settle_at_target=pre.formup)
         loop = OuterLoop(ctx, pre, ctrl, air.plan.final_z, status)
         flown = _fly(loop)
         exit, message, ended_by = flown.exit, flown.message, flown.ended_by
@@ -130,15 +130,20 @@ def run_mission(mission, opts: RunOptions | None = None) -> RunResult:
         try:
             if flown is None and loop is not None:
                 flown = loop.outcome()  # an error mid-flight: what was flown until then
-            ideal = compare_ideal(mission, flown)
+            truth_n = 0 if ctx is None or not ctx.keys else sum(
+                1 for i in range(len(ctx.keys)) if getattr(ctx.tel(i), "truth_geo", None) is not None)
             summ = flight_summary(
                 mission, wall_s=time.monotonic() - wall0, theorem=None if pre is None else pre.theorem,
                 flown=flown, exit=exit, message=message, ended_by=ended_by, vehicle_clock=session.vehicle_clock,
                 links=[] if ctx is None else link_stats(ctx, status.alive_mask(ctx.n), None if flown is None
                                                         else flown.watchdog),
-                events=log.events, ideal=ideal,
+                events=log.events, ideal=None,
                 last_v3=None if ctx is None or ctx.states is None or ctx.states.latest is None
-                else ctx.states.latest.v3)
+                else ctx.states.latest.v3, truth_vehicles=truth_n)
+            summ["ideal"] = compare_ideal(mission, flown, summ)
+            line = ideal_line(summ["ideal"])
+            if line:
+                view.log(line)
             if session.out is not None:
                 (session.out / "summary.json").write_text(json.dumps(json_safe(summ), indent=2, allow_nan=False))
         except Exception as e:  # pragma: no cover - never hide the real error

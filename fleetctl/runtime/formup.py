@@ -9,7 +9,11 @@ re-targets it and waits until the vehicles are there. The plans come from
 :func:`formup` (when the mission gives initial positions): movers fly level in their own layers
 to their mission (x, y) (setpoints ramped at ``formup_speed``), then everybody goes vertical to
 the mission altitude. Horizontal legs are at distinct altitudes and vertical legs at distinct
-(x, y), so paths cannot cross.
+(x, y), so paths cannot cross. Then :func:`settle`: the fleet holds its mission positions until
+every vehicle is within ``flight.formup_tolerance`` of its own and slower than
+:data:`SETTLED_SPEED` (or :data:`SETTLE_TIMEOUT_S` passed), so the law starts from the state
+the ideal run starts from (PX4 SIH arrives within the 0.4 m leg tolerance while still moving;
+its position hold then settles within 0.1-0.2 m in a few seconds).
 """
 
 from __future__ import annotations
@@ -19,7 +23,9 @@ import numpy as np
 from fleetctl.link import frames
 from fleetctl.runtime.context import Abort, FlightContext, Interrupted, wait
 
-ARRIVED_M = 0.4  # a vehicle is at its target within this distance [m]
+ARRIVED_M = 0.4  # a vehicle is at its target within this distance [m] (form-up legs)
+SETTLED_SPEED = 0.2  # settled: slower than this [m/s] ...
+SETTLE_TIMEOUT_S = 10.0  # ... or this long on the run clock, whichever first
 
 
 class RampedHold:
@@ -70,12 +76,34 @@ def fly_to(ctx: FlightContext, hold: RampedHold, target: np.ndarray, timeout_s: 
     return ok, last[0]
 
 
+def settle(ctx: FlightContext, hold: RampedHold, target: np.ndarray, tol: float,
+           timeout_s: float = SETTLE_TIMEOUT_S) -> tuple[bool, float]:
+    """Hold ``target`` (N, 3) [m] until every vehicle is within ``tol`` [m] of it and slower
+    than :data:`SETTLED_SPEED`, at most ``timeout_s`` (run clock). Returns (settled, the largest
+    position error at the end [m]); raises Interrupted on a signal."""
+    hold.target = target
+    err = [float("inf")]
+
+    def still():
+        snap = ctx.states.read()
+        err[0] = float(np.max(np.linalg.norm(snap.p3 - target, axis=1)))
+        return err[0] < tol and float(np.max(np.linalg.norm(snap.v3, axis=1))) < SETTLED_SPEED
+
+    ok = wait(ctx, still, timeout_s)
+    if ctx.interrupt.count:
+        raise Interrupted()
+    return ok, err[0]
+
+
 def formup(ctx: FlightContext, hold: RampedHold, target_p: np.ndarray, final_z: np.ndarray,
-           movers: np.ndarray) -> None:
+           movers: np.ndarray, *, settle_at_target: bool = False) -> None:
     """Fly ``movers`` level to the (x, y) of ``target_p`` (N, dim), then everybody vertically
-    to ``final_z`` (N,). Raises Interrupted on a signal, Abort when a leg does not converge
+    to ``final_z`` (N,); with ``settle_at_target`` (the mission gives the positions) then
+    :func:`settle` there. Raises Interrupted on a signal, Abort when a leg does not converge
     within 30 s + twice its length at ``formup_speed``."""
     if not len(movers):
+        if settle_at_target:
+            _settle(ctx, hold, target_p, final_z)
         return
     ctx.log.phase = "form-up"
     speed = float(ctx.flight.formup_speed)
@@ -100,3 +128,14 @@ def formup(ctx: FlightContext, hold: RampedHold, target_p: np.ndarray, final_z: 
             raise Interrupted()
         raise Abort("form-up did not converge (altitude)")
     ctx.log.event("formed up", detail={"max_error_m": float(np.max(np.linalg.norm(snap.p3 - b, axis=1)))})
+    if settle_at_target:
+        _settle(ctx, hold, target_p, final_z)
+
+
+def _settle(ctx: FlightContext, hold: RampedHold, target_p: np.ndarray, final_z: np.ndarray) -> None:
+    tgt = frames.lift(target_p, ctx.dim, 0.0)
+    tgt[:, 2] = final_z
+    tol = float(ctx.flight.formup_tolerance)
+    ok, err = settle(ctx, hold, tgt, tol)
+    ctx.log.event("settled" if ok else "not settled (starting anyway)",
+                  detail={"max_error_m": round(err, 3), "tolerance_m": tol})

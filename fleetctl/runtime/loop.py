@@ -33,12 +33,12 @@ from fleetctl.laws.obstacles import parse_obstacles
 from fleetctl.link import frames
 from fleetctl.runtime.context import FleetStatus, FlightContext, check_mock
 from fleetctl.runtime.law import ActiveLaw, flight_controller, min_sigma
-from fleetctl.runtime.monitors import MonitorParams, SeparationWatch, breach_decision
+from fleetctl.runtime.monitors import MonitorParams, SeparationWatch, breach_decision, true_min_separation
 from fleetctl.runtime.observers import Tick, default_observers
 from fleetctl.runtime.preflight import Preflight, check_theorems
 from fleetctl.runtime.safety import Watchdog, geofence_outside, subset_mission
 from fleetctl.runtime.shaping import ShapingParams, make_shaper
-from fleetctl.runtime.states import RawTelemetry
+from fleetctl.runtime.states import make_state_filter
 from fleetctl.runtime.stats import FleetStats, PhaseTimes, TickTimes, edge_keys
 from fleetctl.state import FleetState
 
@@ -81,7 +81,10 @@ class LoopOutcome:
         ended_by: ``duration | goal`` when it ended by itself; policy: the policy that ended
             it (``hold-all | land-all``) or None; message: why, "" on success.
         stats, times, phases: :mod:`~fleetctl.runtime.stats` accumulators.
-        hist_t: (T,) mission times [s]; hist_p: (T, N, dim) flown positions [m].
+        hist_t: (T,) mission times [s]; hist_p: (T, N, dim) flown positions [m] (the state
+            filter's, what the law used); hist_p_true: (T, N, dim) a simulator's ground truth
+            [m] (NaN where a vehicle sends none) or None when no vehicle does.
+        last_v: (N, dim) the last velocities the law used [m/s] (NaN before the first tick).
         ctrl: the law in force at the end (reduced after losses); full_ctrl: the fleet's;
         monitor: the theorem monitor in force at the end.
         goal: the goal tracker or None; watchdog: its per-vehicle ages; alive: (N,) bool;
@@ -99,6 +102,8 @@ class LoopOutcome:
     phases: PhaseTimes
     hist_t: np.ndarray
     hist_p: np.ndarray
+    hist_p_true: np.ndarray | None
+    last_v: np.ndarray
     ctrl: object
     full_ctrl: object
     monitor: object
@@ -120,7 +125,7 @@ class OuterLoop:
         status: written: ``alive``.
         observers, params, shaping, state_filter, monitor_params: defaults are
             ``fleetctl run``'s (record + live view, the mission's rate and duration, its
-            setpoint mode, raw telemetry, 5 % energy tolerance).
+            setpoint mode and drag, its ``flight.state_filter``, 5 % energy tolerance).
     """
 
     def __init__(self, ctx: FlightContext, pre: Preflight, ctrl, final_z: np.ndarray, status: FleetStatus, *,
@@ -133,7 +138,7 @@ class OuterLoop:
         self.final_z = final_z
         self.params = params or LoopParams.from_context(ctx)
         self.shaping = shaping or ShapingParams.from_flight(ctx.flight)
-        self.filter = state_filter or RawTelemetry()
+        self.filter = state_filter or make_state_filter(ctx.flight.state_filter, N, ctx.flight.estimate_error)
         self.observers = default_observers(ctx) if observers is None else list(observers)
         self.monitor_params = monitor_params
         self.sysids = ctx.sysids
@@ -142,6 +147,9 @@ class OuterLoop:
         self.phases = PhaseTimes()
         self.hist_t: list = []
         self.hist_p: list = []
+        self.hist_p_true: list = []
+        self.any_truth = False
+        self.last_v = np.full((N, ctx.dim), np.nan)
         self.alive = np.ones(N, dtype=bool)
         status.alive = self.alive
         self.watchdog = Watchdog(N, ctx.flight.lost_timeout_s)
@@ -153,7 +161,9 @@ class OuterLoop:
         self.undirected = mission.model.law in ("consensus-proximity", "flocking") and not mission.directed_sensing
         self.obstacles = parse_obstacles(mission.model.obstacles)
         self.offsets = None if mission.model.offsets is None else np.asarray(mission.model.offsets, float)
-        self.separation = SeparationWatch(fl.min_separation)
+        u = float(fl.position_uncertainty)
+        self.separation = SeparationWatch(fl.min_separation, margin=2.0 * u)
+        self.fence_margin = np.sqrt(2.0) * u  # 2u/√2: one vehicle's share of the pair's 2u
         self.a_prev = np.zeros((N, ctx.dim))  # (N, dim) last accelerations sent [m/s²] (the neighbours' a_j)
         self.last_send = None                 # run-clock time of the last setpoints
         self.ideal_p0 = None
@@ -167,7 +177,8 @@ class OuterLoop:
         ctx, pre, log = self.ctx, self.pre, self.ctx.log
         N, dim, mission = ctx.n, ctx.dim, ctx.mission
         ctrl = self.full_ctrl
-        snap = self.filter.estimate(ctx.states.read())
+        now = ctx.clock.now()
+        snap = self.filter.estimate(ctx.states.read(now), now)
         p = frames.flatten(snap.p3, dim)
         v = frames.flatten(snap.v3, dim)
         state = FleetState(0.0, p, v, np.zeros((N, dim)))
@@ -271,8 +282,8 @@ class OuterLoop:
         ctx, P, stats, ph, alive = self.ctx, self.params, self.stats, self.phases, self.alive
         log, dim, fl, a_prev = ctx.log, ctx.dim, ctx.flight, self.a_prev
         # state, watchdog (any telemetry within lost_timeout, heartbeats within max(10 s, 2x))
-        raw = ctx.states.read()
-        snap = self.filter.estimate(raw)
+        raw = ctx.states.read(now)
+        snap = self.filter.estimate(raw, now)
         lost = self.watchdog.update(now, raw.rx_t, raw.hb_t, raw.pos_t)
         if lost.size:
             hit = self._vehicles_lost(lost, now, raw, snap, t)
@@ -291,10 +302,11 @@ class OuterLoop:
         ph.add("law", w2 - w1)
         # setpoints
         acc = u / law.mass[:, None]
-        sp = shaper.shape(idx, acc, v, snap.p3, snap.v3, dt)
+        sp = shaper.shape(idx, acc, v, snap.p3, snap.v3, dt, v3_telemetry=snap.v3_raw)
         ctx.sink.send(idx, vel3=sp.vel3, acc3=sp.acc3)
         a_prev[idx] = acc
         sent = ctx.clock.now()
+        self.filter.commanded(idx, frames.lift(acc, dim, 0.0) if sp.expected is None else sp.expected, sent)
         gap, self.last_send = sent - self.last_send, sent
         if gap > P.late_setpoint_s:
             stats.late_setpoints += 1
@@ -309,8 +321,13 @@ class OuterLoop:
         if len(idx) >= 2:
             dphys, b = self.separation.update(t, snap.p3[idx])
             stats.min_phys = min(stats.min_phys, dphys)
+            stats.min_margined = min(stats.min_margined, dphys - self.separation.margin)
             if b is not None:
                 breaches.append(b)
+            if snap.p3_true is not None:
+                dt_true = true_min_separation(snap.p3_true[idx])
+                if dt_true == dt_true:
+                    stats.min_true = min(stats.min_true, dt_true)
         # fleet statistics from flown telemetry
         if self.obstacles:
             stats.min_clear = min(stats.min_clear, self.obstacles.min_clearance(p))
@@ -323,11 +340,17 @@ class OuterLoop:
         goal = self.goal
         tick = Tick(t=t, idx=idx, alive=alive, p3=snap.p3, v3=snap.v3, u=u, bounds=law.bounds,
                     setpoint=sp.recorded, topo=topo, leader=leader, ages=np.where(alive, now - raw.pos_t, np.nan),
-                    radius=law.ctrl.radius, periods=self.times.period, goal=goal)
+                    radius=law.ctrl.radius, periods=self.times.period, goal=goal, snap=snap)
         for o in self.observers:
             o.on_tick(tick)
         self.hist_t.append(t)
         self.hist_p.append(frames.flatten(snap.p3, dim))
+        self.last_v[idx] = v
+        if snap.p3_true is not None:
+            self.any_truth = True
+            self.hist_p_true.append(frames.flatten(snap.p3_true, dim))
+        else:
+            self.hist_p_true.append(np.full((ctx.n, dim), np.nan))
         # decisions: the mission's goal (every tolerance held for hold_s -> end as after the
         # duration), then safety: monitors, geofence
         offsets = self.offsets
@@ -337,7 +360,7 @@ class OuterLoop:
             log.event("goal reached", detail={k: round(x, 4) for k, x in goal.values.items()})
             ph.add("monitors_record", time.perf_counter() - w4)
             return False
-        outside = geofence_outside(fl.geofence, snap.p3[idx], dim)
+        outside = geofence_outside(fl.geofence, snap.p3[idx], dim, self.fence_margin)
         trig, hit = breach_decision(breaches, fl.act_on, bool(outside.size), fl.on_breach)
         for b in breaches:
             log.event(f"monitor: {b.kind}", detail=b.detail, show=b.kind != "energy_increase" or b in trig)
@@ -361,6 +384,7 @@ class OuterLoop:
             exit=self.exit, ended_by=self.ended_by, policy=self.policy, message=self.message,
             stats=self.stats, times=self.times, phases=self.phases,
             hist_t=np.asarray(self.hist_t), hist_p=np.asarray(self.hist_p) if self.hist_p else np.zeros((0, N, dim)),
+            hist_p_true=np.asarray(self.hist_p_true) if self.any_truth else None, last_v=self.last_v.copy(),
             ctrl=self.full_ctrl if law is None else law.ctrl, full_ctrl=self.full_ctrl,
             monitor=None if law is None else law.monitor, goal=self.goal, watchdog=self.watchdog,
             alive=self.alive, lost=list(self.lost), ideal_p0=self.ideal_p0, v_start=self.v_start)

@@ -37,6 +37,8 @@ class Tick:
         radius: (n,) sensing radii of the law in force [m].
         periods: the loop's tick periods so far [s, run clock] (read only).
         goal: the goal tracker or None.
+        snap: the tick's :class:`~fleetctl.runtime.states.Snapshot` (raw telemetry, the
+            filter's σ and a simulator's ground truth beside the state the law used), or None.
     """
 
     t: float
@@ -53,6 +55,7 @@ class Tick:
     radius: np.ndarray
     periods: list
     goal: object
+    snap: object = None
 
 
 class Recorder:
@@ -69,9 +72,19 @@ class Recorder:
         u_full[k.idx] = k.u
         sp_full = np.full((N, dim), np.nan)
         sp_full[k.idx] = k.setpoint
+        extra = {}
+        if k.leader is not None:
+            extra["leader_p"] = k.leader.p
+        sn = getattr(k, "snap", None)
+        if sn is not None:
+            if sn.p3_raw is not None:  # a state filter ran: the telemetry it started from
+                extra["p_raw"] = frames.flatten(sn.p3_raw, dim)
+                extra["v_raw"] = frames.flatten(sn.v3_raw, dim)
+            if sn.p3_true is not None:  # a simulator's ground truth (never used for control)
+                extra["p_true"] = frames.flatten(sn.p3_true, dim)
+                extra["v_true"] = frames.flatten(sn.v3_true, dim)
         self.rec.tick(t=round(k.t, 5), p=frames.flatten(k.p3, dim), v=frames.flatten(k.v3, dim), u=u_full,
-                      setpoint=sp_full, alive=k.alive, telemetry_age_s=k.ages,
-                      **({"leader_p": k.leader.p} if k.leader is not None else {}))
+                      setpoint=sp_full, alive=k.alive, telemetry_age_s=k.ages, **extra)
 
     def on_idle(self, k: Tick) -> None:
         self.rec.maybe_flush()

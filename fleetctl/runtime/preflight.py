@@ -40,6 +40,7 @@ MSG_LOCAL_POSITION_NED = 32
 MSG_GPS_GLOBAL_ORIGIN = 49
 MSG_HOME_POSITION = 242
 ROVER_FORMUP_SLACK_M = 0.3  # rovers' tracking slack on top of min_separation
+TRUTH_HZ_MAX = 20.0         # ground truth at the loop rate, at most this (records only)
 
 
 @dataclass(frozen=True, eq=False)
@@ -120,7 +121,8 @@ def locate(ctx: FlightContext):
     (N, 3) [m], ref GeoPoint or None)."""
     link, keys, N = ctx.link, list(ctx.keys), ctx.n
     if ctx.opts.streams == "tuned":
-        link.request_streams(keys, default_stream_rates(ctx.rate_hz))
+        # ground truth (HIL_STATE_QUATERNION) from simulators that have it, for the records
+        link.request_streams(keys, default_stream_rates(ctx.rate_hz, truth_hz=min(ctx.rate_hz, TRUTH_HZ_MAX)))
     else:  # PX4's own onboard rates (benchmark baseline): only make sure positions stream
         link.request_streams(keys, {MSG_LOCAL_POSITION_NED: 30.0})
     link.request_message(keys, MSG_GPS_GLOBAL_ORIGIN)
