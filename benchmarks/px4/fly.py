@@ -1,0 +1,225 @@
+"""Fly missions with ``fleetctl run`` on a real PX4 SITL fleet, several runs each, and tabulate.
+
+    python benchmarks/px4/fly.py missions/quickstart.yaml --vehicles 7 --tuning tuned --runs 3 \
+        --out OUT [--first 0] [--stagger 3] [--force] [--duration S] [--run-arg=--formup=skip]
+    python benchmarks/px4/fly.py MISSION ... --set flight.state_filter=raw --label raw   # a variant
+    python benchmarks/px4/fly.py --table OUT [OUT ...]       # median [min, max] per mission and tuning
+
+Boots ``--vehicles`` PX4 SIH instances one at a time (``<px4-sitl>/start 1 OUT/px4/iK K``,
+``--stagger`` s apart: SIH seeds its noise with a constant, so instances booted at the same
+moment share their noise and their estimate errors; see docs/px4_reference.md), waits until
+every console says "Ready for takeoff", then flies each mission ``--runs`` times on the same
+fleet (``fleetctl run MISSION --connect px4-sitl:N@14540+FIRST --out OUT/<mission>/rK --live
+plain``; the runs arm at different moments, so each sees another noise realisation), and stops
+the fleet. ``--set PATH=VALUE`` (repeatable; VALUE is YAML) flies a variant of each mission
+(written to ``OUT/missions/``), e.g. the outer loop with one of its choices switched off.
+Every run's summary.json stays in its directory; ``OUT/runs.jsonl`` gets one line
+per run (the figures of :func:`figures`). ``--table`` prints the per-mission distributions.
+
+PX4 instances use fixed UDP ports and ``/tmp/px4-sock-<i>``: run this where nobody else uses
+the instance range (or in a private network and mount namespace). Never imports sitl_mock.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[2]
+PX4_SITL = Path(os.environ.get("FLEETCTL_PX4_SITL") or REPO.parent / "shared" / "px4-sitl")
+TUNINGS = {
+    "tuned": {"EKF2_ACC_NOISE": "1.0", "EKF2_GYR_NOISE": "0.09"},
+    "px4-default": {},
+}
+
+
+def boot(n: int, first: int, tuning: str, workdir: Path, stagger: float, params: dict) -> list[Path]:
+    """Start instances first..first+n-1 one at a time; returns their work directories."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("PX4_PARAM_")}
+    for k, v in {**TUNINGS[tuning], **params}.items():
+        env[f"PX4_PARAM_{k}"] = str(v)
+    dirs = []
+    for k in range(n):
+        if k:
+            time.sleep(stagger)
+        d = workdir / f"i{first + k}"
+        r = subprocess.run([str(PX4_SITL / "start"), "1", str(d), str(first + k)], env=env,
+                           capture_output=True, text=True)
+        if r.returncode != 0:
+            stop(dirs)
+            raise SystemExit(f"fly.py: start of instance {first + k} failed: {(r.stderr or r.stdout).strip()}")
+        dirs.append(d)
+    t_end = time.monotonic() + 60
+    while time.monotonic() < t_end:
+        if all("Ready for takeoff" in (d / str(first + k) / "out.log").read_text(errors="replace")
+               for k, d in enumerate(dirs)):
+            time.sleep(1.0)
+            return dirs
+        time.sleep(0.5)
+    stop(dirs)
+    raise SystemExit("fly.py: not every instance said 'Ready for takeoff' within 60 s")
+
+
+def stop(dirs) -> None:
+    for d in dirs:
+        subprocess.run([str(PX4_SITL / "stop"), str(d)], capture_output=True)
+
+
+def figures(s: dict) -> dict:
+    """The per-run figures compared across runs (from summary.json)."""
+    ideal = s.get("ideal") or {}
+    fl = ideal.get("flown_vs_ideal") or {}
+    return {
+        "exit": s.get("exit"), "message": s.get("message"), "ended_by": s.get("ended_by"),
+        "duration_s": s.get("duration_s"),
+        "min_sep": s.get("min_physical_separation"),
+        "min_sep_true": s.get("min_true_separation"),
+        "edges_lost": s.get("edges_lost"), "connected": s.get("connected_throughout"),
+        "v_spread": s.get("final_velocity_spread"), "p_spread": s.get("final_position_spread"),
+        "leader_v_err": s.get("leader_velocity_error_final"),
+        "ideal_rms": ideal.get("distance_rms_m"), "ideal_final": ideal.get("distance_final_m"),
+        "ideal_true_rms": ideal.get("true_distance_rms_m"),
+        "ideal_min_sep": (fl.get("min_pair_distance") or {}).get("ideal"),
+        "min_pair": s.get("min_pair_distance"),
+        "ideal_edges_lost": (fl.get("edges_lost") or {}).get("ideal"),
+        "late_setpoints": (s.get("loop") or {}).get("late_setpoints"),
+    }
+
+
+def variant(path: str, sets: list, out: Path, label: str) -> str:
+    """``path`` with the ``--set`` overrides applied, written under ``out/missions``."""
+    if not sets:
+        return path
+    import yaml
+
+    d = yaml.safe_load(Path(path).read_text())
+    for item in sets:
+        key, _, val = item.partition("=")
+        node = d
+        parts = key.split(".")
+        for k in parts[:-1]:
+            node = node.setdefault(k, {})
+        node[parts[-1]] = yaml.safe_load(val)
+    dst = out / "missions" / f"{Path(path).stem}{'-' + label if label else ''}.yaml"
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    dst.write_text(yaml.safe_dump(d, sort_keys=False))
+    return str(dst)
+
+
+def fly(args) -> int:
+    out = Path(args.out).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    params = dict(p.split("=", 1) for p in args.param)
+    dirs = boot(args.vehicles, args.first, args.tuning, out / "px4", args.stagger, params)
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(REPO) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    try:
+        variants = [(args.label, list(args.set))]
+        for v in args.variant:  # LABEL:PATH=VALUE;PATH=VALUE
+            lab, _, rest = v.partition(":")
+            variants.append((lab, [x for x in rest.split(";") if x] + list(args.set)))
+        if args.variant and not args.label and not args.set:
+            variants = variants[1:]
+        for m0 in args.missions:
+            name = Path(m0).stem
+            for k in range(args.runs):
+                for label, sets in variants:  # interleaved: the variants see the same machine load
+                    m = variant(m0, sets, out, label)
+                    sub = f"{name}{'-' + label if label else ''}"
+                    rd = out / sub / f"r{k + 1}"
+                    cmd = [sys.executable, "-m", "fleetctl", "run", str(m), "--connect",
+                           f"px4-sitl:{args.vehicles}@{14540 + args.first}", "--out", str(rd), "--live", "plain",
+                           "--wait", "30"]
+                    if args.force:
+                        cmd.append("--force")
+                    if args.duration:
+                        cmd += ["--duration", str(args.duration)]
+                    cmd += args.run_arg
+                    t0 = time.monotonic()
+                    r = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=REPO)
+                    rd.parent.mkdir(parents=True, exist_ok=True)
+                    (rd.parent / f"r{k + 1}.log").write_text(r.stdout + r.stderr)
+                    try:
+                        s = json.loads((rd / "summary.json").read_text())
+                    except OSError:
+                        s = {"exit": f"no summary (exit {r.returncode})", "message": (r.stderr or "").strip()[-300:]}
+                    row = {"mission": name, "tuning": args.tuning, "run": k + 1, "rc": r.returncode,
+                           "wall_s": round(time.monotonic() - t0, 1), "label": label, **figures(s)}
+                    with open(out / "runs.jsonl", "a") as f:
+                        f.write(json.dumps(row) + "\n")
+                    print(json.dumps(row), flush=True)
+                    time.sleep(args.pause)
+    finally:
+        stop(dirs)
+    return 0
+
+
+def _dist(xs, fmt="{:.2f}"):
+    xs = [x for x in xs if isinstance(x, (int, float)) and x is not None]
+    if not xs:
+        return "-"
+    med = statistics.median(xs)
+    if len(xs) == 1:
+        return fmt.format(med)
+    return f"{fmt.format(med)} [{fmt.format(min(xs))}, {fmt.format(max(xs))}]"
+
+
+def table(paths) -> int:
+    rows = []
+    for p in paths:
+        with open(Path(p) / "runs.jsonl") as f:
+            rows += [json.loads(line) for line in f if line.strip()]
+    groups: dict = {}
+    for r in rows:
+        groups.setdefault((r["mission"], r["tuning"], r.get("label") or ""), []).append(r)
+    print("| mission | tuning | label | runs | ok (exit 0) | min sep (m) | ideal | true min sep | edges lost (ideal) "
+          "| connected | v spread | p spread | leader v err | dist to ideal RMS (m) | aborts |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for (m, t, lab), g in sorted(groups.items()):
+        ok = sum(1 for r in g if r["rc"] == 0)
+        aborts = "; ".join(sorted({(r.get("message") or "")[:60] for r in g if r["rc"] != 0})) or "-"
+        print(f"| {m} | {t} | {lab} | {len(g)} | {ok} | {_dist([r['min_sep'] for r in g])} | "
+              f"{_dist([r.get('ideal_min_sep') for r in g])} | {_dist([r.get('min_sep_true') for r in g])} | "
+              f"{_dist([r['edges_lost'] for r in g], '{:.0f}')} ({_dist([r.get('ideal_edges_lost') for r in g], '{:.0f}')}) | "
+              f"{sum(1 for r in g if r['connected'])}/{len(g)} | {_dist([r['v_spread'] for r in g])} | "
+              f"{_dist([r['p_spread'] for r in g])} | {_dist([r.get('leader_v_err') for r in g])} | "
+              f"{_dist([r['ideal_rms'] for r in g])} | {aborts} |")
+    return 0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("missions", nargs="*")
+    ap.add_argument("--vehicles", "-n", type=int, default=7)
+    ap.add_argument("--first", type=int, default=0, help="first PX4 instance (0-9)")
+    ap.add_argument("--tuning", "-t", choices=sorted(TUNINGS), default="tuned")
+    ap.add_argument("--runs", "-r", type=int, default=3)
+    ap.add_argument("--out", "-o")
+    ap.add_argument("--stagger", type=float, default=3.0, help="s between instance boots")
+    ap.add_argument("--pause", type=float, default=2.0, help="s between runs")
+    ap.add_argument("--force", action="store_true")
+    ap.add_argument("--duration", type=float)
+    ap.add_argument("--param", action="append", default=[], help="extra PX4 parameter NAME=VALUE at boot")
+    ap.add_argument("--run-arg", action="append", default=[], help="extra fleetctl run argument")
+    ap.add_argument("--set", action="append", default=[], metavar="PATH=VALUE",
+                    help="mission override, e.g. flight.state_filter=raw (YAML value)")
+    ap.add_argument("--variant", action="append", default=[], metavar="LABEL:PATH=VALUE;...",
+                    help="fly this variant too, interleaved run by run with the others")
+    ap.add_argument("--label", default="", help="label of this batch in runs.jsonl (e.g. the loop variant)")
+    ap.add_argument("--table", nargs="+", metavar="OUT", help="tabulate earlier OUT directories")
+    a = ap.parse_args(argv)
+    if a.table:
+        return table(a.table)
+    if not a.missions or not a.out:
+        ap.error("give MISSION(s) and --out (or --table OUT ...)")
+    return fly(a)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
