@@ -2,16 +2,17 @@
 
 :func:`flight_summary` takes what the phases returned (preflight's theorem report, the outer
 loop's :class:`~fleetctl.runtime.loop.LoopOutcome`, or None when the flight never got there)
-and computes every key from those explicit inputs. :func:`compare_ideal` runs ``fleetctl sim``
-from the flown initial state for the ``ideal`` key: the distance between the flown and the
-ideal trajectories (estimated and, with a simulator's ground truth, true) and the flight's
-figures beside the ideal run's (:data:`COMPARED`); :func:`ideal_line` says it in one line.
+and computes every key from those explicit inputs: the common keys with the one summary builder
+(:func:`fleetctl.sim.summary.build_summary`, the definitions ``fleetctl sim`` and the compiled
+engine use) from the figures the outer loop fed :class:`~fleetctl.runtime.stats.FleetStats`
+and the last tick's state of the vehicles still flying. :func:`compare_ideal` runs
+``fleetctl sim`` from the flown initial state for the ``ideal`` key: the distance between the
+flown and the ideal trajectories (estimated and, with a simulator's ground truth, true) and the
+flight's figures beside the ideal run's (:data:`COMPARED`); :func:`ideal_line` says it in one line.
 
 Flown figures come from the states the law used (the state filter's output); the true
 minimum separation (``min_true_separation``) from a simulator's ground truth when at least two
-vehicles send it (over those that do; null otherwise); ground truth is never used for
-control. A known difference from ``fleetctl sim``'s summary kept as it is: ``n_switches``
-counts every tick whose topology update returned a new object.
+vehicles send it (over those that do; null otherwise); ground truth is never used for control.
 """
 
 from __future__ import annotations
@@ -20,8 +21,8 @@ import math
 
 import numpy as np
 
-from fleetctl import metrics
 from fleetctl.link import frames
+from fleetctl.sim.summary import RUN_KEYS, build_summary
 from fleetctl.state import FleetState
 
 
@@ -74,47 +75,19 @@ def flight_summary(mission, *, wall_s: float, theorem, flown, exit: str | None, 
         v_last = flown.last_v
     mon = None if mon_obj is None else mon_obj.summary()
     leader = flown.ctrl.leader(hist_t[-1]) if flown is not None and len(hist_t) else None
-    track = vel_err = None
-    if leader is not None and last is not None:
-        h = flown.full_ctrl.informed
-        if np.any(h & fin):
-            off = np.zeros((N, dim)) if m.offsets is None else np.asarray(m.offsets, float)
-            track = float(np.max(np.linalg.norm(last[h & fin] - off[h & fin] - leader.p, axis=1)))
-        vel_err = float(np.max(np.linalg.norm(v_last[fin] - leader.v, axis=1)))
-    e0, e1 = s.e0, s.e_last
     goal = None if flown is None else flown.goal
-    return {
-        "mission": m.name, "law": m.law, "n_agents": N, "dim": dim,
-        "duration_s": float(hist_t[-1]) if len(hist_t) else 0.0,
-        "dt": 1.0 / float(fl.rate_hz), "steps": int(len(times.latency)), "seed": int(m.seed), "n_draws": 1,
-        "wall_s": round(wall_s, 3),
-        "min_pair_distance": _finite(s.min_pair),
-        "min_physical_separation": _finite(s.min_phys),
-        "min_separation_margined": _finite(s.min_margined),
-        "separation_margin_m": 2.0 * float(fl.position_uncertainty),
-        "min_true_separation": _finite(s.min_true),
-        "truth_vehicles": int(truth_vehicles),
-        "min_obstacle_clearance": _finite(s.min_clear),
-        "edges_lost": s.edges_lost, "edges_added": s.edges_added,
-        "edges_initial": s.edges_initial, "edges_final": s.edges_final,
-        "record_every": 1,
-        "n_switches": s.switches,
-        "connected_throughout": None if mon is None else mon["breach_ticks"]["connectivity"] == 0,
-        "strongly_connected_throughout": (None if mon is None or m.law != "flocking-directed"
-                                          else mon["breach_ticks"]["connectivity"] == 0),
-        "max_input_ratio": None if mon is None else mon["max_input_ratio"],
-        "clamp_engaged_steps": s.clamp,
-        "final_velocity_spread": None if v_last is None else metrics.velocity_spread(v_last[fin]),
-        "final_position_spread": None if last is None else metrics.position_spread(last[fin]),
-        "energy_initial": e0, "energy_final": e1,
-        "energy_increase_max": None if mon is None else mon["max_energy_increase"],
-        "energy_increase_max_relative": (None if mon is None or e0 is None or mon["max_energy_increase"] is None
-                                         else mon["max_energy_increase"] / max(abs(e0), 1e-12)),
-        "min_sigma": s.min_sigma,
-        "leader_tracking_error_final": track, "leader_velocity_error_final": vel_err,
-        "theorem_conditions": theorem,
-        "goal": None if m.goal is None else m.goal.model_dump(),
-        "goal_reached_t": None if goal is None else goal.reached_t,
+    # the common keys: over the vehicles still flying at the end (fin)
+    common = build_summary(
+        mission, s.totals(), n_agents=N, dim=dim, duration_s=float(hist_t[-1]) if len(hist_t) else 0.0,
+        dt=1.0 / float(fl.rate_hz), steps=int(len(times.latency)), seed=int(m.seed), n_draws=1, record_every=1,
+        p=None if last is None else last[fin], v=None if v_last is None else v_last[fin], leader=leader, agents=fin,
+        theorem=theorem, goal_reached_t=None if goal is None else goal.reached_t, wall_s=round(wall_s, 3))
+    # run's own separation figures, placed among the common keys (RUN_KEYS)
+    sep = {"min_physical_separation": _finite(s.min_phys), "min_separation_margined": _finite(s.min_margined),
+           "separation_margin_m": 2.0 * float(fl.position_uncertainty), "min_true_separation": _finite(s.min_true),
+           "truth_vehicles": int(truth_vehicles)}
+    out = {
+        **common.to_dict(RUN_KEYS, extra=sep),
         # run-only keys
         "exit": exit, "message": message,
         "ended_by": ended_by if exit == "success" else None,
@@ -127,6 +100,8 @@ def flight_summary(mission, *, wall_s: float, theorem, flown, exit: str | None, 
         "events": events[-200:],
         "ideal": ideal,
     }
+    fill_flown(ideal, out)
+    return out
 
 
 #: the figures the ``ideal`` block sets beside the ideal run's: (summary key, short label)
@@ -142,7 +117,7 @@ def _distances(hist_t, hist_p, ts, ps) -> np.ndarray:
     return np.linalg.norm(hist_p - ps[j], axis=2)
 
 
-def compare_ideal(mission, flown, summary: dict | None = None) -> dict | None:
+def compare_ideal(mission, flown, keep: list | None = None) -> dict | None:
     """The flight against ``fleetctl sim`` from the same initial state (the mission positions
     when formed up there, else the flown t = 0 positions; the commanded initial velocities),
     over the flown duration.
@@ -152,8 +127,10 @@ def compare_ideal(mission, flown, summary: dict | None = None) -> dict | None:
     same ``true_distance_*`` for a simulator's ground truth (null without), ``true_min_pair_distance``
     (truth in the mission frame, like ``min_pair_distance``), and ``flown_vs_ideal``: per figure of
     :data:`COMPARED` ``{"flown", "ideal"}`` (``min_separation`` adds ``"true"`` and ``"ratio"``
-    flown/ideal), the flown values from ``summary`` (:func:`flight_summary`'s dict). None for
-    fewer than 2 ticks, after a lost vehicle, or for N > 50."""
+    flown/ideal), the flown values null until :func:`flight_summary` fills them in
+    (:func:`fill_flown`). None for
+    fewer than 2 ticks, after a lost vehicle, or for N > 50. ``keep``: a list the ideal run
+    (SimResult) is appended to, for the run's figures."""
     if flown is None or len(flown.hist_t) < 2 or flown.lost or mission.n_agents > 50:
         return None
     try:
@@ -165,6 +142,8 @@ def compare_ideal(mission, flown, summary: dict | None = None) -> dict | None:
         st = FleetState(0.0, p0, v0)
         dur = float(hist_t[-1])
         res = simulate(mission, duration=max(dur, mission.model.dt * 2), state=st, record_every=1, check=False)
+        if keep is not None:
+            keep.append(res)
         ts, ps = np.asarray(res.t), np.asarray(res.p)
         d = _distances(hist_t, hist_p, ts, ps)
         out = {"distance_rms_m": float(np.sqrt(np.mean(d ** 2))), "distance_max_m": float(d.max()),
@@ -183,11 +162,8 @@ def compare_ideal(mission, flown, summary: dict | None = None) -> dict | None:
         ideal = res.summary
         fv = {}
         for key, _ in COMPARED:
-            fv[key] = {"flown": None if summary is None else summary.get(key), "ideal": ideal.get(key)}
-        ms = fv["min_pair_distance"]
-        ms["true"] = out["true_min_pair_distance"]
-        ms["ratio"] = (ms["flown"] / ms["ideal"] if isinstance(ms["flown"], (int, float)) and ms["ideal"]
-                       else None)
+            fv[key] = {"flown": None, "ideal": ideal.get(key)}
+        fv["min_pair_distance"].update(true=out["true_min_pair_distance"], ratio=None)
         out["flown_vs_ideal"] = fv
         out["note"] = ("flown vs fleetctl sim from the same initial state (mission positions when formed up there, "
                        "else flown t=0 positions; commanded initial velocities), over the flown duration; "
@@ -195,6 +171,18 @@ def compare_ideal(mission, flown, summary: dict | None = None) -> dict | None:
         return out
     except Exception as e:  # informative only
         return {"error": f"{type(e).__name__}: {e}"}
+
+
+def fill_flown(ideal: dict | None, summary: dict) -> None:
+    """Set the flown values of :func:`compare_ideal`'s ``flown_vs_ideal`` from ``summary``
+    (:func:`flight_summary`'s dict) and the min-separation ratio flown/ideal; in place."""
+    if not ideal or "flown_vs_ideal" not in ideal:
+        return
+    fv = ideal["flown_vs_ideal"]
+    for key, _ in COMPARED:
+        fv[key]["flown"] = summary.get(key)
+    ms = fv["min_pair_distance"]
+    ms["ratio"] = ms["flown"] / ms["ideal"] if isinstance(ms["flown"], (int, float)) and ms["ideal"] else None
 
 
 def ideal_line(ideal: dict | None) -> str:
