@@ -7,13 +7,16 @@
 * ``mission_dict`` fixture: a small valid mission as a dict (copy per test), to derive bad
   missions from.
 * ``REPO`` / ``MISSIONS``: paths of the checkout and of ``missions/``.
+* ``px4`` fixture: real PX4 SITL fleets (``tests/px4sitl.py``), see the section at the end.
 """
 
 from __future__ import annotations
 
+import atexit
 import copy
 import os
 import socket
+import time
 from pathlib import Path
 
 import pytest
@@ -99,3 +102,105 @@ def mission_dict():
 
 def worker_id() -> str:
     return os.environ.get("PYTEST_XDIST_WORKER", "gw0")
+
+
+# ---------------------------------------------------------------------------- PX4 SITL
+# Real PX4 (tests/px4sitl.py). Every PX4 test is marked ``px4`` and ``xdist_group("px4")``
+# (pyproject's ``--dist loadgroup`` puts them all on one worker: instances use fixed ports).
+# Without ../shared/px4-sitl they fail with one line; FLEETCTL_PX4=off skips them.
+# FLEETCTL_PX4_FIRST (default 0) is the first PX4 instance the suite uses.
+
+_REPORTS = pytest.StashKey[dict]()
+
+
+@pytest.hookimpl(wrapper=True, tryfirst=True)
+def pytest_runtest_makereport(item, call):
+    rep = yield
+    item.stash.setdefault(_REPORTS, {})[rep.when] = rep
+    return rep
+
+
+class Px4Fleets:
+    """At most one booted PX4 fleet at a time, reused by the next test that asks for the same
+    :class:`~px4sitl.FleetSpec` (size, tuning, parameters) while it is healthy: every instance
+    alive, disarmed, on the ground and armable again (PX4 re-arms after landing). A fleet a test
+    killed an instance of, or that was in use when a test failed, is restarted; so is one whose
+    vehicles landed more than :attr:`FAR_M` from where they booted (a boot, 5-8 s, is quicker
+    than flying back in layers at 2 m/s)."""
+
+    FAR_M = 12.0
+
+    def __init__(self, first: int):
+        self.first = first
+        self.current = None
+        self.boots: list = []   # (spec description, seconds to ready)
+
+    def get(self, n: int, tuning: str, params: dict | None):
+        from px4sitl import FleetSpec, Px4Error, Px4Fleet, default_workdir
+
+        spec = FleetSpec.make(n, tuning, params, self.first)
+        f = self.current
+        if f is not None and (f.spec != spec or f.dirty or not f.all_alive()):
+            self.close()
+        if self.current is not None:
+            try:
+                self.current.wait_ready(15.0)
+                if self.current.max_offset_m() <= self.FAR_M:
+                    return self.current
+            except Px4Error:
+                pass
+            self.close()
+        f = Px4Fleet(spec, default_workdir(self.first))
+        f.dirty = False
+        self.current = f
+        f.start()
+        self.boots.append((spec.describe(), round(f.boot_s, 2)))
+        return f
+
+    def close(self) -> None:
+        if self.current is not None:
+            self.current.stop()
+            self.current = None
+
+
+@pytest.fixture(scope="session")
+def px4_fleets():
+    """The session's :class:`Px4Fleets`; fails (one line) when PX4 SITL is missing, skips
+    when FLEETCTL_PX4=off."""
+    if os.environ.get("FLEETCTL_PX4", "").lower() in ("off", "0", "no"):
+        pytest.skip("FLEETCTL_PX4=off: real PX4 SITL tests skipped")
+    from px4sitl import px4_available
+
+    why = px4_available()
+    if why:
+        pytest.fail(why, pytrace=False)
+    fleets = Px4Fleets(int(os.environ.get("FLEETCTL_PX4_FIRST", "0")))
+    atexit.register(fleets.close)  # also when the session dies without its teardown
+    try:
+        yield fleets
+    finally:
+        fleets.close()
+
+
+@pytest.fixture
+def px4(request, px4_fleets, tmp_path):
+    """Callable: ``px4(n=3, tuning="tuned", params=None) -> Px4Fleet``, ready to fly (see
+    :class:`Px4Fleets`). When the test fails, the fleet is stopped and its console logs and the
+    ULogs written during the test are left in ``tmp_path/px4-logs``."""
+    used = []
+    since = time.time()
+
+    def get(n: int = 3, tuning: str = "tuned", params: dict | None = None):
+        f = px4_fleets.get(n, tuning, params)
+        used.append(f)
+        return f
+
+    yield get
+    reps = request.node.stash.get(_REPORTS, {})
+    failed = any(r.failed for r in reps.values())
+    for f in used:
+        if failed or f.killed:
+            f.dirty = True
+        if failed:
+            px4_fleets.close()   # stopped first: PX4 closes its ULog
+            f.collect_logs(tmp_path / "px4-logs", since_wall=since)

@@ -367,9 +367,87 @@ def test_end_flight_lands_confirms_and_reports_what_stays_up():
     ctx = context(flock(), opts=RunOptions(live="off", land_timeout_s=2.0), refuse_land={2})
     assert end_flight(ctx, FleetStatus(arm_sent=True)) == "landing not confirmed for 2"
     assert events(ctx)[-1] == "landing not confirmed"
-    # a lost vehicle is not waited for
+    # a lost vehicle is not waited for: Hold and Land with confirmation go to the live ones,
+    # the lost one gets a single unconfirmed LAND
     ctx = context(flock(), opts=RunOptions(live="off", land_timeout_s=2.0), refuse_land={2})
     assert end_flight(ctx, FleetStatus(arm_sent=True, alive=np.array([True, False, True]))) == ""
+    cmds = ctx.link.commands
+    assert ("mode", "HOLD", [1, 3]) in cmds and not any(c[0] == "mode" and 2 in c[2] for c in cmds)
+    assert (CMD_LAND, (), [1, 3]) in cmds and (CMD_LAND, (), [2]) in cmds
+    assert "lost vehicles told to land (unconfirmed)" in events(ctx) and events(ctx)[-1] == "landed and disarmed"
+
+
+class ModeLink(FakeLink):
+    """Vehicles on the ground, disarmed; PX4-like prearm bit: after a switch to HOLD, the
+    vehicles in ``armable_in_hold`` report armable at their next SYS_STATUS (1 Hz)."""
+
+    def __init__(self, clock, p_ned, modes, armable_in_hold, first_status=()):
+        super().__init__(clock, p_ned)
+        for k, m, t in zip(self.keys, modes, first_status or [0.0] * len(modes)):
+            v = self.vehicles[k]
+            v.armed, v.landed_state, v.mode = False, 1, m
+            # no SYS_STATUS before t: armable unknown (None)
+            v.sys_status_t, v.armable = (t - 1.0, None) if t > 0 else (0.0, m == "HOLD")
+        self.armable_in_hold = set(armable_in_hold)
+
+    def _step(self, h):
+        super()._step(h)
+        t = self.clock.t
+        for k, v in self.vehicles.items():
+            if t - v.sys_status_t >= 1.0:
+                v.sys_status_t = t
+                v.armable = v.mode == "HOLD" and (k.sysid in self.armable_in_hold or v.armable)
+
+    def set_mode(self, keys, mode, *, timeout=None):
+        for k in keys:
+            self.vehicles[k].mode = mode
+        return super().set_mode(keys, mode, timeout=timeout)
+
+
+def test_disarmed_vehicles_that_cannot_arm_in_their_mode_go_to_hold_first():
+    """PX4 after an offboard-loss failsafe landing sits disarmed in OFFBOARD and cannot arm
+    there: preflight switches it to Hold and reads the prearm bit again; a vehicle that still
+    cannot arm stays refused (locate's check), one already in Hold is left alone. The decision
+    waits for every vehicle's first SYS_STATUS (vehicle 3's comes at 0.5 s)."""
+    m = flock()
+    clock = FakeClock()
+    link = ModeLink(clock, [(0, 0, 0), (0, 2, 0), (2, 0, 0)], ["HOLD", "OFFBOARD", "POSCTL"], armable_in_hold={2},
+                    first_status=(0.0, 0.0, 0.5))
+    log = EventLog(LiveView("off"))
+    log.attach(clock, None)
+    ctx = FlightContext(mission=m, opts=RunOptions(live="off"), link=link, clock=clock, rec=None, log=log,
+                        interrupt=Interrupt(), mock=None, is_rover=agent_kinds(m)).with_vehicles(link.keys)
+    stuck = preflight.hold_unarmable(ctx)
+    assert [k.sysid for k in stuck] == [2, 3]
+    assert ("mode", "HOLD", [2, 3]) in link.commands and "not armable in its mode: to Hold first" in events(ctx)
+    t = {k.sysid: link.vehicles[k] for k in link.keys}
+    assert t[2].armable is True and t[2].mode == "HOLD"
+    assert t[3].armable is False and clock.t == pytest.approx(3.5, abs=0.05)  # waited, then gave up
+    n = len(link.commands)
+    assert preflight.hold_unarmable(ctx) == [] and len(link.commands) == n  # in Hold already: a real refusal
+
+
+def test_ctrl_c_during_arming_does_not_take_off():
+    from fleetctl.link.mavlink import CMD_TAKEOFF
+    from fleetctl.runtime.context import Interrupted
+    from fleetctl.runtime.takeoff import takeoff
+
+    ctx = context(flock())
+    link = ctx.link
+    plain = link.command
+
+    def command(keys, command, params=(), **kw):  # the signal arrives while ARM is answered
+        if command == CMD_ARM:
+            ctx.interrupt.count = 1
+        return plain(keys, command, params, **kw)
+
+    link.command = command
+    status = FleetStatus()
+    pre = start_of(ctx)
+    with pytest.raises(Interrupted):
+        takeoff(ctx, pre.target_p, pre.alt, True, status)
+    assert status.arm_sent and any(c[0] == CMD_ARM for c in link.commands)
+    assert not any(c[0] == CMD_TAKEOFF for c in link.commands)
 
 
 def test_summary_before_the_loop_has_every_key_and_no_figures():

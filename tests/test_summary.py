@@ -327,3 +327,32 @@ def test_n_switches_counts_edge_set_changes_not_new_topology_objects():
     reb = simulate(m, record_every=1, check=False, controller=Rebuilding(flight_controller(m))).summary
     assert reb["n_switches"] == ref["n_switches"] >= 1
     assert reb == {**ref, "wall_s": reb["wall_s"]}
+
+
+def test_the_ideal_block_measures_ground_truth_against_the_ideal_run():
+    """With a simulator's ground truth (PX4 SIH's HIL_STATE_QUATERNION) the ideal block gives the
+    true distance to the ideal run and the true minimum separation; the flown values come from
+    the summary (fill_flown)."""
+    from fleetctl.runtime.summary import compare_ideal, fill_flown
+
+    m = mission_from_dict({
+        "name": "still", "law": "flocking", "dim": 2, "duration": 2.0, "dt": 0.05,
+        "agents": {"count": 3, "sensing_radius": 6.0,
+                   "initial": {"position": [[0, 0], [3, 0], [0, 3]], "velocity": [[0, 0]] * 3}},
+        "potential": {"kind": "flocking", "desired_distance": 3.0, "psi_max": 1.0}, "hysteresis": 1.0})
+    t = np.arange(40) * 0.05
+    p = np.repeat(np.array([[0.0, 0.0], [3.0, 0.0], [0.0, 3.0]])[None], len(t), 0)
+    truth = p + np.array([0.2, 0.0])
+    truth[:, 1] -= [0.5, 0.0]          # the truth of vehicle 2 is 0.5 m closer to vehicle 1
+    flown = SimpleNamespace(hist_t=t, hist_p=p, lost=[], ideal_p0=None, v_start=None, hist_p_true=truth)
+    ideal = compare_ideal(m, flown)
+    assert "error" not in ideal, ideal
+    assert ideal["true_min_pair_distance"] == pytest.approx(2.5)
+    # the ideal run from rest at the desired spacing stays put: the truth is off by 0.2 m (0.5 m for 2)
+    assert ideal["true_distance_max_m"] == pytest.approx(np.hypot(0.2 - 0.5, 0.0), abs=0.02)
+    assert ideal["distance_max_m"] < 0.02
+    fv = ideal["flown_vs_ideal"]
+    assert fv["min_pair_distance"]["flown"] is None and fv["min_pair_distance"]["true"] == pytest.approx(2.5)
+    fill_flown(ideal, {"min_pair_distance": 1.5, "edges_lost": 2})
+    assert fv["min_pair_distance"]["ratio"] == pytest.approx(1.5 / fv["min_pair_distance"]["ideal"])
+    assert fv["edges_lost"] == {"flown": 2, "ideal": 0}

@@ -20,6 +20,8 @@ from fleetctl.link.frames import GeoPoint
 from fleetctl.link.mirror import MirrorSet
 from fleetctl.link.transport import LinkSpec
 
+MAV_AUTOPILOT_PX4 = 12
+
 # HEARTBEAT types of vehicles that drive in the plane (MAV_TYPE_GROUND_ROVER, MAV_TYPE_SURFACE_BOAT)
 ROVER_TYPES = frozenset({10, 11})
 
@@ -105,12 +107,17 @@ class Telemetry:
 
     @property
     def armable(self) -> bool | None:
-        """PX4 prearm check bit (MAV_SYS_STATUS_PREARM_CHECK) of SYS_STATUS; None if never seen."""
+        """Prearm check bit (MAV_SYS_STATUS_PREARM_CHECK) of SYS_STATUS; None if never seen.
+
+        PX4 sets it in ``onboard_control_sensors_health`` only, when it can arm in its current
+        mode, and never in ``present`` (src/modules/mavlink/streams/SYS_STATUS.hpp), so for
+        PX4 the health bit is the answer. Other autopilots that do not mark the bit present
+        are assumed armable (arming will tell)."""
         bit = 0x10000000
         if self.sys_status_t == -np.inf:
             return None
-        if not self.sensors_present & bit:
-            return True  # autopilot does not report the bit: assume armable, arming will tell
+        if not self.sensors_present & bit and self.autopilot != MAV_AUTOPILOT_PX4:
+            return True
         return bool(self.sensors_health & bit)
 
     @property

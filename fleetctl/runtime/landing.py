@@ -1,10 +1,11 @@
 """The end of a flight: Hold, then Land (or Return); rovers Hold and disarm; confirmed.
 
 - :func:`end_flight`: the normal end (after the outer loop, a policy, a signal or an abort):
-  multicopters near a rover first fly aside (:func:`clear_landing_spots`), every vehicle goes
-  to HOLD (confirmed), optionally holds ``hold_s``, then multicopters LAND (``end_action:
+  multicopters near a rover first fly aside (:func:`clear_landing_spots`), every live vehicle
+  goes to HOLD (confirmed), optionally holds ``hold_s``, then multicopters LAND (``end_action:
   return``: RTL) and rovers disarm where they are; waits until every live vehicle reports
-  disarmed (disarms explicitly what sits landed but armed). A second Ctrl-C skips the wait.
+  disarmed (disarms explicitly what sits landed but armed). Lost vehicles get one unconfirmed
+  LAND and are not waited for. A second Ctrl-C skips the wait.
 - :func:`land_all`: the short path when take-off fails half way.
 - :func:`disarm_all`: everybody on the ground disarmed, confirmed from heartbeats.
 
@@ -30,35 +31,46 @@ ON_GROUND = 1                     # MAV_LANDED_STATE_ON_GROUND
 
 def end_flight(ctx: FlightContext, status: FleetStatus, hold_s: float = 0.0) -> str:
     """End the flight (see the module docstring). Returns a message for what could not be
-    confirmed ("" when every live vehicle landed and disarmed, or nothing was waited for)."""
+    confirmed ("" when every live vehicle landed and disarmed, or nothing was waited for).
+
+    Only live vehicles are commanded with retries and confirmation: a lost one cannot answer,
+    and waiting for it (3 s for a HOLD heartbeat, 2 s of LAND retries, a second DO_SET_MODE
+    round) delayed the landing of the others by several seconds on PX4. A lost vehicle gets
+    one unconfirmed LAND (it may still hear us) and is left to its own failsafe."""
     ctx.log.phase = "landing"
-    link, keys, log = ctx.link, list(ctx.keys), ctx.log
-    if not keys:
+    link, log = ctx.link, ctx.log
+    if not ctx.keys:
         link.streamer = None
         return ""
     clear_landing_spots(ctx, status)
     link.streamer = None
-    res = link.set_mode(keys, "HOLD")
+    alive = status.alive_mask(ctx.n)
+    live = [k for i, k in enumerate(ctx.keys) if alive[i]]
+    lost = [k for i, k in enumerate(ctx.keys) if not alive[i]]
+    res = link.set_mode(live, "HOLD") if live else {}
     bad = [ctx.name(k) for k, s in res.items() if s != "ok"]
     if bad:
         log.event("hold not confirmed", detail=bad)
     if hold_s > 0:
         wait(ctx, lambda: False, hold_s, allow_interrupt=False)
     air, ground = ctx.by_kind()
-    if ground:  # rovers stop where they are (Hold) and disarm; they do not drive back
-        link.command(ground, CMD_ARM, (0,))
+    air_live, ground_live = [k for k in air if k in live], [k for k in ground if k in live]
+    if ground_live:  # rovers stop where they are (Hold) and disarm; they do not drive back
+        link.command(ground_live, CMD_ARM, (0,))
     cmd = CMD_RTL if ctx.flight.end_action == "return" else CMD_LAND
-    if air:
-        res = link.command(air, cmd)
+    if air_live:
+        res = link.command(air_live, cmd)
         bad = [ctx.name(k) for k, r in res.items() if r != 0]
         if bad:
             log.event("land command not accepted", detail=bad)
-            link.set_mode([k for k in air if res[k] != 0], "LAND")
+            link.set_mode([k for k in air_live if res[k] != 0], "LAND")
         log.event("landing" if cmd == CMD_LAND else "returning")
     else:
         log.event("stopping")
-    alive = status.alive_mask(ctx.n)
-    live = [k for i, k in enumerate(ctx.keys) if alive[i]]
+    lost_air = [k for k in air if k in lost]
+    if lost_air:
+        link.command(lost_air, CMD_LAND, retries=0, timeout=0.1)
+        log.event("lost vehicles told to land (unconfirmed)", detail=[ctx.name(k) for k in lost_air])
     seen = ctx.interrupt.count
 
     def down():

@@ -6,7 +6,8 @@ Steps, each returning what the next needs:
    give each agent a vehicle of its kind (:func:`match_kinds`); returns the keys.
 2. :func:`locate`: request the streams the loop needs (SET_MESSAGE_INTERVAL; the rest down)
    and the origin messages, wait for positions and origins, compute each vehicle's
-   ``origin_enu`` in the mission frame (:mod:`fleetctl.link.frames`), refuse vehicles that are
+   ``origin_enu`` in the mission frame (:mod:`fleetctl.link.frames`), put disarmed vehicles
+   that cannot arm in their mode in Hold (:func:`hold_unarmable`), refuse vehicles that are
    not armable or already armed; returns (origin_enu, reference point).
 3. :func:`prepare`: the state the law starts from (the mission's initial positions when the
    fleet forms up there, else where it is), the rover form-up check, the theorem checks of
@@ -140,16 +141,49 @@ def locate(ctx: FlightContext):
         raise LinkError(f"no local-frame origin from vehicle(s) {', '.join(bad)} (GPS_GLOBAL_ORIGIN / HOME_POSITION); "
                         "declare flight.origins in the mission for vehicles without GPS")
     origin_enu, ref = local_origins(ctx, ctx.ref)
+    hold_unarmable(ctx)
     problems = []
     for i, k in enumerate(keys):
         t = ctx.tel(i)
         if t.armable is False:
-            problems.append(f"vehicle {ctx.name(k)} not armable (prearm checks failing)")
+            problems.append(f"vehicle {ctx.name(k)} not armable in {t.mode} (prearm checks failing{ctx.why(k)})")
         if t.armed:
             problems.append(f"vehicle {ctx.name(k)} is already armed")
     if problems:
         raise LinkError("preflight: " + "; ".join(problems))
     return origin_enu, ref
+
+
+def hold_unarmable(ctx: FlightContext, timeout_s: float = 3.0) -> list:
+    """Put in Hold every disarmed vehicle that cannot arm in its current mode (prearm bit clear)
+    and is not in Hold; returns their keys.
+
+    After a disarm PX4 returns to the last mode the user chose that does not prevent arming:
+    after an offboard-loss failsafe landing that is OFFBOARD, where it refuses to arm without a
+    setpoint stream (prearm bit clear, ARM TEMPORARILY_REJECTED). PX4 allows any mode change
+    while disarmed, and Hold is where it sits after a normal landing (where ``run`` arms), so
+    such a vehicle goes to Hold first; then its prearm bit is read again (the next SYS_STATUS,
+    up to ``timeout_s`` on the run clock; before deciding, the first SYS_STATUS of every
+    vehicle is waited for as long). A vehicle that still cannot arm is refused by
+    :func:`locate` as before."""
+    link = ctx.link
+    # the prearm bit comes with SYS_STATUS (1 Hz once the streams are set): decide on it, not
+    # on its absence (a vehicle that just disarmed may not have sent one yet)
+    wait(ctx, lambda: all(ctx.tel(i).armable is not None for i in range(len(ctx.keys))),
+         timeout_s * max(ctx.clock.speed, 1))
+    stuck = [k for i, k in enumerate(ctx.keys)
+             if ctx.tel(i).armable is False and not ctx.tel(i).armed and ctx.tel(i).mode != "HOLD"]
+    if not stuck:
+        return []
+    ctx.log.event("not armable in its mode: to Hold first", detail={ctx.name(k): link.vehicles[k].mode for k in stuck})
+    res = link.set_mode(stuck, "HOLD")
+    t0 = ctx.clock.now()
+    ok = [k for k in stuck if res.get(k) == "ok"]
+    wait(ctx, lambda: all(link.vehicles[k].sys_status_t > t0 and link.vehicles[k].armable for k in ok),
+         timeout_s * max(ctx.clock.speed, 1))
+    if ctx.interrupt.count:
+        raise Interrupted()
+    return stuck
 
 
 def check_theorems(ctx: FlightContext, state) -> dict | None:

@@ -21,6 +21,7 @@ import math
 
 import numpy as np
 
+from fleetctl import metrics
 from fleetctl.link import frames
 from fleetctl.sim.summary import RUN_KEYS, build_summary
 from fleetctl.state import FleetState

@@ -59,6 +59,8 @@ def takeoff(ctx: FlightContext, target_p: np.ndarray, alt: np.ndarray, formup: b
             + "; all vehicles disarmed")
     status.arm_sent = True
     ctx.log.event("armed")
+    if ctx.interrupt.count:  # Ctrl-C during arming: do not take off (the end sequence disarms)
+        raise Interrupted()
     alt_amsl = []
     for i in range(N):
         og = ctx.tel(i).origin()
