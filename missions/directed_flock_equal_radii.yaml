@@ -1,3 +1,6 @@
+# Flight: not meant for flight. A thesis example for the ideal model (`fleetctl sim`, `fleetctl
+# check`) at the thesis' scale (d = 0.375 m, r = 2.25 m: below what GPS-grade estimates hold);
+# `fleetctl run` flies it on the bundled mock as a demonstration only.
 name: directed_flock_equal_radii
 description: >
   The special case of controller (4.53) with equal sensing radii (2.25 m): the proximity graph

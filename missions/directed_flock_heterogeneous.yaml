@@ -1,3 +1,6 @@
+# Flight: not meant for flight. A thesis example for the ideal model (`fleetctl sim`, `fleetctl
+# check`) at the thesis' scale (d = 0.375 m, radii 1.5-3 m: below what GPS-grade estimates hold);
+# `fleetctl run` flies it on the bundled mock as a demonstration only.
 name: directed_flock_heterogeneous
 description: >
   Seven agents with sensing radii from 1.5 m to 3 m (so "I see you" does not mean "you see

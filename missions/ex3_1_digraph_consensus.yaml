@@ -1,3 +1,6 @@
+# Flight: not meant for flight. A thesis example for the ideal model (`fleetctl sim`, `fleetctl
+# check`) at the thesis' scale (consensus with Δ_ij = 0: every robot converges on the same point);
+# `fleetctl run` flies it on the bundled mock as a demonstration only.
 # Example 3.1 (thesis Section 3.1.1): leaderless consensus (3.3) on a fixed digraph,
 # N = 6 robots in the plane, masses m_i = i (M = diag(1..6)), a_ij = 1, Δ_ij = 0,
 # gains κ1 = 4, κ2 = 3.

@@ -1,3 +1,6 @@
+# Flight: not meant for flight. A thesis example for the ideal model (`fleetctl sim`, `fleetctl
+# check`) at the thesis' scale (consensus with Δ_ij = 0: the robots converge on one point);
+# `fleetctl run` flies it on the bundled mock as a demonstration only.
 # Example 3.2 (Section 3.1.2): leader-followers consensus (3.17) with a virtual leader at
 # constant velocity; N = 6, M = diag(1..6), h_1 = 1, h_i = 0 otherwise (only robot 1 informed).
 #

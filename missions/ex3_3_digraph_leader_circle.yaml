@@ -1,3 +1,6 @@
+# Flight: not meant for flight. A thesis example for the ideal model (`fleetctl sim`, `fleetctl
+# check`) at the thesis' scale (consensus with Δ_ij = 0: the robots converge on one point);
+# `fleetctl run` flies it on the bundled mock as a demonstration only.
 # Example 3.3 (Section 3.1.2): the constant-velocity controller (3.17) applied to an
 # ACCELERATING leader, f(t, p0, v0) = [-cos t, -sin t] (unit circle), to show that the errors stay
 # bounded but do not vanish. Same fleet and digraph as Example 3.2 (ex3_2_digraph_leader.yaml),

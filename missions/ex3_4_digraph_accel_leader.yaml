@@ -1,3 +1,6 @@
+# Flight: not meant for flight. A thesis example for the ideal model (`fleetctl sim`, `fleetctl
+# check`) at the thesis' scale (n = 1, consensus with Δ_ij = 0: the robots converge on one point);
+# `fleetctl run` flies it on the bundled mock as a demonstration only.
 # Example 3.4 (Section 3.1.2): the controller (3.24) with the terms (3.25)-(3.26) (Assumption
 # 3.1: robots share their accelerations, informed robots know f), n = 1, same fleet and digraph
 # as Example 3.2 (M = diag(1..6), h_1 = 1), leader velocity field f(t, p0, v0) = -sin t.

@@ -1,3 +1,6 @@
+# Flight: not meant for flight. A thesis example for the ideal model (`fleetctl sim`, `fleetctl
+# check`) at the thesis' scale (consensus: the robots converge on one point); `fleetctl run` flies
+# it on the bundled mock as a demonstration only.
 # Example 3.5 (Section 3.2.1): leaderless consensus (3.32) on the proximity graph with the
 # neighbourhood hysteresis process (Definition 3.2) and the bounded APF (3.31).
 # N = 15 robots in the plane, m_i = i, common sensing radius r = 5, ψ̂ = 100, ε = 1,

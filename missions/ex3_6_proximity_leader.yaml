@@ -1,3 +1,6 @@
+# Flight: not meant for flight. A thesis example for the ideal model (`fleetctl sim`, `fleetctl
+# check`) at the thesis' scale (consensus: the robots converge on one point); `fleetctl run` flies
+# it on the bundled mock as a demonstration only.
 # Example 3.6 (Section 3.2.2): leader-followers consensus (3.43) on the proximity graph, same
 # fleet as Example 3.5 (N = 15, m_i = i, r = 5, ψ̂ = 100, ε = 1, boxes [0,10]², [0,1]²).
 # Documented choices (the text does not give them): leader at p0 = (5, 5) moving at

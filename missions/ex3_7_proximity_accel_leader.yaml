@@ -1,3 +1,6 @@
+# Flight: not meant for flight. A thesis example for the ideal model (`fleetctl sim`, `fleetctl
+# check`) at the thesis' scale (consensus: the robots converge on one point); `fleetctl run` flies
+# it on the bundled mock as a demonstration only.
 # Example 3.7 (Section 3.2.2): leader-followers consensus (3.49) with an accelerating leader
 # (Assumption 3.1), same fleet as Example 3.5 but ψ̂ = 1000, ε = 1, boxes [0,10]², [0,1]².
 # Leader velocity field f(t, p0, v0) = [-5 sin t, -cos t] (the text calls the path a circle;

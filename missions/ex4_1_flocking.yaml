@@ -1,3 +1,7 @@
+# Flight: not meant for flight. A thesis example for the ideal model (`fleetctl sim`, `fleetctl
+# check`) at the thesis' scale (d = 1 m, r = 2 m: below what GPS-grade estimates, 0.1-0.7 m apart
+# in relative position, hold); `fleetctl run` flies it on the bundled mock as a demonstration
+# only.
 # Example 4.1 (Section 4.1.1): leaderless flocking (4.4) on the bidirectional proximity graph
 # with heterogeneous input bounds û_1 ≤ ... ≤ û_7, APF (4.18) with d = r/2, tanh velocity
 # consensus, hysteresis ε = 0.1. N = 7, n = 2, r = 2, double integrators (m_i = 1).

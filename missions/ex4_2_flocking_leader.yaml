@@ -1,3 +1,6 @@
+# Flight: not meant for flight. A thesis example for the ideal model (`fleetctl sim`, `fleetctl
+# check`) at the thesis' scale (d = 1 m, r = 2 m: below what GPS-grade estimates hold); `fleetctl
+# run` flies it on the bundled mock as a demonstration only.
 # Example 4.2 (Section 4.1.2): leader-followers flocking (4.22), same set-up as Example 4.1
 # (N = 7, r = 2, d = 1, ε = 0.1, û_i = 5·i, same initial positions, velocities from
 # [-1.5, 1.5]²), virtual leader at constant velocity (Theorem 4.2).

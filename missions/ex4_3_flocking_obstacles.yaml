@@ -1,3 +1,6 @@
+# Flight: not meant for flight. A thesis example for the ideal model (`fleetctl sim`, `fleetctl
+# check`) at the thesis' scale (d = 1 m, r = 2 m: below what GPS-grade estimates hold); `fleetctl
+# run` flies it on the bundled mock as a demonstration only.
 # Example 4.3 (Section 4.1.3): leaderless flocking with obstacle avoidance (4.28)+(4.4):
 # obstacle-induced virtual agents (Lemma 4.3), obstacle APF (4.33)
 # ψ^ob(s) = ψ̂_o (r − s)²/r², tanh alignment with the virtual agents.

@@ -1,3 +1,6 @@
+# Flight: not meant for flight. A thesis example for the ideal model (`fleetctl sim`, `fleetctl
+# check`) at the thesis' scale (d = 1 m, r = 2 m: below what GPS-grade estimates hold); `fleetctl
+# run` flies it on the bundled mock as a demonstration only.
 # Example 4.4 (Section 4.1.3): leader-followers flocking with obstacle avoidance (4.28)+(4.22).
 # Set-up of Example 4.1 (N = 7, r = 2, d = 1, ε = 0.1, û_i = 5·i, same initial positions),
 # obstacle terms of Example 4.3 (two spheres of radius 3 at (8, 15) and (15, 5), range r,

@@ -1,3 +1,5 @@
+# Flight: meant for flight (`fleetctl run` on the bundled mock, PX4 SITL; `run` needs --force) and
+# `fleetctl sim`.
 # Realistic flight mission: 3 quadrotors flocking behind a virtual leader (leader-followers
 # flocking (4.22), Theorem 4.2), for `fleetctl run` (PX4 / bundled sitl_mock) and `fleetctl sim`.
 # Horizontal (dim 2, mission frame ENU, metres); every vehicle flies at flight.altitude plus its

@@ -1,3 +1,4 @@
+# Flight: meant for flight (`fleetctl run` on the bundled mock, PX4 SITL) and `fleetctl sim`.
 # Realistic flight mission: 6 quadrotors take up a hexagon and stop there, then the flight ends
 # on its goal instead of its duration. Consensus on a fixed digraph (3.3) with offsets δ_i (the
 # hexagon's corners, 3 m from its centre, 3 m apart): the fleet agrees on p_i − δ_i, and on a

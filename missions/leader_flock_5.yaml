@@ -1,11 +1,12 @@
+# Flight: meant for flight (`fleetctl run` on the bundled mock, PX4 SITL; `run` needs --force,
+# below) and `fleetctl sim`.
 # Realistic flight mission: 5 quadrotors flock behind a virtual leader that only ONE of them
 # knows (leader-followers flocking (4.22), Theorem 4.2). The followers start at rest on a
 # pentagon of 6 m sides (the diagonals are 9.7 m, so every pair is within the sensing radius
 # r = 12 m at the start); agent 1, the informed one, sits at its east corner, where the leader
 # starts, and the leader cruises east at 1 m/s. The others learn the leader's velocity only
 # through the flock: velocity alignment and the APF (4.18), d = 6 m, ε = r − d = 6 m.
-# Flight: meant for `fleetctl run` (the bundled mock, PX4 SITL) and `fleetctl sim`; `run` needs
-# --force (below). Horizontal (dim 2, ENU, m); every vehicle at flight.altitude.
+# Horizontal (dim 2, ENU, m); every vehicle at flight.altitude.
 # Scale: d and ε are 6 m against relative-position errors of 0.1-0.7 m; input bounds 3 m/s²
 # (within PX4's MPC_ACC_HOR_MAX); a follower at rest needs ≥ 1/3 s and falls ≤ 0.17 m behind
 # while it matches the leader's 1 m/s at full input, far inside r.

@@ -1,3 +1,5 @@
+# Flight: meant for flight on the bundled mock (4 quadrotors, 2 rovers) and `fleetctl sim`; the
+# PX4 SITL used here has no rover airframe, so it is not flown on PX4.
 # Realistic mixed fleet for `fleetctl run`: 4 quadrotors and 2 ground rovers flocking together
 # (leaderless flocking (4.4), Theorem 4.1) in the plane, cruising east at 0.4 m/s. The law is
 # planar (dim 2, ENU, m): every agent is a point in the plane; the quadrotors fly above at

@@ -1,3 +1,5 @@
+# Flight: meant for flight (`fleetctl run` on the bundled mock, PX4 SITL; `run` needs --force) and
+# `fleetctl sim`.
 # Realistic flight mission: 6 quadrotors follow a virtual leader round a 30 m x 16 m patrol
 # rectangle without stopping at its corners (leader-followers flocking (4.22), Theorem 4.2 with
 # an accelerating leader). The leader's waypoints use `corners: arc`: it ramps up once, cruises

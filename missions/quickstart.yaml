@@ -1,7 +1,8 @@
+# Flight: meant for flight (`fleetctl run` on the bundled mock, PX4 SITL, real vehicles) and
+# `fleetctl sim`.
 # Default mission of the README quick start: leaderless flocking (4.4) of 7 quadrotors with
 # heterogeneous input bounds, chosen so that EVERY precondition of Theorem 4.1 holds
 # (`fleetctl check` exits 0) and a GPS-grade fleet can hold it.
-# Flight: meant for `fleetctl run` (the bundled mock, PX4 SITL, real vehicles) and `fleetctl sim`.
 # The initial graph is a connected chain (x = 0, 4, ..., 24 m) at the desired distance d = 4 m,
 # sensing radius r = 8 m, ε = r − d = 4 m (so ψ(r − ε) = ψ(d) = 0 and new edges add no energy),
 # and the initial velocities are small, so the energy bound (4.14) V̄ < V̂ holds; the gains κ_ij,

@@ -29,6 +29,30 @@ def test_the_expected_mission_files_exist():
         assert required in names, required
 
 
+# missions flown on real PX4 SIH by tests/test_px4_flights.py and in the README's flown-vs-ideal table
+FLOWN_ON_PX4 = ["quickstart", "leader_flock_5", "formation_6"]
+
+
+@pytest.mark.parametrize("path", FILES, ids=[p.stem for p in FILES])
+def test_every_mission_says_whether_it_is_meant_for_flight(path):
+    """The header's first line: "# Flight: meant for flight ..." or "# Flight: not meant for
+    flight ..." (thesis examples at a scale GPS-grade estimates cannot hold)."""
+    first = path.read_text().splitlines()[0]
+    assert first.startswith("# Flight: meant for flight") or first.startswith("# Flight: not meant for flight"), first
+    if path.stem in THESIS:
+        assert "not meant" in first
+    if path.stem in FLOWN_ON_PX4:
+        assert "not meant" not in first and "PX4" in path.read_text().split("\nname:")[0]
+
+
+def test_the_quickstart_keeps_a_gps_grade_fleet_apart():
+    """The README quick start is meant for flight: spacing and radius a GPS-grade fleet holds
+    (relative-position errors 0.1-0.7 m, docs/px4_reference.md), quadrotors, altitude set."""
+    m = load_mission(MISSIONS / "quickstart.yaml").model
+    assert m.potential.desired_distance >= 3.0 and m.hysteresis >= 3.0
+    assert m.flight.min_separation >= 1.0 and m.flight.altitude >= 3.0
+
+
 @pytest.mark.parametrize("path", FILES, ids=[p.stem for p in FILES])
 def test_mission_validates_checks_and_simulates(path):
     m = load_mission(path)
