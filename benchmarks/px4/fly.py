@@ -88,6 +88,11 @@ def figures(s: dict) -> dict:
         "ideal_min_sep": (fl.get("min_pair_distance") or {}).get("ideal"),
         "min_pair": s.get("min_pair_distance"),
         "ideal_edges_lost": (fl.get("edges_lost") or {}).get("ideal"),
+        "ideal_connected": (fl.get("connected_throughout") or {}).get("ideal"),
+        "ideal_v_spread": (fl.get("final_velocity_spread") or {}).get("ideal"),
+        "ideal_p_spread": (fl.get("final_position_spread") or {}).get("ideal"),
+        "ideal_leader_v_err": (fl.get("leader_velocity_error_final") or {}).get("ideal"),
+        "rate_hz": (lambda lp: 1.0 / lp["period_s_mean"] if lp.get("period_s_mean") else None)(s.get("loop") or {}),
         "late_setpoints": (s.get("loop") or {}).get("late_setpoints"),
     }
 
@@ -171,25 +176,42 @@ def _dist(xs, fmt="{:.2f}"):
 
 
 def table(paths) -> int:
+    """Print the per-mission distributions of the runs in ``paths`` (their ``runs.jsonl``; a
+    row's figures are re-read from its summary.json when it is there, so older rows get the
+    newer figures). Mock runs can be tabulated too: a ``runs.jsonl`` whose rows name
+    ``tuning: mock`` and the run directories (``OUT/<mission>/r<k>``)."""
     rows = []
     for p in paths:
         with open(Path(p) / "runs.jsonl") as f:
-            rows += [json.loads(line) for line in f if line.strip()]
+            for line in f:
+                if not line.strip():
+                    continue
+                r = json.loads(line)
+                sub = r["mission"] + ("-" + r["label"] if r.get("label") else "")
+                sp = Path(p) / sub / f"r{r['run']}" / "summary.json"
+                if sp.exists():
+                    r.update(figures(json.loads(sp.read_text())))
+                rows.append(r)
     groups: dict = {}
     for r in rows:
         groups.setdefault((r["mission"], r["tuning"], r.get("label") or ""), []).append(r)
-    print("| mission | tuning | label | runs | ok (exit 0) | min sep (m) | ideal | true min sep | edges lost (ideal) "
-          "| connected | v spread | p spread | leader v err | dist to ideal RMS (m) | aborts |")
+    print("| mission | on | variant | runs | exit 0 | min separation (m), flown / ideal | true min separation (m) "
+          "| edges lost, flown / ideal | connected | final v spread (m/s), flown / ideal "
+          "| final p spread (m), flown / ideal | leader v error (m/s), flown / ideal | distance to ideal RMS (m) "
+          "| loop rate (Hz) | not exit 0 |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for (m, t, lab), g in sorted(groups.items()):
         ok = sum(1 for r in g if r["rc"] == 0)
         aborts = "; ".join(sorted({(r.get("message") or "")[:60] for r in g if r["rc"] != 0})) or "-"
-        print(f"| {m} | {t} | {lab} | {len(g)} | {ok} | {_dist([r['min_sep'] for r in g])} | "
-              f"{_dist([r.get('ideal_min_sep') for r in g])} | {_dist([r.get('min_sep_true') for r in g])} | "
-              f"{_dist([r['edges_lost'] for r in g], '{:.0f}')} ({_dist([r.get('ideal_edges_lost') for r in g], '{:.0f}')}) | "
-              f"{sum(1 for r in g if r['connected'])}/{len(g)} | {_dist([r['v_spread'] for r in g])} | "
-              f"{_dist([r['p_spread'] for r in g])} | {_dist([r.get('leader_v_err') for r in g])} | "
-              f"{_dist([r['ideal_rms'] for r in g])} | {aborts} |")
+
+        def pair(a, b, fmt="{:.2f}"):
+            return f"{_dist([r.get(a) for r in g], fmt)} / {_dist([r.get(b) for r in g], fmt)}"
+
+        print(f"| {m} | {t} | {lab or '-'} | {len(g)} | {ok} | {pair('min_sep', 'ideal_min_sep')} | "
+              f"{_dist([r.get('min_sep_true') for r in g])} | {pair('edges_lost', 'ideal_edges_lost', '{:.0f}')} | "
+              f"{sum(1 for r in g if r['connected'])}/{len(g)} | {pair('v_spread', 'ideal_v_spread')} | "
+              f"{pair('p_spread', 'ideal_p_spread', '{:.1f}')} | {pair('leader_v_err', 'ideal_leader_v_err')} | "
+              f"{_dist([r.get('ideal_rms') for r in g])} | {_dist([r.get('rate_hz') for r in g], '{:.1f}')} | {aborts} |")
     return 0
 
 
