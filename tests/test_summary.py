@@ -176,7 +176,7 @@ def run_path(tr):
     stats.observe_min_pair(law.monitor.min_distance)
     flown = SimpleNamespace(stats=stats, hist_t=np.arange(K + 1) * DT, hist_p=tr.P, alive=np.ones(N, dtype=bool),
                             times=times, phases=PhaseTimes(), monitor=law.monitor, ctrl=ctrl, full_ctrl=ctrl,
-                            goal=None, lost=[])
+                            goal=None, lost=[], last_v=tr.V[-1])
     v3 = np.concatenate([tr.V[-1], np.zeros((N, 1))], axis=1)
     return flight_summary(MISSION, wall_s=0.0, theorem={"all_hold": True}, flown=flown, exit="success", message="",
                           ended_by="duration", vehicle_clock=False, links=[], events=[], ideal=None, last_v3=v3)
@@ -283,7 +283,7 @@ def test_run_leader_tracking_error_subtracts_the_offsets():
         "offsets": [[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0]],
         "graph": {"edges": [[1, 2], [2, 1], [2, 3], [3, 2], [3, 1], [1, 3]]}, "gains": {"kappa1": 1.0, "kappa2": 2.0},
         "leader": {"position": [1.0, 1.0], "velocity": [0.1, 0.0], "informed": [1, 3], "gain": 1.0},
-        "flight": {"altitude": 3.0}})
+        "flight": {"altitude": 3.0, "position_uncertainty": 0.0}})  # the fake link is exact
     out, s = _fly(m)
     L = out.ctrl.leader(out.hist_t[-1])
     p = out.hist_p[-1]
@@ -327,3 +327,32 @@ def test_n_switches_counts_edge_set_changes_not_new_topology_objects():
     reb = simulate(m, record_every=1, check=False, controller=Rebuilding(flight_controller(m))).summary
     assert reb["n_switches"] == ref["n_switches"] >= 1
     assert reb == {**ref, "wall_s": reb["wall_s"]}
+
+
+def test_the_ideal_block_measures_ground_truth_against_the_ideal_run():
+    """With a simulator's ground truth (PX4 SIH's HIL_STATE_QUATERNION) the ideal block gives the
+    true distance to the ideal run and the true minimum separation; the flown values come from
+    the summary (fill_flown)."""
+    from fleetctl.runtime.summary import compare_ideal, fill_flown
+
+    m = mission_from_dict({
+        "name": "still", "law": "flocking", "dim": 2, "duration": 2.0, "dt": 0.05,
+        "agents": {"count": 3, "sensing_radius": 6.0,
+                   "initial": {"position": [[0, 0], [3, 0], [0, 3]], "velocity": [[0, 0]] * 3}},
+        "potential": {"kind": "flocking", "desired_distance": 3.0, "psi_max": 1.0}, "hysteresis": 1.0})
+    t = np.arange(40) * 0.05
+    p = np.repeat(np.array([[0.0, 0.0], [3.0, 0.0], [0.0, 3.0]])[None], len(t), 0)
+    truth = p + np.array([0.2, 0.0])
+    truth[:, 1] -= [0.5, 0.0]          # the truth of vehicle 2 is 0.5 m closer to vehicle 1
+    flown = SimpleNamespace(hist_t=t, hist_p=p, lost=[], ideal_p0=None, v_start=None, hist_p_true=truth)
+    ideal = compare_ideal(m, flown)
+    assert "error" not in ideal, ideal
+    assert ideal["true_min_pair_distance"] == pytest.approx(2.5)
+    # the ideal run from rest at the desired spacing stays put: the truth is off by 0.2 m (0.5 m for 2)
+    assert ideal["true_distance_max_m"] == pytest.approx(np.hypot(0.2 - 0.5, 0.0), abs=0.02)
+    assert ideal["distance_max_m"] < 0.02
+    fv = ideal["flown_vs_ideal"]
+    assert fv["min_pair_distance"]["flown"] is None and fv["min_pair_distance"]["true"] == pytest.approx(2.5)
+    fill_flown(ideal, {"min_pair_distance": 1.5, "edges_lost": 2})
+    assert fv["min_pair_distance"]["ratio"] == pytest.approx(1.5 / fv["min_pair_distance"]["ideal"])
+    assert fv["edges_lost"] == {"flown": 2, "ideal": 0}

@@ -86,7 +86,10 @@ class FleetStats:
     (:meth:`observe_clearance`); :meth:`totals` reads them.
 
     Attributes:
-        min_phys: smallest 3-D distance between vehicles [m] (run-only).
+        min_phys: smallest 3-D distance between vehicles [m] (estimated, run-only);
+            min_margined: the same minus the separation monitor's uncertainty margin [m];
+            min_true: the smallest true 3-D distance (ground truth from a simulator; inf
+            without) [m].
         late_setpoints: gaps longer than the setpoint-gap limit.
 
     Args:
@@ -96,6 +99,8 @@ class FleetStats:
     def __init__(self, directed: bool = False):
         self.acc = SummaryAccumulator(directed)
         self.min_phys = math.inf
+        self.min_margined = math.inf
+        self.min_true = math.inf
         self.late_setpoints = 0
         self._before: float | None = None
 

@@ -53,11 +53,14 @@ SIM_KEYS = (
     "energy_increase_max_relative", "min_sigma", "leader_tracking_error_final", "leader_velocity_error_final",
     "theorem_conditions", "goal", "goal_reached_t",
 )
-#: the common keys of ``fleetctl run``'s summary.json, in its order; ``min_physical_separation``
-#: is run-only (given to :meth:`Summary.to_dict` as an extra), the other run-only keys follow
+#: the common keys of ``fleetctl run``'s summary.json, in its order; ``min_physical_separation``,
+#: ``min_separation_margined``, ``separation_margin_m``, ``min_true_separation`` and
+#: ``truth_vehicles`` are run-only (given to :meth:`Summary.to_dict` as extras), the other
+#: run-only keys follow
 RUN_KEYS = (
     "mission", "law", "n_agents", "dim", "duration_s", "dt", "steps", "seed", "n_draws", "wall_s",
-    "min_pair_distance", "min_physical_separation", "min_obstacle_clearance", "edges_lost", "edges_added",
+    "min_pair_distance", "min_physical_separation", "min_separation_margined", "separation_margin_m",
+    "min_true_separation", "truth_vehicles", "min_obstacle_clearance", "edges_lost", "edges_added",
     "edges_initial", "edges_final", "record_every", "n_switches", "connected_throughout",
     "strongly_connected_throughout", "max_input_ratio", "clamp_engaged_steps", "final_velocity_spread",
     "final_position_spread", "energy_initial", "energy_final", "energy_increase_max", "energy_increase_max_relative",
