@@ -67,7 +67,7 @@ def bench_naive(n: int, seconds: float) -> float:
                bank.omega[s], bank._act[s], bank._vel_int[s], bank._veld[s], bank._yaw_hold[s],
                bank.battery_remaining[s], bank.landed[s], bank.armed[s], bank.ground[s],
                bank.thrust_sp[s], sp.pos[s], sp.vel[s], sp.acc[s], sp.yaw[s], sp.yaw_rate[s],
-               wind[s])
+               wind[s], wind[s], wind[s], wind[s], wind[s, 0])
         steps += 1
         el = clock() - t0
         if el >= seconds:

@@ -57,7 +57,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--gust", type=float, default=0.0, help="gust standard deviation (m/s)")
     p.add_argument("--noise", type=float, default=0.0, help="telemetry position noise std (m)")
     p.add_argument("--duration", type=float, default=None, help="stop after this many wall seconds")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0,
+                   help="randomness of faults, disturbances and estimate errors (default 0)")
+    p.add_argument("--estimator", choices=("tuned", "px4-default", "ideal"), default="tuned",
+                   help="EKF2 estimate-error profile measured on PX4 SIH: tuned (default, matched "
+                        "EKF2), px4-default (PX4 out of the box: drifts), ideal (exact states)")
     return p
 
 
@@ -126,7 +130,7 @@ def config_from_args(args):
         speed=args.speed, physics_hz=args.physics_hz, home=_floats(args.home, 3, "--home"),
         params=params, signing_key=key, loss=args.loss, latency_ms=args.latency_ms,
         jitter_ms=args.jitter_ms, wind_ned=_floats(args.wind, 3, "--wind"), gust_m_s=args.gust,
-        noise_pos_m=args.noise, seed=args.seed)
+        noise_pos_m=args.noise, seed=args.seed, estimator=args.estimator)
     cfg.validate()
     faults = [_fault(s) for s in args.fault]
     for f in faults:

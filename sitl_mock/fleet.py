@@ -88,7 +88,11 @@ class MockConfig:
       and SIH_LOC_* (the home); unknown names, wrong types or values out of range are refused.
     - ``signing_key``: 32 bytes or None. ``loss``, ``latency_ms``, ``jitter_ms``: faults of every
       link. ``wind_ned`` (3,) m/s mean wind, ``gust_m_s`` gust std, ``noise_pos_m`` /
-      ``noise_vel_m_s`` telemetry noise std. ``seed``: randomness of faults and disturbances.
+      ``noise_vel_m_s`` telemetry noise std. ``seed``: randomness of faults and disturbances,
+      and of the estimate errors (vehicle i draws from ``default_rng([seed, i])``).
+    - ``estimator``: the quadrotors' EKF2 error profile (:mod:`sitl_mock.physics.estimator`):
+      ``"tuned"`` (default, PX4 SIH with a matched EKF2), ``"px4-default"`` (PX4 out of the
+      box, drifting) or ``"ideal"`` (reports and controls on the exact true state).
     """
 
     n_quads: int = 1
@@ -114,6 +118,7 @@ class MockConfig:
     noise_pos_m: float = 0.0
     noise_vel_m_s: float = 0.0
     seed: int = 0
+    estimator: str = "tuned"
 
     @property
     def n(self) -> int:
@@ -192,6 +197,9 @@ class MockConfig:
             v = getattr(self, name)
             if not (v >= 0 and math.isfinite(v)):
                 raise ConfigError(f"{name}: must be a finite number >= 0, got {v!r}")
+        from .physics.estimator import PROFILES
+        if self.estimator not in PROFILES:
+            raise ConfigError(f"estimator: expected one of {', '.join(PROFILES)}, got {self.estimator!r}")
         for k, v in self.params.items():
             _check_param(k, v)
         if self.signing_key is not None and len(self.signing_key) != 32:
@@ -274,8 +282,6 @@ class MockFleet:
         self.is_rover = np.arange(n) >= self.nq
         self.spawn = cfg.spawn_ned()
         self.home = (float(cfg.home[0]), float(cfg.home[1]), float(cfg.home[2]))
-        hl, ho, ha = reproject(self.spawn, self.home)
-        self.home_lat, self.home_lon, self.home_alt = hl, ho, ha
         # PX4's parameters: shared tables, the fleet's settings (as PX4_PARAM_<NAME>, and the
         # home as px4-rc.sihsim sets SIH_LOC_* from PX4_HOME_*), per-vehicle overrides only
         values = {k: float(v) for k, v in cfg.params.items()}
@@ -284,6 +290,15 @@ class MockFleet:
         self.ap = Autopilot(n, self.is_rover, self.spawn, self.param_store)
         self.mav_type = np.where(self.is_rover, px4.MAV_TYPE_GROUND_ROVER, px4.MAV_TYPE_QUADROTOR).astype(np.uint8)
         self._build_physics()
+        # each vehicle's EKF origin (its local frame, GPS_GLOBAL_ORIGIN, HOME_POSITION): the true
+        # start point plus the estimator's origin offset, as on PX4
+        self.origin = self.spawn.copy()
+        if self.quads is not None:
+            self.origin[:self.nq] += self.quads.estimator.origin_offset
+        self.ap.origin_ned = self.origin.copy()
+        self.ap.hold_ned = self.origin.copy()
+        hl, ho, ha = reproject(self.origin, self.home)
+        self.home_lat, self.home_lon, self.home_alt = hl, ho, ha
         self.streams = {"api": Streams(n, ONBOARD_RATES), "gcs": Streams(n, NORMAL_RATES)}
         self.rng = np.random.default_rng(cfg.seed)
         key = cfg.signing_key
@@ -328,7 +343,8 @@ class MockFleet:
 
         cfg, nq, nr = self.cfg, self.cfg.n_quads, self.cfg.n_rovers
         qp = QuadParams().per_vehicle(nq) if nq else QuadParams()
-        self.quads = QuadBank(nq, params=qp, spawn_ned=self.spawn[:nq], seed=cfg.seed) if nq else None
+        self.quads = QuadBank(nq, params=qp, spawn_ned=self.spawn[:nq], seed=cfg.seed,
+                               estimator=cfg.estimator) if nq else None
         self.rovers = (RoverBank(nr, params=RoverParams(), spawn_ned=self.spawn[nq:], seed=cfg.seed + 1)
                        if nr else None)
         if nq:
@@ -359,6 +375,27 @@ class MockFleet:
     def world_pos(self) -> np.ndarray:
         """(n, 3) world NED positions (m) from the common home."""
         return self._field("pos_ned")
+
+    def est_pos(self) -> np.ndarray:
+        """(n, 3) estimated world NED positions (m): what the vehicle believes (truth + its
+        estimator's error; rovers: the truth). The commander and the telemetry use this."""
+        parts = [b.est_pos_ned if hasattr(b, "est_pos_ned") else b.pos_ned
+                 for b in (self.quads, self.rovers) if b is not None]
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)
+
+    def est_vel(self) -> np.ndarray:
+        """(n, 3) estimated NED velocities (m/s)."""
+        parts = [b.est_vel_ned if hasattr(b, "est_vel_ned") else b.vel_ned
+                 for b in (self.quads, self.rovers) if b is not None]
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)
+
+    def att_err(self) -> np.ndarray | None:
+        """(n, 3) roll / pitch / yaw estimate error (rad), or None when there is none."""
+        if self.quads is None or not self.quads.estimator.active:
+            return None
+        out = np.zeros((self.n, 3))
+        out[:self.nq] = self.quads.estimator.att_err
+        return out
 
     def yaw(self) -> np.ndarray:
         """(n,) heading (rad, 0 = north, clockwise) from the attitude quaternions."""
@@ -494,12 +531,17 @@ class MockFleet:
 
     def truth(self, i: int) -> dict:
         """Ground truth of vehicle i for tests: world NED position/velocity (m, m/s), local NED
-        position (relative to its origin), mode name, armed, landed, counters."""
+        position (relative to its true start point), the estimate (``est_position_ned`` world,
+        ``est_local_position_ned`` relative to its EKF origin ``origin_ned`` world, as
+        LOCAL_POSITION_NED), mode name, armed, landed, counters."""
         with self._lock:
             p = self.world_pos()[i].copy()
+            pe = self.est_pos()[i].copy()
             return {
                 "position_ned": p, "local_position_ned": p - self.spawn[i],
                 "velocity_ned": self._field("vel_ned")[i].copy(),
+                "est_position_ned": pe, "est_local_position_ned": pe - self.origin[i],
+                "est_velocity_ned": self.est_vel()[i].copy(), "origin_ned": self.origin[i].copy(),
                 "mode": px4.MODE_NAMES[int(self.ap.mode[i])], "armed": bool(self.ap.armed[i]),
                 "landed": bool(self.landed()[i]), "failsafe": bool(self.ap.failsafe[i]),
                 "dead": bool(self.ap.dead[i]), "sysid": int(self.sysid[i]),
@@ -604,7 +646,7 @@ class MockFleet:
             ap.dirty = False
             if t + 1e-9 >= self._next_ap:
                 self._next_ap = max(self._next_ap + self._ap_dt, t)
-            ap.update(t, self.world_pos(), self.yaw(), self.landed(), self.sp_world["pos"],
+            ap.update(t, self.est_pos(), self.yaw(), self.landed(), self.sp_world["pos"],
                       self.sp_world["vel"], self.sp_world["acc"], self.sp_yaw, self.sp_yaw_rate)
             if ap.events:
                 for i, sev, text in ap.events:
@@ -652,6 +694,22 @@ class MockFleet:
             L.flush(self.t, self.muted)
 
 
+def _euler(q: np.ndarray) -> np.ndarray:
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return np.stack([roll, pitch, yaw], axis=1)
+
+
+def _quat_from_euler(e: np.ndarray) -> np.ndarray:
+    cr, sr = np.cos(0.5 * e[:, 0]), np.sin(0.5 * e[:, 0])
+    cp, sp = np.cos(0.5 * e[:, 1]), np.sin(0.5 * e[:, 1])
+    cy, sy = np.cos(0.5 * e[:, 2]), np.sin(0.5 * e[:, 2])
+    return np.stack([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+                     cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy], axis=1)
+
+
 class _LazySnapshot:
     """A :class:`~sitl_mock.endpoint.telemetry.Snapshot` whose fields are computed on demand."""
 
@@ -667,11 +725,26 @@ class _LazySnapshot:
 
     def _posvel(self):
         f = self._f
-        pos_w, vel = f.world_pos(), f._field("vel_ned")
+        pos_w, vel = f.est_pos(), f.est_vel()
         if f.noise is not None:
             pos_w, vel = f.noise.apply(pos_w, vel)
         self.pos_w, self.vel = pos_w, vel
-        self.pos = pos_w - f.spawn
+        self.pos = pos_w - f.origin
+
+    def _attitude(self):
+        f = self._f
+        q, eul = f._field("quat"), _euler(f._field("quat"))
+        err = f.att_err()
+        if err is not None:
+            eul = eul + err
+            q = _quat_from_euler(eul)
+        self.quat, self.euler = q, eul
+
+    def _truth(self):
+        f = self._f
+        p = f.world_pos()
+        self.true_lat, self.true_lon, self.true_alt = reproject(p, f.home)
+        self.true_vel, self.true_quat = f._field("vel_ned"), f._field("quat")
 
     def _geo(self):
         self.lat, self.lon, self.alt = reproject(self.pos_w, self._f.home)
@@ -683,7 +756,11 @@ class _LazySnapshot:
             self._posvel()
         elif name in ("lat", "lon", "alt", "rel_alt"):
             self._geo()
-        elif name in ("acc", "quat", "omega", "euler", "thrust"):
+        elif name in ("quat", "euler"):
+            self._attitude()
+        elif name in ("true_lat", "true_lon", "true_alt", "true_vel", "true_quat"):
+            self._truth()
+        elif name in ("acc", "omega", "thrust"):
             setattr(self, name, f._field({"acc": "acc_ned"}.get(name, name)))
         elif name == "battery":
             self.battery = f._field("battery_remaining")

@@ -19,7 +19,7 @@ def _cmd(*args):
 
 
 def _ports(n):
-    c = MockConfig(n_quads=n).with_free_ports()
+    c = MockConfig(estimator="ideal", n_quads=n).with_free_ports()
     return c, ["--api-base-port", str(c.api_base_port), "--local-base-port", str(c.local_base_port),
                "--gcs-port", str(c.gcs_port), "--gcs-local-base-port", str(c.gcs_local_base_port),
                "--bind", "127.0.0.1"]

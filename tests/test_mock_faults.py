@@ -30,7 +30,7 @@ def _attitudes_between(gs, seconds):
 
 @pytest.fixture(scope="module")
 def fleet():
-    cfg = MockConfig(n_quads=3, speed=1.0, seed=4).with_free_ports()
+    cfg = MockConfig(estimator="ideal", n_quads=3, speed=1.0, seed=4).with_free_ports()
     with MockFleet(cfg) as f:
         yield f
 
@@ -87,7 +87,7 @@ def test_link_outage_and_silent_vehicle(fleet):
 
 
 def test_dead_vehicle_goes_quiet_for_good_and_others_fly_on():
-    cfg = MockConfig(n_quads=2, speed=2.0).with_free_ports()
+    cfg = MockConfig(estimator="ideal", n_quads=2, speed=2.0).with_free_ports()
     with MockFleet(cfg) as f, GroundStation(f.api_port(0), target=1) as g0, \
             GroundStation(f.api_port(1), target=2) as g1:
         for gs in (g0, g1):

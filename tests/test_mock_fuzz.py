@@ -70,7 +70,7 @@ def _mutate(rng: random.Random, pkt: bytes) -> bytes:
 
 def test_fuzzed_vehicle_survives_and_others_keep_flying():
     rng = random.Random(1234)
-    cfg = MockConfig(n_quads=2, speed=1.0).with_free_ports()
+    cfg = MockConfig(estimator="ideal", n_quads=2, speed=1.0).with_free_ports()
     with MockFleet(cfg) as fleet, GroundStation(fleet.api_port(1), target=2) as other:
         assert other.command(400, 1).result == 0
         assert other.command(22).result == 0

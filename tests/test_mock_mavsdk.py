@@ -103,7 +103,7 @@ async def _fly(i: int, port: int, fleet: MockFleet, results: dict):
 
 @pytest.mark.timeout(150)
 def test_mavsdk_flies_every_vehicle_of_a_multi_vehicle_mock():
-    cfg = MockConfig(n_quads=N, spawn_enu=[(0, 0, 0), (3, 0, 0), (0, 3, 0)], speed=1.0).with_free_ports()
+    cfg = MockConfig(estimator="ideal", n_quads=N, spawn_enu=[(0, 0, 0), (3, 0, 0), (0, 3, 0)], speed=1.0).with_free_ports()
     results: dict = {}
     with MockFleet(cfg) as fleet:
         async def main():

@@ -62,7 +62,7 @@ def takeoff(fleet, gs, i):
 
 @pytest.fixture(scope="module")
 def fleet():
-    cfg = MockConfig(n_quads=2, spawn_enu=[(0, 0, 0), (5, 0, 0)], speed=2.0,
+    cfg = MockConfig(estimator="ideal", n_quads=2, spawn_enu=[(0, 0, 0), (5, 0, 0)], speed=2.0,
                      params={"COM_OF_LOSS_T": 1.0}).with_free_ports()
     with MockFleet(cfg) as f:
         yield f
@@ -114,7 +114,7 @@ def test_offboard_loss_action_land_set_over_param_protocol(fleet):
 
 
 def test_setpoint_checks_and_limits():
-    cfg = MockConfig(n_quads=1, speed=2.0, params={"MPC_XY_VEL_MAX": 3.0}).with_free_ports()
+    cfg = MockConfig(estimator="ideal", n_quads=1, speed=2.0, params={"MPC_XY_VEL_MAX": 3.0}).with_free_ports()
     with MockFleet(cfg) as f, GroundStation(f.api_port(0)) as gs:
         takeoff(f, gs, 0)
         n0 = f.truth(0)["setpoints_received"]
@@ -155,7 +155,7 @@ def test_setpoint_checks_and_limits():
 
 
 def test_arming_rules_and_return():
-    cfg = MockConfig(n_quads=1, speed=3.0, params={"RTL_RETURN_ALT": 3.0}).with_free_ports()
+    cfg = MockConfig(estimator="ideal", n_quads=1, speed=3.0, params={"RTL_RETURN_ALT": 3.0}).with_free_ports()
     with MockFleet(cfg) as f, GroundStation(f.api_port(0)) as gs:
         assert gs.wait_heartbeat() is not None
         assert gs.set_mode(6).result == 1      # offboard needs a stream, armed or not
@@ -174,7 +174,7 @@ def test_arming_rules_and_return():
 
 
 def test_rover_follows_offboard_velocity_and_refuses_takeoff():
-    cfg = MockConfig(n_quads=0, n_rovers=1, speed=2.0).with_free_ports()
+    cfg = MockConfig(estimator="ideal", n_quads=0, n_rovers=1, speed=2.0).with_free_ports()
     with MockFleet(cfg) as f, GroundStation(f.api_port(0)) as gs:
         hb = gs.wait_heartbeat()
         assert hb is not None and hb.type == 10  # MAV_TYPE_GROUND_ROVER
@@ -192,7 +192,7 @@ def test_rover_follows_offboard_velocity_and_refuses_takeoff():
 
 def test_do_reposition_flies_to_the_point_at_the_requested_speed():
     from sitl_mock.endpoint.geo import reproject
-    cfg = MockConfig(n_quads=1, speed=3.0).with_free_ports()
+    cfg = MockConfig(estimator="ideal", n_quads=1, speed=3.0).with_free_ports()
     with MockFleet(cfg) as f, GroundStation(f.api_port(0)) as gs:
         assert gs.wait_heartbeat() is not None
         lat, lon, alt = reproject(np.array([[12.0, -5.0, -4.0]]), cfg.home)  # 12 m N, 5 m W, 4 m up
@@ -213,7 +213,7 @@ def test_do_reposition_flies_to_the_point_at_the_requested_speed():
 
 
 def test_auto_disarm_without_takeoff_and_forced_disarm_in_the_air():
-    cfg = MockConfig(n_quads=1, speed=2.0, params={"COM_DISARM_PRFLT": 1.0}).with_free_ports()
+    cfg = MockConfig(estimator="ideal", n_quads=1, speed=2.0, params={"COM_DISARM_PRFLT": 1.0}).with_free_ports()
     with MockFleet(cfg) as f, GroundStation(f.api_port(0)) as gs:
         assert gs.wait_heartbeat() is not None
         assert gs.command(400, 1).result == 0

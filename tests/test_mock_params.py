@@ -84,7 +84,7 @@ def download(gs: GroundStation, sysid: int, timeout: float = 20.0):
 
 @pytest.fixture(scope="module")
 def fleet():
-    cfg = MockConfig(n_quads=1, n_rovers=1, home=PX4_HOME).with_free_ports()
+    cfg = MockConfig(estimator="ideal", n_quads=1, n_rovers=1, home=PX4_HOME).with_free_ports()
     with MockFleet(cfg) as f:
         yield f
 
@@ -347,7 +347,7 @@ def test_stream_passes_hash_restart_and_stop():
 
 
 def test_config_params_any_px4_name_and_clear_errors():
-    f = MockFleet(MockConfig(n_quads=1, n_rovers=1, params={"MPC_XY_P": 0.8, "MPC_XY_VEL_MAX": 5,
+    f = MockFleet(MockConfig(estimator="ideal", n_quads=1, n_rovers=1, params={"MPC_XY_P": 0.8, "MPC_XY_VEL_MAX": 5,
                                                            "COM_OBL_RC_ACT": 4}))
     s = f.param_store
     assert s.get(0, "MPC_XY_P") == pytest.approx(0.8) and s.get(1, "MPC_XY_P") == pytest.approx(0.8)
@@ -366,7 +366,7 @@ def test_config_params_any_px4_name_and_clear_errors():
                            ({"SIH_LOC_LAT0": 3}, r"params\.SIH_LOC_LAT0: set by the mock from the home"),
                            ({"MPC_XY_P": "fast"}, r"params\.MPC_XY_P: expected a number")):
         with pytest.raises(ConfigError, match=needle):
-            MockFleet(MockConfig(params=params))
+            MockFleet(MockConfig(estimator="ideal", params=params))
 
 
 def test_cli_param_accepts_any_px4_name(capsys):

@@ -20,7 +20,7 @@ HOLD_CUSTOM = (4 << 16) | (3 << 24)
 
 @pytest.fixture
 def fleet2():
-    cfg = MockConfig(n_quads=2, spawn_enu=[(0, 0, 0), (10, 0, 0)], speed=2.0).with_free_ports()
+    cfg = MockConfig(estimator="ideal", n_quads=2, spawn_enu=[(0, 0, 0), (10, 0, 0)], speed=2.0).with_free_ports()
     with MockFleet(cfg) as f:
         yield f
 
@@ -148,7 +148,7 @@ def test_local_frames_are_per_vehicle_and_global_is_common(fleet2):
 
 
 def test_speed_k_runs_vehicle_clock_k_times_faster():
-    cfg = MockConfig(n_quads=1, speed=4.0).with_free_ports()
+    cfg = MockConfig(estimator="ideal", n_quads=1, speed=4.0).with_free_ports()
     with MockFleet(cfg) as f:
         with GroundStation(cfg.api_port(0)) as gs:
             a = gs.recv("ATTITUDE", timeout=5)
@@ -169,11 +169,11 @@ def test_config_rejects_bad_values_with_the_field_name():
                       (dict(n_quads=2, spawn_enu=[(0, 0, 0)]), "spawn_enu"),
                       (dict(home=(100, 0, 0)), "home")):
         with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
-            MockFleet(MockConfig(**kw))
+            MockFleet(MockConfig(estimator="ideal", **kw))
 
 
 def test_taken_port_is_reported_and_nothing_left_bound():
-    cfg = MockConfig(n_quads=2).with_free_ports()
+    cfg = MockConfig(estimator="ideal", n_quads=2).with_free_ports()
     blocker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     blocker.bind(("127.0.0.1", cfg.gcs_local_base_port + 1))
     try:
@@ -189,7 +189,7 @@ def test_taken_port_is_reported_and_nothing_left_bound():
 
 
 def test_api_link_streams_at_px4_onboard_rates_and_answers_timesync():
-    cfg = MockConfig(n_quads=1, speed=1.0).with_free_ports()
+    cfg = MockConfig(estimator="ideal", n_quads=1, speed=1.0).with_free_ports()
     expected = {"ATTITUDE": 100, "ATTITUDE_QUATERNION": 50, "GLOBAL_POSITION_INT": 50,
                 "HIGHRES_IMU": 50, "LOCAL_POSITION_NED": 30, "ODOMETRY": 30, "ALTITUDE": 10,
                 "POSITION_TARGET_LOCAL_NED": 10}
@@ -219,7 +219,7 @@ def test_api_link_streams_at_px4_onboard_rates_and_answers_timesync():
 
 
 def test_telemetry_noise_option_scatters_reported_position_only():
-    cfg = MockConfig(n_quads=1, speed=2.0, noise_pos_m=0.05).with_free_ports()
+    cfg = MockConfig(estimator="ideal", n_quads=1, speed=2.0, noise_pos_m=0.05).with_free_ports()
     with MockFleet(cfg) as f, GroundStation(cfg.api_port(0)) as gs:
         assert gs.wait_heartbeat() is not None
         xs = []

@@ -13,7 +13,7 @@ from sitl_mock.testing import GroundStation
 @pytest.fixture(scope="module")
 def signed_fleet():
     key = os.urandom(32)
-    cfg = MockConfig(n_quads=1, signing_key=key, speed=1.0).with_free_ports()
+    cfg = MockConfig(estimator="ideal", n_quads=1, signing_key=key, speed=1.0).with_free_ports()
     with MockFleet(cfg) as f:
         yield f, key
 

@@ -30,7 +30,7 @@ def flown(tmp_path_factory):
     mission = mission_from_dict(FLOCK)
     out = tmp_path_factory.mktemp("run") / "flock3"
     spawn = [(x, y, 0.0) for x, y in FLOCK["agents"]["initial"]["position"]]
-    cfg = MockConfig(n_quads=3, spawn_enu=spawn, speed=4.0, home=HOME, params={"COM_OF_LOSS_T": 1.0}).with_free_ports()
+    cfg = MockConfig(estimator="ideal", n_quads=3, spawn_enu=spawn, speed=4.0, home=HOME, params={"COM_OF_LOSS_T": 1.0}).with_free_ports()
     fleet = MockFleet(cfg).start()
     try:
         opts = RunOptions(connect=[f"udpin://127.0.0.1:{fleet.api_port(i)}" for i in range(3)], out=str(out),

@@ -66,7 +66,7 @@ def spawn_of(d: dict, offset=(0.0, 0.0)) -> list:
 def start_fleet(d: dict, *, offset=(0.0, 0.0), **cfg) -> MockFleet:
     params = {"COM_OF_LOSS_T": 1.0}
     params.update(cfg.pop("params", {}))
-    c = MockConfig(n_quads=d["agents"]["count"], spawn_enu=spawn_of(d, offset), speed=cfg.pop("speed", SPEED),
+    c = MockConfig(estimator="ideal", n_quads=d["agents"]["count"], spawn_enu=spawn_of(d, offset), speed=cfg.pop("speed", SPEED),
                    home=HOME, params=params, **cfg).with_free_ports()
     return MockFleet(c).start()
 

@@ -32,7 +32,7 @@ def start_mixed(d, *, spawn=None, **cfg):
     pos = d["agents"]["initial"]["position"] if spawn is None else spawn
     quads = [(x, y, 0.0) for (x, y), k in zip(pos, kinds) if k == "quad"]
     rovers = [(x, y, 0.0) for (x, y), k in zip(pos, kinds) if k == "rover"]
-    c = MockConfig(n_quads=len(quads), n_rovers=len(rovers), spawn_enu=quads + rovers, speed=SPEED, home=HOME,
+    c = MockConfig(estimator="ideal", n_quads=len(quads), n_rovers=len(rovers), spawn_enu=quads + rovers, speed=SPEED, home=HOME,
                    params={"COM_OF_LOSS_T": 1.0}, **cfg).with_free_ports()
     return MockFleet(c).start()
 
@@ -89,7 +89,7 @@ def test_a_multicopter_never_lands_on_a_rover(tmp_path):
 
 def test_kinds_must_match_the_vehicles_found(tmp_path):
     d = dict(MIXED, name="mixed-mismatch")
-    c = MockConfig(n_quads=4, spawn_enu=[(x, y, 0.0) for x, y in d["agents"]["initial"]["position"]], speed=SPEED,
+    c = MockConfig(estimator="ideal", n_quads=4, spawn_enu=[(x, y, 0.0) for x, y in d["agents"]["initial"]["position"]], speed=SPEED,
                    home=HOME).with_free_ports()
     fleet = MockFleet(c).start()
     try:

@@ -105,7 +105,7 @@ def watched(tmp_path_factory):
     mission = tmp / "watch5.yaml"
     mission.write_text(yaml.safe_dump(MISSION))
     spawn = [(x, y, 0.0) for x, y in MISSION["agents"]["initial"]["position"]]
-    cfg = MockConfig(n_quads=N, spawn_enu=spawn, speed=SPEED, home=HOME, params={"COM_OF_LOSS_T": 1.0}).with_free_ports()
+    cfg = MockConfig(estimator="ideal", n_quads=N, spawn_enu=spawn, speed=SPEED, home=HOME, params={"COM_OF_LOSS_T": 1.0}).with_free_ports()
     fleet = MockFleet(cfg).start()
     (gport,) = free_udp_ports(1)
     assert gport not in (cfg.gcs_port,) and gport not in [cfg.api_port(i) for i in range(N)]

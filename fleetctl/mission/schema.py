@@ -261,6 +261,10 @@ class Flight(_Strict):
         velocity_leash: velocity mode: max ‖v_cmd − v_measured‖ [m/s]. Default 1.
         formup_speed: form-up horizontal setpoint speed [m/s]. Default 2.
         layer_gap: vertical gap between form-up layers [m] (plus min_separation). Default 1.
+        estimator: estimate-error profile of the bundled mock's vehicles (``tuned``: PX4 SIH
+            with a matched EKF2, the mock's default; ``px4-default``: PX4 out of the box, which
+            drifts; ``ideal``: exact states). Default: the mock's (tuned). Ignored with
+            ``--connect`` (real vehicles have their own estimator).
     """
 
     rate_hz: float = Field(20.0, gt=0, le=200)
@@ -279,6 +283,7 @@ class Flight(_Strict):
     velocity_leash: float = Field(1.0, gt=0)
     formup_speed: float = Field(2.0, gt=0)
     layer_gap: float = Field(1.0, gt=0)
+    estimator: Literal["tuned", "px4-default", "ideal"] | None = None
 
 
 class MissionModel(_Strict):

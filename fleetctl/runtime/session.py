@@ -90,8 +90,13 @@ class Session:
             # the mock numbers its quadrotors first, then its rovers: spawn them in that order
             # (preflight gives each agent a vehicle of its kind, in system-id order)
             order = np.concatenate([np.nonzero(~is_rover)[0], np.nonzero(is_rover)[0]])
+            # the mock's estimate errors: the mission's profile (or the mock's default), seeded
+            # by the mission's seed so a run repeats; --mock-arg can still override both
+            est = mission.model.flight.estimator
+            mock_args = (["--estimator", est] if est else []) + ["--seed", str(int(mission.model.seed))]
             self.mock = start_mock(n - nr, spawn[order], speed=opts.speed, home=opts.origin or DEFAULT_HOME,
-                                   params=params, extra_args=opts.mock_args, signing_key_file=opts.signing_key,
+                                   params=params, extra_args=mock_args + list(opts.mock_args),
+                                   signing_key_file=opts.signing_key,
                                    rovers=nr)
             connect = self.mock.urls
             ref = GeoPoint(*self.mock.home)

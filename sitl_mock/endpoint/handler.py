@@ -37,7 +37,7 @@ _CONTROL_MSGS = {"COMMAND_LONG", "COMMAND_INT", "SET_MODE", "SET_POSITION_TARGET
 class Handler:
     """Dispatches parsed messages of vehicle ``i`` on link ``link`` for a running fleet ``F``.
 
-    ``F`` provides: ``ap`` (Autopilot), ``sysid`` (n,), ``t`` (sim s), ``world_pos()`` (n, 3),
+    ``F`` provides: ``ap`` (Autopilot), ``sysid`` (n,), ``t`` (sim s), ``est_pos()`` (n, 3),
     ``yaw()`` (n,), ``landed()`` (n,), ``snapshot()``, ``streams[kind]``, ``home`` (lat, lon,
     alt), ``uid(i)``, ``statustext(i, severity, text, link=None)``.
     """
@@ -108,13 +108,13 @@ class Handler:
         after = None
         if cmd == px4.CMD_COMPONENT_ARM_DISARM:
             res = ap.arm(i, p[0] > 0.5, int(round(p[1])) == px4.ARM_FORCE_MAGIC if math.isfinite(p[1]) else False,
-                         t, F.landed(), F.world_pos(), F.yaw())
+                         t, F.landed(), F.est_pos(), F.yaw())
         elif cmd == px4.CMD_DO_SET_MODE:
             res = self._set_mode(i, int(p[0]) if math.isfinite(p[0]) else 0,
                                  int(p[1]) if math.isfinite(p[1]) else 0,
                                  int(p[2]) if math.isfinite(p[2]) else 0)
         elif cmd == px4.CMD_NAV_TAKEOFF:
-            res = ap.takeoff(i, p[6], F.home_alt_of(i), t, F.world_pos(), F.yaw())
+            res = ap.takeoff(i, p[6], F.home_alt_of(i), t, F.est_pos(), F.yaw())
         elif cmd == px4.CMD_DO_REPOSITION:
             # param1 ground speed (m/s, -1 default), param4 yaw (rad, NaN keep), 5/6 lat/lon deg, 7 alt AMSL
             target = np.full(3, np.nan)
@@ -122,11 +122,11 @@ class Handler:
                 target[0], target[1] = (float(v) for v in project(p[4], p[5], F.home))
             if math.isfinite(p[6]):
                 target[2] = -(p[6] - F.home[2])
-            res = ap.reposition(i, target, p[0], p[3], t, F.landed(), F.world_pos(), F.yaw())
+            res = ap.reposition(i, target, p[0], p[3], t, F.landed(), F.est_pos(), F.yaw())
         elif cmd == px4.CMD_NAV_LAND:
-            res = ap.request_mode(i, px4.LAND, t, F.world_pos(), F.yaw())
+            res = ap.request_mode(i, px4.LAND, t, F.est_pos(), F.yaw())
         elif cmd == px4.CMD_NAV_RETURN_TO_LAUNCH:
-            res = ap.request_mode(i, px4.RTL, t, F.world_pos(), F.yaw())
+            res = ap.request_mode(i, px4.RTL, t, F.est_pos(), F.yaw())
         elif cmd in (px4.CMD_REQUEST_MESSAGE, px4.CMD_REQUEST_AUTOPILOT_CAPABILITIES):
             mid = _MSG_AUTOPILOT_VERSION if cmd == px4.CMD_REQUEST_AUTOPILOT_CAPABILITIES else int(p[0])
             if mid == _MSG_AUTOPILOT_VERSION:
@@ -172,7 +172,7 @@ class Handler:
             F.statustext(i, 4, "Mode not available on this vehicle")
             return px4.TEMPORARILY_REJECTED
         # PX4 ignores the SAFETY_ARMED flag of DO_SET_MODE: arming is MAV_CMD 400 only
-        return F.ap.request_mode(i, mode, F.t, F.world_pos(), F.yaw())
+        return F.ap.request_mode(i, mode, F.t, F.est_pos(), F.yaw())
 
     def _on_set_mode(self, link, i, msg):
         if not self._for_me(i, msg.target_system):

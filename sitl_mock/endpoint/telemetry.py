@@ -49,6 +49,9 @@ class Snapshot:
     ``battery`` (n,) 0..1, ``thrust`` (n,) 0..1, ``armed`` (n,) bool, ``mode`` (n,) px4 mode,
     ``failsafe`` (n,) bool, ``mav_type`` (n,), ``sp_pos``/``sp_vel``/``sp_acc`` (n, 3) local NED
     setpoint (NaN unset), ``sp_yaw``/``sp_yaw_rate`` (n,), ``drops`` (n,) packets dropped.
+    Position, velocity and attitude are the *estimate* (truth + the estimator's error; ``pos``
+    about each vehicle's EKF origin); the truth is in ``true_lat``/``true_lon``/``true_alt``
+    (n,), ``true_vel`` (n, 3), ``true_quat`` (n, 4), for HIL_STATE_QUATERNION only.
     """
 
     t: float
@@ -350,8 +353,29 @@ def _gps_global_origin(S, r):
     return rec
 
 
+def _hil_state_quaternion(S, r):
+    """Ground truth, as PX4 SIH streams it when asked (SET_MESSAGE_INTERVAL 115; off by
+    default): true attitude, rates, position (degE7, mm AMSL), velocity (cm/s), acceleration
+    (mG, NED kinematic, as SIH fills it)."""
+    rec = layout("HIL_STATE_QUATERNION").empty(len(r))
+    rec["time_usec"] = S.usec
+    rec["attitude_quaternion"] = S.true_quat[r]
+    rec["rollspeed"], rec["pitchspeed"], rec["yawspeed"] = S.omega[r, 0], S.omega[r, 1], S.omega[r, 2]
+    rec["lat"] = np.round(S.true_lat[r] * 1e7).astype(np.int64)
+    rec["lon"] = np.round(S.true_lon[r] * 1e7).astype(np.int64)
+    rec["alt"] = np.round(S.true_alt[r] * 1000).astype(np.int64)
+    v = S.true_vel[r]
+    rec["vx"], rec["vy"], rec["vz"] = _i16(v[:, 0] * 100), _i16(v[:, 1] * 100), _i16(v[:, 2] * 100)
+    gs = np.clip(np.hypot(v[:, 0], v[:, 1]) * 100, 0, 65535).astype(np.uint16)
+    rec["ind_airspeed"] = gs
+    rec["true_airspeed"] = gs
+    a = S.acc[r] * (1000.0 / 9.80665)
+    rec["xacc"], rec["yacc"], rec["zacc"] = _i16(a[:, 0]), _i16(a[:, 1]), _i16(a[:, 2])
+    return rec
+
+
 PRODUCERS = {
-    "GPS_GLOBAL_ORIGIN": _gps_global_origin,
+    "GPS_GLOBAL_ORIGIN": _gps_global_origin, "HIL_STATE_QUATERNION": _hil_state_quaternion,
     "HEARTBEAT": _heartbeat, "ATTITUDE": _attitude, "ATTITUDE_QUATERNION": _attitude_quaternion,
     "LOCAL_POSITION_NED": _local_position_ned, "GLOBAL_POSITION_INT": _global_position_int,
     "GPS_RAW_INT": _gps_raw_int, "ALTITUDE": _altitude, "HIGHRES_IMU": _highres_imu,

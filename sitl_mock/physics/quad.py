@@ -44,6 +44,7 @@ import numpy as np
 from numba import njit
 
 from ._math import _JIT, clamp, qmul, quat_between, quat_to_rot, quat_yaw, rot_to_quat, wrap_pi
+from .estimator import EstimatorBank
 from .params import QuadParams
 from .setpoints import Setpoints
 
@@ -87,12 +88,19 @@ def _constrain_xy(v0x, v0y, v1x, v1y, vmax):
 @njit(**_JIT)
 def quad_step_kernel(dt, P, pos, vel, acc, quat, omega, act, vel_int, veld, yaw_hold,
                      battery, landed, armed, ground, thr_sp_out,
-                     sp_pos, sp_vel, sp_acc, sp_yaw, sp_yaw_rate, wind):
+                     sp_pos, sp_vel, sp_acc, sp_yaw, sp_yaw_rate, wind, epos, evel, eatt, ehov):
     """Advance every vehicle of the bank by ``dt`` seconds, in place.
 
     Shapes: P (32, n); pos, vel, acc, omega, vel_int, veld, wind, sp_pos, sp_vel, sp_acc (n, 3);
     quat (n, 4) wxyz body FRD -> NED; act (n, 4) = actual [thrust N, tau_x, tau_y, tau_z N m];
-    yaw_hold, battery, ground, thr_sp_out, sp_yaw, sp_yaw_rate (n,); landed, armed (n,) bool.
+    yaw_hold, battery, ground, thr_sp_out, sp_yaw, sp_yaw_rate (n,); landed, armed (n,) bool;
+    epos, evel (n, 3): estimate error (estimate - truth): the position and velocity loops act on
+    the estimate ``pos + epos``, ``vel + evel``, as PX4's do on EKF2's; the physics on the truth.
+    eatt (n, 3): attitude estimate error (small body-axis angles, rad): the attitude loop drives
+    the *estimated* attitude ``q (x) dq(eatt)`` to its setpoint, so the true thrust axis is off
+    by the error. ehov (n,): relative error of the hover-thrust belief (thrust for a_z = 0 is
+    ``hover (1 + ehov)``; the vertical integrator absorbs it in velocity control, acceleration-
+    only setpoints show it, as PX4's hover-thrust estimate does).
     """
     n = pos.shape[0]
     R = np.empty((3, 3))
@@ -110,7 +118,15 @@ def quad_step_kernel(dt, P, pos, vel, acc, quat, omega, act, vel_int, veld, yaw_
         hover = m * G / tmax
         qw, qx, qy, qz = quat[i, 0], quat[i, 1], quat[i, 2], quat[i, 3]
         quat_to_rot(qw, qx, qy, qz, R)
-        yaw_now = quat_yaw(qw, qx, qy, qz)
+        # the estimated attitude (what the attitude loop and the heading act on)
+        hx, hy, hz = 0.5 * eatt[i, 0], 0.5 * eatt[i, 1], 0.5 * eatt[i, 2]
+        pw, px_, py_, pz_ = qmul(qw, qx, qy, qz, 1.0, hx, hy, hz)
+        pn = math.sqrt(pw * pw + px_ * px_ + py_ * py_ + pz_ * pz_)
+        pw, px_, py_, pz_ = pw / pn, px_ / pn, py_ / pn, pz_ / pn
+        ezx = 2.0 * (px_ * pz_ + pw * py_)
+        ezy = 2.0 * (py_ * pz_ - pw * px_)
+        ezz = 1.0 - 2.0 * (px_ * px_ + py_ * py_)
+        yaw_now = quat_yaw(pw, px_, py_, pz_)
         wx, wy, wz = omega[i, 0], omega[i, 1], omega[i, 2]
 
         f_cmd = 0.0
@@ -135,7 +151,7 @@ def quad_step_kernel(dt, P, pos, vel, acc, quat, omega, act, vel_int, veld, yaw_
                 vpos[k] = 0.0
                 gain = P[XYP, i] if k < 2 else P[ZP, i]
                 vsp[k] = sp_vel[i, k]
-                e = sp_pos[i, k] - pos[i, k]
+                e = sp_pos[i, k] - (pos[i, k] + epos[i, k])
                 if math.isfinite(e):
                     vpos[k] = e * gain
                     if math.isnan(vsp[k]):
@@ -163,7 +179,7 @@ def quad_step_kernel(dt, P, pos, vel, acc, quat, omega, act, vel_int, veld, yaw_
             for k in range(3):
                 kp = P[XYVP, i] if k < 2 else P[ZVP, i]
                 kd = P[XYVD, i] if k < 2 else P[ZVD, i]
-                verr[k] = vsp[k] - vel[i, k]
+                verr[k] = vsp[k] - (vel[i, k] + evel[i, k])
                 a_vel = verr[k] * kp + vel_int[i, k] - veld[i, k] * kd
                 a_ff = afx if k == 0 else (afy if k == 1 else sp_acc[i, 2])
                 if math.isfinite(a_vel):
@@ -192,7 +208,7 @@ def quad_step_kernel(dt, P, pos, vel, acc, quat, omega, act, vel_int, veld, yaw_
                 bz0 = math.sin(tmx) * rx / rn
                 bz1 = math.sin(tmx) * ry / rn
                 bz2 = math.cos(tmx)
-            thr_ned_z = asp[2] * (hover / G) - hover
+            thr_ned_z = asp[2] * (hover / G) - hover * (1.0 + ehov[i])
             coll = min(thr_ned_z / bz2, -P[THRMIN, i])
             t0 = bz0 * coll
             t1 = bz1 * coll
@@ -261,8 +277,8 @@ def quad_step_kernel(dt, P, pos, vel, acc, quat, omega, act, vel_int, veld, yaw_
             # ---------------- attitude loop (2.23) on SO(3) ----------------
             # PX4 AttitudeControl: tilt first (reduced attitude), yaw weighted by yaw_weight,
             # so a large yaw error never disturbs the thrust direction.
-            rw, rx_, ry_, rz_ = quat_between(R[0, 2], R[1, 2], R[2, 2], zx, zy, zz)
-            rw, rx_, ry_, rz_ = qmul(rw, rx_, ry_, rz_, qw, qx, qy, qz)  # reduced desired attitude
+            rw, rx_, ry_, rz_ = quat_between(ezx, ezy, ezz, zx, zy, zz)
+            rw, rx_, ry_, rz_ = qmul(rw, rx_, ry_, rz_, pw, px_, py_, pz_)  # reduced desired attitude
             mw, mx, my, mz = qmul(rw, -rx_, -ry_, -rz_, dw, dx, dy, dz)  # remaining yaw about z_d
             if mw < 0.0:
                 mw, mx, my, mz = -mw, -mx, -my, -mz
@@ -270,10 +286,10 @@ def quad_step_kernel(dt, P, pos, vel, acc, quat, omega, act, vel_int, veld, yaw_
             half = yw * math.atan2(mz, mw)
             dw, dx, dy, dz = qmul(rw, rx_, ry_, rz_, math.cos(half), 0.0, 0.0, math.sin(half))
             # q_err = conj(q) * q_d, expressed in body axes
-            ew = qw * dw + qx * dx + qy * dy + qz * dz
-            ex = qw * dx - qx * dw - qy * dz + qz * dy
-            ey = qw * dy + qx * dz - qy * dw - qz * dx
-            ez = qw * dz - qx * dy + qy * dx - qz * dw
+            ew = pw * dw + px_ * dx + py_ * dy + pz_ * dz
+            ex = pw * dx - px_ * dw - py_ * dz + pz_ * dy
+            ey = pw * dy + px_ * dz - py_ * dw - pz_ * dx
+            ez = pw * dz - px_ * dy + py_ * dx - pz_ * dw
             if ew < 0.0:
                 ex, ey, ez = -ex, -ey, -ez
             k2 = P[KAP2, i]
@@ -414,10 +430,16 @@ class QuadBank:
     The ground of vehicle i is at down = ``spawn_ned[i, 2]``; vehicles start there, landed.
     ``params`` is read at every step (fields may be scalars or (n,) arrays; change them at
     run time for the PARAM protocol).
+
+    ``estimator`` (a profile name of :mod:`~sitl_mock.physics.estimator` or an
+    ``EstimatorProfile``; default ``"ideal"``): the cascade acts on the estimate
+    ``est_pos_ned`` / ``est_vel_ned`` = truth + ``estimator.pos_err`` / ``vel_err`` (seeded per
+    vehicle by ``seed`` and the vehicle's fleet index ``first + i``); ``pos_ned`` etc. stay the
+    true state.
     """
 
     def __init__(self, n: int, params: QuadParams | None = None, spawn_ned=None, seed: int = 0,
-                 yaw0=None):
+                 yaw0=None, estimator="ideal", first: int = 0):
         if not isinstance(n, (int, np.integer)) or n < 0:
             raise ValueError(f"QuadBank.n: expected a non-negative integer, got {n!r}")
         self.n = int(n)
@@ -445,6 +467,17 @@ class QuadBank:
         self._P = np.empty((len(QuadParams._kernel_fields), self.n))
         self._zero_wind = np.zeros((self.n, 3))
         self.params.pack(self.n, self._P)  # validate now
+        self.estimator = EstimatorBank(self.n, estimator, seed=seed, first=first)
+
+    @property
+    def est_pos_ned(self) -> np.ndarray:
+        """(n, 3) estimated position (spawn frame, NED m): truth + estimate error."""
+        return self.pos_ned + self.estimator.pos_err if self.estimator.active else self.pos_ned
+
+    @property
+    def est_vel_ned(self) -> np.ndarray:
+        """(n, 3) estimated velocity (NED m/s): truth + estimate error."""
+        return self.vel_ned + self.estimator.vel_err if self.estimator.active else self.vel_ned
 
     # ---- armed: a property so that assignments keep the array's dtype and identity ----
     @property
@@ -504,7 +537,10 @@ class QuadBank:
             if wind.shape != (n, 3):
                 wind = np.ascontiguousarray(np.broadcast_to(wind, (n, 3)))
         self.params.pack(n, self._P)
+        est = self.estimator
+        est.step(dt)
         quad_step_kernel(float(dt), self._P, self.pos_ned, self.vel_ned, self.acc_ned, self.quat,
                          self.omega, self._act, self._vel_int, self._veld, self._yaw_hold,
                          self.battery_remaining, self.landed, self._armed, self.ground,
-                         self.thrust_sp, sp.pos, sp.vel, sp.acc, sp.yaw, sp.yaw_rate, wind)
+                         self.thrust_sp, sp.pos, sp.vel, sp.acc, sp.yaw, sp.yaw_rate, wind,
+                         est.pos_err, est.vel_err, est.att_err, est.hover_err)

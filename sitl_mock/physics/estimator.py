@@ -1,0 +1,198 @@
+"""PX4's EKF2 estimate error, as measured on real PX4 SIH: profiles and a seeded, per-vehicle bank.
+
+The physics banks keep the true state; what a vehicle reports and what its own controllers act
+on is the *estimate* = truth + error. The error model is fitted to real PX4 SIH flights with
+ground truth (``tests/data/px4_sih``, figures in ``docs/px4_reference.md``):
+
+- **velocity error** per NED axis: ``vel_sigma u`` with ``u = c (z_v - w)``: ``z_v`` a
+  first-order Gauss-Markov (Ornstein-Uhlenbeck) process of unit variance and correlation time
+  ``vel_tau_s``, ``w`` its first-order low-pass with time constant ``vel_leak_tau_s`` and
+  ``c = sqrt((tau + tau_w) / tau_w)`` (unit variance). The low-pass removes the slow part, so
+  the error's integral stays bounded (SD ``vel_sigma sqrt(2 tau tau_w)``) as PX4's does (GPS
+  fusion): a velocity-zero hover, which integrates ``-e_vel``, drifts as PX4's does over 30 s
+  (``tau_w`` fitted to the measured drift; inf = a plain GM process);
+- **position error** per axis: ``pos_sigma (rho z_v + sqrt(1 - rho^2) z_p)``, with ``z_p`` an
+  independent unit GM process of correlation time ``pos_tau_p`` chosen so that the sum's integral
+  time scale is the measured ``pos_tau_s`` (``rho^2 vel_tau + (1 - rho^2) pos_tau_p = pos_tau``).
+  It is bounded (GPS fusion keeps the estimate on the truth) and correlated with the velocity
+  error (measured zero-lag correlation ``rho``: 0.68 tuned, 0.84 px4-default), not its integral;
+- **origin offset**: each vehicle's EKF origin (GPS_GLOBAL_ORIGIN) is off its true start point
+  by a constant N(0, ``origin_sigma``) per axis, drawn at boot;
+- **attitude error**: GM roll / pitch / yaw errors (body axes) of ``att_sigma_rad`` and
+  ``att_tau_s`` (SD and GM-fit tau of ``est_euler - truth_euler`` in the 60 s hovers, median over
+  the flights; the vehicles face north, so roll tilts east); reported in ATTITUDE and acted on
+  by the attitude loop, so the true thrust axis is off by it (what makes acceleration-only
+  setpoints wander, as on PX4);
+- **hover-thrust belief**: a per-vehicle relative error N(``hover_err_mean``,
+  ``hover_err_sigma``) of the thrust the controller takes for hover. Velocity control absorbs it
+  (vertical integrator); acceleration-only setpoints, where PX4 has no altitude loop, climb or
+  sink with it (PX4 SIH climbed 1-3 m in 14 s of acceleration setpoints).
+
+Seeding: vehicle ``i`` of a bank with seed ``s`` draws from ``numpy.random.default_rng([s, i])``,
+so its errors do not depend on how many vehicles fly, differ between vehicles and between seeds
+(like PX4 runs at different arming times) and repeat for a given seed. Noise is drawn per
+vehicle in blocks of :data:`BLOCK_STEPS` steps (one generator call per vehicle per block).
+
+The profile ``ideal`` has no error at all (the estimate is the truth, every origin the start
+point): the mock's old exact behaviour, for tests that need exact states.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["EstimatorProfile", "PROFILES", "PROFILE_NAMES", "DEFAULT_PROFILE", "EstimatorBank",
+           "profile"]
+
+BLOCK_STEPS = 256  # steps of noise drawn per vehicle at once
+
+
+@dataclass(frozen=True)
+class EstimatorProfile:
+    """Estimate-error statistics per NED axis (N, E, D). Units m, m/s, s, rad."""
+
+    name: str
+    pos_sigma: tuple = (0.0, 0.0, 0.0)
+    pos_tau_s: tuple = (1.0, 1.0, 1.0)
+    vel_sigma: tuple = (0.0, 0.0, 0.0)
+    vel_tau_s: tuple = (1.0, 1.0, 1.0)
+    rho: float = 0.0
+    vel_leak_tau_s: tuple = (np.inf, np.inf, np.inf)
+    hover_err_mean: float = 0.0
+    hover_err_sigma: float = 0.0
+    origin_sigma: tuple = (0.0, 0.0, 0.0)
+    att_sigma_rad: tuple = (0.0, 0.0, 0.0)
+    att_tau_s: tuple = (3.0, 3.0, 3.0)
+
+    @property
+    def ideal(self) -> bool:
+        return not (any(self.pos_sigma) or any(self.vel_sigma) or any(self.origin_sigma)
+                    or any(self.att_sigma_rad) or self.hover_err_mean or self.hover_err_sigma)
+
+    @property
+    def pos_tau_p(self) -> np.ndarray:
+        """(3,) s: correlation time of the independent part of the position error."""
+        r2 = self.rho * self.rho
+        tp = np.asarray(self.pos_tau_s, float)
+        tv = np.asarray(self.vel_tau_s, float)
+        if r2 >= 1.0:
+            return tp
+        return np.maximum((tp - r2 * tv) / (1.0 - r2), 0.1)
+
+
+_D = math.radians
+#: origin offsets over 161 PX4 SIH boots, both tunings (no tuning or place dependence measured)
+_ORIGIN_SIGMA = (0.195, 0.125, 0.347)
+#: hover-thrust belief: fitted to the climb of PX4 SIH's acceleration-only flights (acc_step)
+HOVER_ERR_MEAN = 0.017
+HOVER_ERR_SIGMA = 0.0045
+
+PROFILES = {
+    # EKF2_ACC_NOISE 1.0, EKF2_GYR_NOISE 0.09: 12 x 60 s hovers, median sigma, pooled tau
+    "tuned": EstimatorProfile(
+        "tuned", pos_sigma=(0.044, 0.065, 0.131), pos_tau_s=(2.7, 1.4, 4.7),
+        vel_sigma=(0.054, 0.135, 0.110), vel_tau_s=(1.5, 1.3, 2.3), rho=0.68,
+        vel_leak_tau_s=(40.0, 40.0, 8.0), hover_err_mean=HOVER_ERR_MEAN, hover_err_sigma=HOVER_ERR_SIGMA,
+        origin_sigma=_ORIGIN_SIGMA, att_sigma_rad=(_D(0.62), _D(0.28), _D(0.75)), att_tau_s=(1.5, 1.3, 18.8)),
+    # PX4 out of the box (EKF2_ACC_NOISE 0.35, EKF2_GYR_NOISE 0.015)
+    "px4-default": EstimatorProfile(
+        "px4-default", pos_sigma=(0.097, 0.222, 0.268), pos_tau_s=(4.5, 3.9, 9.3),
+        vel_sigma=(0.131, 0.314, 0.156), vel_tau_s=(3.4, 3.1, 4.1), rho=0.84,
+        vel_leak_tau_s=(25.0, 25.0, 8.0), hover_err_mean=HOVER_ERR_MEAN, hover_err_sigma=HOVER_ERR_SIGMA,
+        origin_sigma=_ORIGIN_SIGMA, att_sigma_rad=(_D(1.09), _D(0.85), _D(2.07)), att_tau_s=(4.4, 23.1, 11.9)),
+    "ideal": EstimatorProfile("ideal"),
+}
+PROFILE_NAMES = tuple(PROFILES)
+DEFAULT_PROFILE = "tuned"
+
+
+def profile(p) -> EstimatorProfile:
+    """An :class:`EstimatorProfile` from itself or a name of :data:`PROFILES` (ValueError else)."""
+    if isinstance(p, EstimatorProfile):
+        return p
+    if p is None:
+        return PROFILES[DEFAULT_PROFILE]
+    try:
+        return PROFILES[str(p)]
+    except KeyError:
+        raise ValueError(f"estimator: unknown profile {p!r}, expected one of "
+                         f"{', '.join(PROFILE_NAMES)}") from None
+
+
+class EstimatorBank:
+    """Estimate errors of n vehicles, stepped with the physics ``dt``.
+
+    After :meth:`step`: ``pos_err`` (n, 3) NED m and ``vel_err`` (n, 3) NED m/s (estimate -
+    truth), ``att_err`` (n, 3) roll / pitch / yaw error rad; ``origin_offset`` (n, 3) NED m
+    (EKF origin - true start point), constant. The ``ideal`` profile keeps everything zero and
+    costs nothing. ``seed`` and ``first`` (index of vehicle 0 in the fleet) select each
+    vehicle's generator ``default_rng([seed, first + i])``.
+    """
+
+    def __init__(self, n: int, prof="tuned", seed: int = 0, first: int = 0):
+        self.n = int(n)
+        self.profile = profile(prof)
+        self.pos_err = np.zeros((self.n, 3))
+        self.vel_err = np.zeros((self.n, 3))
+        self.att_err = np.zeros((self.n, 3))
+        self.hover_err = np.zeros(self.n)
+        self.origin_offset = np.zeros((self.n, 3))
+        self.active = not self.profile.ideal and self.n > 0
+        if not self.active:
+            return
+        P = self.profile
+        self._rngs = [np.random.default_rng([int(seed) & 0xFFFFFFFF, first + i]) for i in range(self.n)]
+        first_draw = np.array([g.standard_normal(16) for g in self._rngs])
+        self.origin_offset[:] = first_draw[:, 0:3] * np.asarray(P.origin_sigma)
+        self.hover_err[:] = P.hover_err_mean + P.hover_err_sigma * first_draw[:, 3]
+        # unit-variance states: z_v (3), z_p (3), z_att (3), started in their stationary law;
+        # w (3), the low-pass of z_v, started in its own (variance tau / (tau + tau_w), correlated)
+        self._z = first_draw[:, 4:13].copy()
+        tv = np.asarray(P.vel_tau_s, float)
+        tw = np.asarray(P.vel_leak_tau_s, float)
+        self._leak = np.isfinite(tw)
+        tw_f = np.where(self._leak, tw, 1.0)
+        self._tw = tw_f
+        k = np.where(self._leak, tv / (tv + tw_f), 0.0)   # var(w) = cov(z, w)
+        self._w = k * self._z[:, 0:3] + np.sqrt(np.maximum(k - k * k, 0.0)) * first_draw[:, 13:16]
+        self._c = np.where(self._leak, np.sqrt((tv + tw_f) / tw_f), 1.0)
+        self._tau = np.concatenate([np.asarray(P.vel_tau_s, float), P.pos_tau_p,
+                                    np.asarray(P.att_tau_s, float)])
+        self._dt = None
+        self._block = None
+        self._k = BLOCK_STEPS
+        self._spos = np.asarray(P.pos_sigma, float)
+        self._svel = np.asarray(P.vel_sigma, float)
+        self._satt = np.asarray(P.att_sigma_rad, float)
+        self._rho = float(P.rho)
+        self._rho_c = math.sqrt(max(1.0 - self._rho ** 2, 0.0))
+        self._outputs()
+
+    def _outputs(self) -> None:
+        z = self._z
+        u = self._c * (z[:, 0:3] - self._w)
+        np.multiply(u, self._svel, out=self.vel_err)
+        np.multiply(self._rho * u + self._rho_c * z[:, 3:6], self._spos, out=self.pos_err)
+        np.multiply(z[:, 6:9], self._satt, out=self.att_err)
+
+    def step(self, dt: float) -> None:
+        """Advance every error process by ``dt`` s (exact GM discretisation)."""
+        if not self.active:
+            return
+        if dt != self._dt:
+            self._dt = dt
+            self._a = np.exp(-dt / self._tau)
+            self._b = np.sqrt(1.0 - self._a * self._a)
+            self._aw = np.where(self._leak, 1.0 - np.exp(-dt / self._tw), 0.0)
+        if self._k >= BLOCK_STEPS:
+            self._block = np.stack([g.standard_normal((BLOCK_STEPS, 9)) for g in self._rngs], axis=1)
+            self._k = 0
+        z = self._z
+        z *= self._a
+        z += self._b * self._block[self._k]
+        self._w += self._aw * (z[:, 0:3] - self._w)
+        self._k += 1
+        self._outputs()
