@@ -14,7 +14,11 @@ core 0; we report
 Baseline in the same run: pymavlink's own encoder (``msg.pack``) for the same message mix,
 messages per CPU second, i.e. what the telemetry alone would cost without the batched packer.
 
-Usage: ``python benchmarks/bench_mock_realtime.py [--sizes 50,100,200,300] [--seconds 6]``
+Each size is run once per estimator profile (``--estimators``, default ``tuned,ideal``): the
+default EKF2-error model against exact states, in the same run.
+
+Usage: ``python benchmarks/bench_mock_realtime.py [--sizes 50,100,200,300] [--seconds 6]
+[--estimators tuned,ideal]``
 """
 
 from __future__ import annotations
@@ -61,10 +65,10 @@ def _sink(ports: list[int], ready, stop, counts):
     counts[1] = nbytes
 
 
-def run_size(n: int, seconds: float, warmup: float = 3.0) -> dict:
+def run_size(n: int, seconds: float, warmup: float = 3.0, estimator: str = "tuned") -> dict:
     from sitl_mock import MockConfig, MockFleet
 
-    cfg = MockConfig(n_quads=n, speed=float("inf"), spacing=3.0).with_free_ports()
+    cfg = MockConfig(n_quads=n, speed=float("inf"), spacing=3.0, estimator=estimator).with_free_ports()
     ports = cfg.api_ports() + [cfg.gcs_port]
     ready, stop = mp.Event(), mp.Event()
     counts = mp.Array("d", 2)
@@ -84,7 +88,7 @@ def run_size(n: int, seconds: float, warmup: float = 3.0) -> dict:
     sink.join(10)
     sim = t1 - t0
     pk = (p1["api.tx_packets"] + p1["gcs.tx_packets"]) - (p0["api.tx_packets"] + p0["gcs.tx_packets"])
-    return {"n": n, "rtf_cpu": sim / max(c1 - c0, 1e-9), "rtf_wall": sim / (w1 - w0),
+    return {"n": n, "estimator": estimator, "rtf_cpu": sim / max(c1 - c0, 1e-9), "rtf_wall": sim / (w1 - w0),
             "msgs_per_s_per_vehicle": pk / max(sim, 1e-9) / n, "msgs_per_sim_s": pk / max(sim, 1e-9),
             "sink_datagrams": int(counts[0]), "error": repr(fleet.error) if fleet.error else None}
 
@@ -108,6 +112,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", default="50,100,200,300")
     ap.add_argument("--seconds", type=float, default=6.0)
+    ap.add_argument("--estimators", default="tuned,ideal", help="estimator profiles to compare")
     args = ap.parse_args(argv)
     try:
         os.sched_setaffinity(0, {0})
@@ -117,10 +122,10 @@ def main(argv=None) -> int:
     base = baseline_pymavlink()
     print(f"baseline: pymavlink msg.pack: {base:,.0f} messages per CPU second "
           f"(= {base / 355:,.0f} vehicles' onboard telemetry, encoding alone)")
-    print(f"{'N':>5} {'rtf_cpu':>8} {'rtf_wall':>8} {'msgs/s/veh':>10} {'msgs/s':>9} {'sink dgrams':>11}")
-    for n in [int(s) for s in args.sizes.split(",")]:
-        r = run_size(n, args.seconds)
-        print(f"{r['n']:>5} {r['rtf_cpu']:>8.2f} {r['rtf_wall']:>8.2f} {r['msgs_per_s_per_vehicle']:>10.0f} "
+    print(f"{'N':>5} {'estimator':>11} {'rtf_cpu':>8} {'rtf_wall':>8} {'msgs/s/veh':>10} {'msgs/s':>9} {'sink dgrams':>11}")
+    for n, est in [(int(s), e) for s in args.sizes.split(",") for e in args.estimators.split(",")]:
+        r = run_size(n, args.seconds, estimator=est)
+        print(f"{r['n']:>5} {est:>11} {r['rtf_cpu']:>8.2f} {r['rtf_wall']:>8.2f} {r['msgs_per_s_per_vehicle']:>10.0f} "
               f"{r['msgs_per_sim_s']:>9.0f} {r['sink_datagrams']:>11}" + (f"  ERROR {r['error']}" if r["error"] else ""),
               flush=True)
     return 0

@@ -52,9 +52,11 @@ analyse = _load_analyse()
 
 TUNINGS = ("tuned", "px4-default")
 MANOEUVRES = ("hover", "hover_pos", "vel_step", "vel_step_ff", "acc_step", "climb", "mixed")
-#: what the mock's parameters were fitted to: the estimator's sigma / tau come from the hovers
-#: (the mean response, QuadParams, from none of these flights)
-FITTED = {"hover"}
+#: what the mock's parameters were fitted to: the estimator's sigma / tau and the velocity-error
+#: leak to the hovers, the mean response (drag_lin, att_kappa2: benchmarks/fit_mock_response.py)
+#: to the velocity steps' mean velocity, the hover-thrust belief to acc_step's mean climb
+FITTED = {"hover": "estimator", "vel_step": "mean response", "vel_step_ff": "mean response",
+          "acc_step": "hover-thrust belief (vertical mean)"}
 
 
 def _runs_px4(tuning, man, data):
@@ -129,7 +131,7 @@ def run(k: int = 12, seed: int = 1000, data=None, manoeuvres=MANOEUVRES, tunings
             mc = mean_comparison(px4, mock)
             sp_px4, sp_mock = spread_median(px4), spread_median(mock)
             entry = {**mc, "spread_px4_m": sp_px4, "spread_mock_m": sp_mock,
-                     "spread_ratio": sp_mock / sp_px4, "fitted": man in FITTED}
+                     "spread_ratio": sp_mock / sp_px4, "fitted": FITTED.get(man, "")}
             res["manoeuvres"].setdefault(tun, {})[man] = entry
             if man == "hover":
                 res["estimate_error"][tun] = {"px4": gm_table(px4), "mock": gm_table(mock)}
@@ -157,7 +159,7 @@ def markdown(res: dict) -> str:
          "|---|---|---|---|---|---|---|---|---|---|"]
     for tun, mans in res["manoeuvres"].items():
         for man, e in mans.items():
-            L.append(f"| {tun} | {man} | {'yes' if e['fitted'] else 'no'} | {e['mean_rms_m']:.2f} | "
+            L.append(f"| {tun} | {man} | {e['fitted'] or 'no'} | {e['mean_rms_m']:.2f} | "
                      f"{e['mean_rms_horizontal_m']:.2f} | {e['mean_rms_vertical_m']:.2f} | {e['noise_floor_m']:.2f} | "
                      f"{e['spread_px4_m']:.2f} | {e['spread_mock_m']:.2f} | {e['spread_ratio']:.2f} |")
     L += ["", "| tuning | quantity | PX4 σ | mock σ | ratio | PX4 τ (s) | mock τ (s) |", "|---|---|---|---|---|---|---|"]

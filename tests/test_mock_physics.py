@@ -17,7 +17,7 @@ from sitl_mock.physics import (G, ParamError, QuadBank, QuadParams, RoverBank, R
 DT = 1.0 / 250.0
 
 # Documented in docs/mock_fidelity.md (and measured by test_acceleration_step_response_time).
-INNER_LOOP_T90_MAX_S = 0.60  # measured 0.52 s with the fitted kappa2 = 16.21
+INNER_LOOP_T90_MAX_S = 0.60  # measured 0.48 s with the fitted kappa2 = 17.33
 
 
 def run(bank, sp, seconds, wind=None):

@@ -43,6 +43,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
+
+from ._math import _JIT
 
 __all__ = ["EstimatorProfile", "PROFILES", "PROFILE_NAMES", "DEFAULT_PROFILE", "EstimatorBank",
            "profile"]
@@ -122,6 +125,21 @@ def profile(p) -> EstimatorProfile:
                          f"{', '.join(PROFILE_NAMES)}") from None
 
 
+@njit(**_JIT)
+def _gm_step(z, w, a, b, aw, noise, c, svel, spos, satt, rho, rho_c, pos_err, vel_err, att_err):
+    """One exact GM step of every state (z (n, 9), w (n, 3) in place) and the outputs."""
+    n = z.shape[0]
+    for i in range(n):
+        for j in range(9):
+            z[i, j] = a[j] * z[i, j] + b[j] * noise[i, j]
+        for k in range(3):
+            w[i, k] += aw[k] * (z[i, k] - w[i, k])
+            u = c[k] * (z[i, k] - w[i, k])
+            vel_err[i, k] = svel[k] * u
+            pos_err[i, k] = spos[k] * (rho * u + rho_c * z[i, 3 + k])
+            att_err[i, k] = satt[k] * z[i, 6 + k]
+
+
 class EstimatorBank:
     """Estimate errors of n vehicles, stepped with the physics ``dt``.
 
@@ -188,11 +206,10 @@ class EstimatorBank:
             self._b = np.sqrt(1.0 - self._a * self._a)
             self._aw = np.where(self._leak, 1.0 - np.exp(-dt / self._tw), 0.0)
         if self._k >= BLOCK_STEPS:
-            self._block = np.stack([g.standard_normal((BLOCK_STEPS, 9)) for g in self._rngs], axis=1)
+            self._block = np.ascontiguousarray(
+                np.stack([g.standard_normal((BLOCK_STEPS, 9)) for g in self._rngs], axis=1))
             self._k = 0
-        z = self._z
-        z *= self._a
-        z += self._b * self._block[self._k]
-        self._w += self._aw * (z[:, 0:3] - self._w)
+        _gm_step(self._z, self._w, self._a, self._b, self._aw, self._block[self._k], self._c,
+                 self._svel, self._spos, self._satt, self._rho, self._rho_c, self.pos_err,
+                 self.vel_err, self.att_err)
         self._k += 1
-        self._outputs()

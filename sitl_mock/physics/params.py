@@ -9,8 +9,8 @@ or ``params.xy_vel_max[i] = 5`` after turning it into an array with
 Units are SI; angles in radians; frames: NED (north, east, down) for the world, FRD
 (forward, right, down) for the body. The PX4 parameter each field mirrors is given in
 brackets; the default values are PX4's (mc_pos_control / SIH 10040_sihsim_quadx) unless the
-docstring says "fitted", in which case the value comes from ``sitl_mock.physics.fidelity``
-(fitted against ``../shared/data/px4_sih`` recordings, see ``docs/mock_fidelity.md``).
+docstring says "fitted", in which case the value comes from ``benchmarks/fit_mock_response.py``
+(fitted against the PX4 SIH reference flights ``tests/data/px4_sih``, see ``docs/mock_fidelity.md``).
 """
 
 from __future__ import annotations
@@ -89,15 +89,16 @@ class QuadParams(_ParamsBase):
     - ``torque_max_xy_nm``, ``torque_max_z_nm`` torque limits |tau| per body axis (N m).
     - ``motor_tau_s`` [SIH_T_TAU] first-order lag of the thrust and torques (s); SIH default, confirmed by the fit (0.049).
     - ``drag_lin`` [SIH_KDV] linear drag force per airspeed, F = -drag_lin (v - wind)
-      (N/(m/s)); fitted (SIH default 1.0).
+      (N/(m/s)); SIH's 1.0, which the fit to the PX4 SIH velocity steps confirms (0.997).
     - ``drag_ang`` [SIH_KDW] angular drag torque per body rate (N m/(rad/s)).
 
     Attitude loop (thesis 2.23) generalised to SO(3) with a quaternion error:
     ``alpha_d = kappa1 * e_att - kappa2 * (omega - omega_d)``, with
     ``kappa1 = kappa2**2 / 4`` (critically damped error dynamics 2.24).
 
-    - ``att_kappa2`` damping gain kappa2 (1/s); fitted (gives the inner-loop response
-      time documented in docs/mock_fidelity.md).
+    - ``att_kappa2`` damping gain kappa2 (1/s); fitted to the mean velocity of PX4 SIH's
+      ``vel_step`` and ``vel_step_ff`` flights (``benchmarks/fit_mock_response.py``; the inner-loop
+      response time is in docs/mock_fidelity.md).
     - ``rate_max_xy`` [MC_ROLLRATE_MAX, MC_PITCHRATE_MAX] body roll/pitch rate limit (rad/s).
     - ``rate_max_z`` [MC_YAWRATE_MAX] yaw rate limit (rad/s).
     - ``yaw_weight`` [MC_YAW_P / MC_ROLL_P = 2.8 / 6.5] share of the yaw error used next to the
@@ -134,9 +135,9 @@ class QuadParams(_ParamsBase):
     torque_max_xy_nm: float = 2.0
     torque_max_z_nm: float = 0.2
     motor_tau_s: float = 0.05
-    drag_lin: float = 1.07
+    drag_lin: float = 1.0
     drag_ang: float = 0.025
-    att_kappa2: float = 16.21
+    att_kappa2: float = 17.33
     rate_max_xy: float = _deg(220.0)
     rate_max_z: float = _deg(200.0)
     xy_p: float = 0.95

@@ -1,0 +1,93 @@
+"""The mock against real PX4 SIH as distributions (tests/data/px4_sih, docs/mock_fidelity.md).
+
+Flies every reference manoeuvre of both tunings on K = 12 seeded mock vehicles with the matching
+estimator profile and measures mock and PX4 with the same code (benchmarks/mock_fidelity.py,
+benchmarks/px4/analyse.py). Targets (issue: an honest mock): estimate-error sigma per axis and
+origin-offset sigma within 30 % of PX4's; run-to-run spread between 0.5x and 2x PX4's; mock mean
+vs PX4 mean < 0.5 m RMS on the manoeuvres the mean response was not fitted to, where the
+reference's own noise floor allows it (see MEAN_TARGET below and the doc for the others).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sitl_mock.physics.fidelity import fly_segments, load_reference, segments_of
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _load():
+    spec = importlib.util.spec_from_file_location("mock_fidelity", REPO / "benchmarks" / "mock_fidelity.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+mf = _load()
+
+#: the mean response (drag_lin, att_kappa2) is fitted to these (benchmarks/fit_mock_response.py),
+#: the estimator's sigma / tau to the hovers
+FITTED_MEAN = {"vel_step", "vel_step_ff"}
+#: manoeuvres whose mock mean is asserted within 0.5 m of PX4's mean (held out, and whose noise
+#: floor, the standard error of the two means, is below 0.5 m)
+MEAN_TARGET = [("tuned", "hover_pos"), ("tuned", "mixed"), ("tuned", "climb"), ("px4-default", "hover_pos")]
+
+
+@pytest.mark.timeout(900)
+def test_mock_matches_px4_sih_as_distributions():
+    """One test (one worker computes the ~1-2 min of flights): every target, every failure listed."""
+    res = mf.run(k=12, seed=1000, log=None)
+    bad = []
+    # estimate-error sigma per axis within 30 %
+    for tun, d in res["estimate_error"].items():
+        for q, px4 in d["px4"].items():
+            ratio = d["mock"][q]["sigma"] / px4["sigma"]
+            if not 0.7 <= ratio <= 1.3:
+                bad.append(f"{tun} {q} sigma ratio {ratio:.2f}")
+    # origin-offset sigma within 30 %
+    o = res["origins"]
+    for ax in "NED":
+        if not 0.7 <= o["mock"][ax] / o["px4"][ax] <= 1.3:
+            bad.append(f"origin {ax} sigma mock {o['mock'][ax]:.3f} px4 {o['px4'][ax]:.3f}")
+    for tun, mans in res["manoeuvres"].items():
+        for man, e in mans.items():
+            # run-to-run spread between 0.5x and 2x PX4's
+            if not 0.5 <= e["spread_ratio"] <= 2.0:
+                bad.append(f"{tun} {man} spread mock {e['spread_mock_m']:.2f} px4 {e['spread_px4_m']:.2f}")
+            # the honest bound everywhere: the noise floor (standard error of the two means) + 1 m
+            if not e["mean_rms_m"] < e["noise_floor_m"] + 1.0:
+                bad.append(f"{tun} {man} mean RMS {e['mean_rms_m']:.2f} floor {e['noise_floor_m']:.2f}")
+    # mean vs mean < 0.5 m where the reference resolves it (held out, noise floor < 0.5 m)
+    for tun, man in MEAN_TARGET:
+        e = res["manoeuvres"][tun][man]
+        assert man not in FITTED_MEAN and e["noise_floor_m"] < 0.5
+        if not e["mean_rms_m"] < 0.5:
+            bad.append(f"{tun} {man} mean RMS {e['mean_rms_m']:.2f} >= 0.5 m")
+    # a velocity-zero hover integrates -e_vel: 30 s drift within a factor 1.5 of PX4's
+    for tun, d in res["hover_drift"].items():
+        e = d["hover"]
+        for k in ("horizontal", "vertical"):
+            r = e[f"mock_{k}_median_m"] / e[f"px4_{k}_median_m"]
+            if not 1 / 1.5 <= r <= 1.5:
+                bad.append(f"{tun} hover drift {k} ratio {r:.2f}")
+    assert not bad, "; ".join(bad)
+
+
+def test_flights_repeat_for_a_seed_and_differ_across_seeds():
+    segs = segments_of(load_reference("tuned", "mixed"))
+    a = fly_segments(segs, 2, "tuned", seed=3)
+    b = fly_segments(segs, 2, "tuned", seed=3)
+    c = fly_segments(segs, 2, "tuned", seed=4)
+    np.testing.assert_array_equal(a[1].truth_pos, b[1].truth_pos)
+    assert np.abs(a[1].truth_pos - c[1].truth_pos).max() > 0.05
+    assert np.abs(a[0].truth_pos - a[1].truth_pos).max() > 0.05
+    ideal = fly_segments(segs, 2, "ideal", seed=3)
+    np.testing.assert_array_equal(ideal[0].truth_pos, ideal[1].truth_pos)
+    np.testing.assert_array_equal(ideal[0].est_pos, ideal[0].truth_pos)
