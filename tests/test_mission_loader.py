@@ -72,6 +72,7 @@ def _set(d, dotted, value):
     ("goal.position_spread", 0.1, "goal.position_spread", None),
     ("goal.tolerance", 0.1, "goal.tolerance", "unknown key"),
     ("flight.act_on", ["separation", "collisions"], "flight.act_on[1]", "Input should be"),
+    ("flight.estimator", "perfect", "flight.estimator", "Input should be 'tuned', 'px4-default' or 'ideal'"),
     ("leader", {"position": [0, 0], "informed": [1], "acceleration": {
         "kind": "waypoints", "points": [[5, 0], [0, 0]], "speed": 1.0, "corners": "arc"}},
      "leader.acceleration.corners", "the path reverses at point 1 (a 180° turn has no tangent arc); use corners: stop"),
@@ -169,3 +170,9 @@ def test_with_overrides_validates_the_copy(mission_dict):
     assert "agents.count is 5" in str(ei.value)
     with pytest.raises(MissionError):
         m.with_overrides({"gains.nope": 1.0})
+
+
+def test_flight_estimator_names_the_mock_profile(tmp_path, mission_dict):
+    assert load_mission(_write(tmp_path, mission_dict, "n.yaml")).model.flight.estimator is None
+    d = _set(copy.deepcopy(mission_dict), "flight.estimator", "px4-default")
+    assert load_mission(_write(tmp_path, d)).model.flight.estimator == "px4-default"
