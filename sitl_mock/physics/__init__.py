@@ -12,14 +12,18 @@ for _ in range(250): bank.step(1 / 250, sp)
 - :mod:`.quad`: quadrotor rigid body (thesis 2.18) with PX4's position/velocity cascade and the
   attitude loop (2.23); :mod:`.rover`: differential drive (2.10) with POI linearisation
   (2.13)-(2.17); :mod:`.disturbances`: wind with gusts, telemetry noise;
-  :mod:`.fidelity`: replays the PX4 SIH recordings.
+  :mod:`.estimator`: PX4 EKF2's estimate error (profiles tuned / px4-default / ideal), which
+  the quadrotor cascade acts on (``QuadBank(..., estimator="tuned")``);
+  :mod:`.fidelity`: flies the PX4 SIH reference manoeuvres on K seeded vehicles.
 """
 
 from .disturbances import TelemetryNoise, Wind
+from .estimator import PROFILES, EstimatorBank, EstimatorProfile
 from .params import ParamError, QuadParams, RoverParams
 from .quad import PHYSICS_HZ, G, QuadBank
 from .rover import RoverBank
 from .setpoints import Setpoints
 
 __all__ = ["QuadParams", "QuadBank", "RoverParams", "RoverBank", "Setpoints", "Wind",
-           "TelemetryNoise", "ParamError", "G", "PHYSICS_HZ"]
+           "TelemetryNoise", "ParamError", "G", "PHYSICS_HZ", "EstimatorBank", "EstimatorProfile",
+           "PROFILES"]

@@ -96,15 +96,15 @@ HOVER_ERR_SIGMA = 0.0045
 PROFILES = {
     # EKF2_ACC_NOISE 1.0, EKF2_GYR_NOISE 0.09: 12 x 60 s hovers, median sigma, pooled tau
     "tuned": EstimatorProfile(
-        "tuned", pos_sigma=(0.044, 0.065, 0.131), pos_tau_s=(2.7, 1.4, 4.7),
-        vel_sigma=(0.054, 0.135, 0.110), vel_tau_s=(1.5, 1.3, 2.3), rho=0.68,
-        vel_leak_tau_s=(40.0, 40.0, 8.0), hover_err_mean=HOVER_ERR_MEAN, hover_err_sigma=HOVER_ERR_SIGMA,
+        "tuned", pos_sigma=(0.044, 0.065, 0.131), pos_tau_s=(3.9, 1.5, 5.9),
+        vel_sigma=(0.054, 0.135, 0.110), vel_tau_s=(1.85, 1.3, 3.5), rho=0.68,
+        vel_leak_tau_s=(32.0, 40.0, 5.3), hover_err_mean=HOVER_ERR_MEAN, hover_err_sigma=HOVER_ERR_SIGMA,
         origin_sigma=_ORIGIN_SIGMA, att_sigma_rad=(_D(0.62), _D(0.28), _D(0.75)), att_tau_s=(1.5, 1.3, 18.8)),
     # PX4 out of the box (EKF2_ACC_NOISE 0.35, EKF2_GYR_NOISE 0.015)
     "px4-default": EstimatorProfile(
-        "px4-default", pos_sigma=(0.097, 0.222, 0.268), pos_tau_s=(4.5, 3.9, 9.3),
-        vel_sigma=(0.131, 0.314, 0.156), vel_tau_s=(3.4, 3.1, 4.1), rho=0.84,
-        vel_leak_tau_s=(25.0, 25.0, 8.0), hover_err_mean=HOVER_ERR_MEAN, hover_err_sigma=HOVER_ERR_SIGMA,
+        "px4-default", pos_sigma=(0.097, 0.222, 0.268), pos_tau_s=(7.8, 5.1, 22.7),
+        vel_sigma=(0.131, 0.314, 0.156), vel_tau_s=(5.0, 4.0, 6.8), rho=0.84,
+        vel_leak_tau_s=(17.0, 19.0, 4.8), hover_err_mean=HOVER_ERR_MEAN, hover_err_sigma=HOVER_ERR_SIGMA,
         origin_sigma=_ORIGIN_SIGMA, att_sigma_rad=(_D(1.09), _D(0.85), _D(2.07)), att_tau_s=(4.4, 23.1, 11.9)),
     "ideal": EstimatorProfile("ideal"),
 }
