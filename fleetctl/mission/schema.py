@@ -283,6 +283,10 @@ class Flight(_Strict):
             EKF2; about 0.7 for two 0.5 m GPS-grade estimates).
         formup_tolerance: the outer loop starts once every vehicle is within this of its
             mission position (and slower than 0.2 m/s), or after 10 s of trying [m]. Default 0.2.
+        estimator: estimate-error profile of the bundled mock's vehicles (``tuned``: PX4 SIH
+            with a matched EKF2, the mock's default; ``px4-default``: PX4 out of the box, which
+            drifts; ``ideal``: exact states). Default: the mock's (tuned). Ignored with
+            ``--connect`` (real vehicles have their own estimator).
     """
 
     rate_hz: float = Field(20.0, gt=0, le=200)
@@ -307,6 +311,7 @@ class Flight(_Strict):
     estimate_error: Literal["tuned", "px4-default"] = "tuned"
     position_uncertainty: float = Field(0.33, ge=0)
     formup_tolerance: float = Field(0.2, gt=0)
+    estimator: Literal["tuned", "px4-default", "ideal"] | None = None
 
 
 class MissionModel(_Strict):
