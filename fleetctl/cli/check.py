@@ -1,4 +1,4 @@
-"""``fleetctl check MISSION [--json]``
+"""``fleetctl check MISSION [--json] [--fix PARAM[,PARAM]] [--out FIXED.yaml] [--position-error M] [--pairs]``
 
 Evaluates, before anything flies, the preconditions of the theorem that covers the mission's
 law (:func:`fleetctl.theory.check_mission`) on the initial state ``fleetctl sim`` would start
@@ -6,7 +6,16 @@ from: the explicit one, or the mission-seeded draw from its boxes (redrawn like 
 when the mission asks for ``resample_until_valid``). Prints a rich table (condition, theorem,
 value, bound, holds) or, with ``--json``, only one JSON object on stdout.
 
-Exit codes: 0 every required condition holds; 1 at least one fails; 2 bad mission.
+When a condition fails, a "suggestions" section gives, per free parameter, the nearest value
+that makes the whole theorem hold (:mod:`fleetctl.theory.repair`; ``--json``: ``suggestions:
+[{param, value, condition, holds_after, ...}]``), and a "warnings" section lists the mission lint
+(:mod:`fleetctl.theory.lint`; ``--json``: ``warnings: [{kind, detail, value, bound}]``).
+``--fix PARAM[,PARAM] --out FIXED.yaml`` writes the repaired mission (the rest of the file
+unchanged, a comment on each change) after re-checking it; the report is then of FIXED.yaml.
+
+Exit codes: 0 every required condition holds (warnings do not change it); 1 at least one fails;
+2 bad mission or arguments (unknown/non-free ``--fix`` parameter, no value fixes it, ``--out``
+missing or the source file).
 """
 
 from __future__ import annotations
@@ -56,16 +65,63 @@ def report_dict(mission, report, draw) -> dict:
     return d
 
 
+def _fix(mission: Path, fix: str, out: Path | None, m, report) -> Path:
+    """Repair MISSION with the parameters of ``--fix`` and write it to ``--out``; returns the path."""
+    from fleetctl.errors import UsageError
+    from fleetctl.theory.repair import repair, write_fixed
+
+    if out is None:
+        raise UsageError("--fix needs --out FIXED.yaml (the source mission is never overwritten)")
+    if out.resolve() == mission.resolve():
+        raise UsageError(f"--out {out} is the source mission; write the repaired mission to another file")
+    if out.exists() and out.is_dir():
+        raise UsageError(f"--out {out} is a directory")
+    params = [p.strip() for p in fix.split(",") if p.strip()]
+    if not params:
+        raise UsageError("--fix needs at least one parameter name")
+    rep = repair(m, params, report)
+    write_fixed(mission, out, rep)
+    return out
+
+
 def register(app: typer.Typer) -> None:
     @app.command("check")
     @handle_errors
     def check(
         mission: Path = typer.Argument(..., help="mission YAML file"),
         as_json: bool = typer.Option(False, "--json", help="print only one JSON object on stdout"),
+        fix: str = typer.Option(None, "--fix", metavar="PARAM[,PARAM]",
+                                help="repair the mission by changing these parameters (see the suggestions)"),
+        out: Path = typer.Option(None, "--out", help="where --fix writes the repaired mission (not the source)"),
+        position_error: float = typer.Option(0.5, "--position-error", metavar="M",
+                                             help="assumed position error per vehicle for the lint [m] (GPS grade)"),
+        pairs: bool = typer.Option(False, "--pairs",
+                                   help="also search two-parameter repairs when no single one is clean (slower)"),
     ) -> None:
-        """Check the theorem preconditions of MISSION (exit 0 all hold, 1 one fails, 2 bad mission)."""
+        """Check the theorem preconditions of MISSION (exit 0 all hold, 1 one fails, 2 bad mission);
+        suggest the nearest repair per parameter, and lint the mission."""
+        from fleetctl.errors import UsageError
+        from fleetctl.theory.lint import lint_mission
+        from fleetctl.theory.repair import suggest
+
+        if not (position_error >= 0) or position_error != position_error or position_error == float("inf"):
+            raise UsageError(f"--position-error must be a finite number ≥ 0 m, not {position_error:g}")
+        if out is not None and fix is None:
+            raise UsageError("--out needs --fix PARAM[,PARAM]")
         m, report, draw = check_report(mission)
+        fixed_from = None
+        if fix is not None:
+            fixed_from = mission
+            mission = _fix(mission, fix, out, m, report)
+            m, report, draw = check_report(mission)
         d = report_dict(m, report, draw)
+        sugg = [] if report.all_hold else suggest(m, report, pairs=pairs)
+        d["suggestions"] = [s.to_dict() for s in sugg]
+        d["warnings"] = [w.to_dict() for w in lint_mission(m, draw.state, position_error=position_error,
+                                                           source=report.state_source)]
+        if fixed_from is not None:
+            d["fixed_from"] = str(fixed_from)
+            d["written"] = str(mission)
         if as_json:
             typer.echo(json.dumps(d, allow_nan=False))
         else:
@@ -95,6 +151,24 @@ def register(app: typer.Typer) -> None:
                 console.print(f"initial state: draw {ini['draws']} from the mission's boxes (seed {ini['seed']})")
             for note in d.get("notes", []) or []:
                 console.print(f"note: {note}", highlight=False)
+            if fixed_from is not None:
+                console.print(f"[bold]repaired[/] {fixed_from} -> {mission} (re-checked below)", highlight=False)
+            if sugg:
+                console.print("[bold]suggestions[/] (nearest value per parameter that makes the whole theorem hold):")
+                for s in sugg:
+                    mark = "[green]✓[/]" if s.value is not None and s.holds_after else "[red]✗[/]"
+                    extra = f" [yellow](adds warning: {', '.join(s.new_warnings)})[/]" if s.new_warnings else ""
+                    console.print(f"  {mark} {s.param}: {s.text}{extra}", highlight=False)
+                best = next((s for s in sugg if s.value is not None and s.holds_after and not s.new_warnings), None) \
+                    or next((s for s in sugg if s.value is not None and s.holds_after), None)
+                if best is not None:
+                    stem = mission.with_name(mission.stem + "_fixed" + (mission.suffix or ".yaml"))
+                    console.print(f"  repair: fleetctl check {mission} --fix {best.param} --out {stem}", highlight=False)
+                elif not pairs:
+                    console.print("  no single parameter makes it hold; --pairs searches two-parameter repairs, "
+                                  "--fix A,B applies one", highlight=False)
+            for w in d["warnings"]:
+                console.print(f"[yellow]warning[/] {w['kind']}: {w['detail']}", highlight=False)
             n_fail = sum(1 for c in d["conditions"] if c.get("required", True) and not c["holds"])
             console.print("[bold green]all conditions hold[/]" if d["all_hold"]
                           else f"[bold red]{n_fail} condition(s) fail[/]")
