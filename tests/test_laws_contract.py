@@ -112,6 +112,11 @@ def test_every_law_satisfies_the_contract(law, leader, obstacles, variant, accel
         assert isinstance(s, np.ndarray) and s.shape == (N,) and np.all(s > 0)
     else:
         assert s is None
+    rate = ctrl.step_rate(st, topo)
+    if law == "consensus-proximity":
+        assert isinstance(rate, float) and math.isfinite(rate) and rate > 0
+    else:
+        assert rate is None
     # update_topology: a new object when edges change, the same one when the process keeps them
     new = ctrl.update_topology(topo, moved)
     assert isinstance(new, TopologyProtocol)

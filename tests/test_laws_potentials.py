@@ -23,6 +23,11 @@ def test_bounded_apf_3_31():
         np.testing.assert_allclose(phi, cs, rtol=1e-10, atol=1e-12)
         assert np.all(np.abs(phi) <= apf.phi_hat)
         assert np.all(apf.psi(np.array([r * 1.5, r * 3])) == apf.psi(np.array([r])))  # saturated beyond r
+        # ψ'' (the edge stiffness sim's step_rate bounds): complex-step derivative of φ
+        phi_c = lambda z: pm**2 * z * (2 * r - z) / (pm * (r - z) + z**2) ** 2  # noqa: E731
+        np.testing.assert_allclose(apf.dphi(s), phi_c(s + 1j * h).imag / h, rtol=1e-8, atol=1e-10)
+        # at s = r: ψ''(r) = 2ψ̂²(ψ̂ − 2r)/r⁴, which grows like 2ψ̂³/r⁴
+        assert abs(apf.dphi(np.array([r]))[0] - 2 * pm**2 * (pm - 2 * r) / r**4) <= 1e-9 * 2 * pm**3 / r**4
 
 
 def test_flocking_apf_4_18():

@@ -60,6 +60,9 @@ class Spring:
     def sigma(self, state, topo):
         return None  # no collision indicators (4.19) for this double
 
+    def step_rate(self, state, topo):
+        return None  # no stiffness bound: sim steps at dt
+
 
 def _mission(n=2, dim=2, duration=1.0, dt=0.01, **agents):
     a = {"count": n, "mass": 1.0}
@@ -109,6 +112,79 @@ def _no_check(mission, state):
             return {"mission": mission.model.name, "law": mission.model.law, "all_hold": True, "conditions": []}
 
     return R()
+
+
+class StiffSpring(Spring):
+    """Spring whose rate bound sim uses to sub-divide the step: ω = sqrt(k/m) (exact)."""
+
+    def step_rate(self, state, topo):
+        return float(np.sqrt(self.k / self.mass).max())
+
+
+def _rk4_oscillator(p0, v0, m, k, h, n):
+    """The exact discrete flow of n classical RK4 steps of length h on m_i p̈ = −k p (per agent
+    the 2×2 map R(hA) = I + hA + (hA)²/2 + (hA)³/6 + (hA)⁴/24, A = [[0, 1], [−ω_i², 0]])."""
+    p, v = np.array(p0, float), np.array(v0, float)
+    out = []
+    for i, mi in enumerate(m):
+        A = np.array([[0.0, 1.0], [-k / mi, 0.0]]) * h
+        R = np.eye(2) + A + A @ A / 2 + A @ A @ A / 6 + A @ A @ A @ A / 24
+        out.append(np.linalg.matrix_power(R, n) @ np.stack([p[i], v[i]]))
+    out = np.array(out)
+    return out[:, 0], out[:, 1]
+
+
+def test_a_stiff_law_is_integrated_in_substeps_that_resolve_it():
+    # ω = 100 rad/s with dt = 0.1: h·ω = 10, far outside RK4's stability region (|hλ| < 2.6)
+    m = np.array([1.0, 4.0])
+    p0, v0 = np.array([[1.0, 0.0], [50.0, 0.5]]), np.array([[0.0, 2.0], [1.0, 0.0]])
+    mis = _mission(n=2, duration=1.0, dt=0.1, mass=m.tolist())
+    res = simulate(mis, controller=StiffSpring(m, k=1e4, r=0.1), state=_state(p0, v0), record_every=1,
+                   check=_no_check)
+    s = res.summary
+    assert s["substeps"] == s["steps"] * (10 - 1)  # ceil(h·ω / 1) = 10 sub-steps per step
+    # exactly 10 RK4 steps of h/10 per step: the discrete flow of RK4 at hω = 1
+    for k in range(1, res.t.size):
+        pe, ve = _rk4_oscillator(p0, v0, m, 1e4, 0.01, 10 * k)
+        assert np.abs(res.p[k] - pe).max() < 1e-9 * np.abs(p0).max()
+        assert np.abs(res.v[k] - ve).max() < 1e-9 * (np.abs(v0).max() + 100 * np.abs(p0).max())
+    assert s["energy_increase_max"] < 1e-12 * s["energy_initial"]  # RK4 at hω ≤ 1 dissipates, never pumps
+    # the same law without a rate bound: RK4 at hω = 10 amplifies by |R(10i)| ≈ 400 per step
+    blown = simulate(mis, controller=Spring(m, k=1e4, r=0.1), state=_state(p0, v0), check=_no_check).summary
+    assert blown["substeps"] == 0 and blown["energy_final"] > 1e40 * blown["energy_initial"]
+
+
+def test_a_step_that_ends_stiffer_than_it_starts_is_taken_again_in_substeps():
+    """A soft spring with a stiff wall at x = 1: an agent arriving fast starts its step in the soft
+    region (one step looks fine), and the step's stages enter the wall (its end state may even
+    have bounced out again); sim takes that step again, divided, so
+    the energy the exact flow conserves is not pumped up (no increase), while the step count
+    stays that of dt."""
+
+    class Wall(Spring):
+        K_WALL = 1e5
+
+        def inputs(self, state, topo, leader):
+            x = state.p
+            return -self.k * x - self.K_WALL * np.maximum(x - 1.0, 0.0)
+
+        def energy(self, state, topo, leader):
+            x = state.p
+            wall = 0.5 * self.K_WALL * float((np.maximum(x - 1.0, 0.0) ** 2).sum())
+            return 0.5 * float(self.k * (x**2).sum() + (self.mass[:, None] * state.v**2).sum()) + wall
+
+        def step_rate(self, state, topo):
+            inside = np.any(state.p > 1.0)
+            return float(np.sqrt((self.k + (self.K_WALL if inside else 0.0)) / self.mass.min()))
+
+    mis = _mission(n=1, duration=1.0, dt=0.02)
+    st = _state([[0.5, 0.0]], [[5.0, 0.0]])
+    res = simulate(mis, controller=Wall([1.0]), state=st, check=_no_check)
+    s = res.summary
+    assert s["steps"] == 50 and s["substeps"] > 0
+    assert s["energy_increase_max"] <= 1e-6 * s["energy_initial"]
+    # RK4 at h·rate ≤ 1 dissipates a little where the exact flow conserves (here 3.5 %)
+    assert s["energy_final"] == pytest.approx(s["energy_initial"], rel=0.05)
 
 
 def test_last_step_is_shortened_to_end_exactly_at_duration():

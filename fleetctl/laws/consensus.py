@@ -177,6 +177,56 @@ def accel_law_exact(R, eta, src, dst, weight, mass):
     return mass[:, None] * acc
 
 
+# ---------------------------------------------------------------- how stiff the closed loop is
+
+
+def proximity_rate(p, src, dst, weight, mass, apf, h=None, kappa1: float = 1.0, kappa2: float = 1.0,
+                   lhat_min: float | None = None) -> float:
+    """Upper bound [1/s] on |λ| over the eigenvalues λ of the Jacobian of the closed loop
+    (3.32)/(3.43) (or (3.49) with ``lhat_min``) at positions p (N, n) over the edges (src, dst).
+
+    Linearised, m_i v̇_i = −Σ_j K_ij p_j − Σ_j D_ij v_j with the position stiffness K (the
+    Hessian of Σ ψ(‖p_ij‖): per edge ψ''(s) along p_ij and φ(s)/s across it, plus κ1 H) and the
+    damping D (the a_ij-weighted Laplacian plus κ2 H). For an eigenvector x of λ, λ² + βλ + α = 0
+    with α = x*M⁻¹ᐟ²KM⁻¹ᐟ²x, β the same for D, so |λ| ≤ max(√ρ(M⁻¹K), ρ(M⁻¹D)); ρ is bounded by
+    Gershgorin's row sums (1/m_i)(2 Σ_j max(|ψ''|, |φ/s|) + κ1 h_i), (1/m_i)(2 Σ_j a_ij + κ2 h_i).
+    For (3.49) the "mass" is L̂ = L + H instead of M (v̇ = L̂⁻¹ R), so ``lhat_min`` = λ_min(L̂)
+    replaces every m_i. ``sim`` divides a step h into sub-steps with h·rate ≤ 1 (RK4 is stable
+    for |hλ| < 2.6 in the left half-plane, and accurate well inside it).
+    """
+    p = np.asarray(p, float)
+    N = p.shape[0]
+    s = row_norm(p[dst] - p[src])
+    k = np.maximum(np.abs(apf.dphi(s)), np.abs(apf.phi_over_s(s)))
+    h = np.zeros(N) if h is None else np.asarray(h, float)
+    ksum = np.bincount(dst, weights=2.0 * k, minlength=N) + kappa1 * h
+    dsum = np.bincount(dst, weights=2.0 * np.asarray(weight, float), minlength=N) + kappa2 * h
+    if lhat_min is not None:
+        if not lhat_min > 0:
+            return float("inf")
+        return float(max(np.sqrt(ksum.max() / lhat_min), dsum.max() / lhat_min)) if N else 0.0
+    mass = np.asarray(mass, float)
+    return float(max(np.sqrt(ksum / mass).max(), (dsum / mass).max())) if N else 0.0
+
+
+def lhat_min_eigenvalue(src, dst, weight, h, n_agents: int) -> float:
+    """λ_min of L̂ = L + H (symmetric for an undirected graph with symmetric weights), the
+    smallest "mass" of the implicit law (3.49); > 0 iff the leader roots every component."""
+    w = np.asarray(weight, float)
+    diag = np.bincount(dst, weights=w, minlength=n_agents) + np.asarray(h, float)
+    if n_agents <= 500:
+        Lh = np.diag(diag)
+        np.add.at(Lh, (dst, src), -w)
+        Lh = 0.5 * (Lh + Lh.T)
+        return float(np.linalg.eigvalsh(Lh)[0])
+    Lh = sp.csr_matrix((-w, (dst, src)), shape=(n_agents, n_agents)) + sp.diags(diag)
+    Lh = 0.5 * (Lh + Lh.T)
+    try:
+        return float(spla.eigsh(Lh.tocsc(), k=1, sigma=0, which="LM", return_eigenvectors=False)[0])
+    except (RuntimeError, spla.ArpackError):
+        return 0.0
+
+
 # ---------------------------------------------------------------- energies
 
 

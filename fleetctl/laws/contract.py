@@ -4,9 +4,10 @@ of a law's controller, written down once.
 Every law of the registry (:data:`fleetctl.laws.registry.LAWS`) builds an object satisfying
 :class:`ControllerProtocol`; callers use these members and nothing else (no ``getattr``
 probing). Optional capabilities are explicit values, not missing attributes: ``sigma`` returns
-None for laws without σ_i (4.19), ``input_bounds`` is None for unbounded laws, ``epsilon`` is None
-without a hysteresis process, ``obstacles`` is empty for laws without obstacle terms, ``leader(t)``
-is None for leaderless missions. ``tests/test_laws_contract.py`` runs every registered law
+None for laws without σ_i (4.19), ``step_rate`` None for laws without a stiffness bound,
+``input_bounds`` is None for unbounded laws, ``epsilon`` is None without a hysteresis process,
+``obstacles`` is empty for laws without obstacle terms, ``leader(t)`` is None for leaderless
+missions. ``tests/test_laws_contract.py`` runs every registered law
 through this protocol.
 
 Shapes: N agents, n = ``dim`` dimensions; states are :class:`fleetctl.state.FleetState` (ENU,
@@ -84,6 +85,11 @@ class ControllerProtocol(Protocol):
     def sigma(self, state: FleetState, topo: TopologyProtocol) -> np.ndarray | None:
         """Collision indicators σ_i (4.19) (N,), or None for a law without them."""
 
+    def step_rate(self, state: FleetState, topo: TopologyProtocol) -> float | None:
+        """Upper bound [1/s] on the fastest mode |λ| of the linearised closed loop at ``state``
+        (``sim`` sub-divides a step h with h·rate > 1 so that RK4 resolves it), or None when the
+        law gives none (then the mission's dt is used as it is)."""
+
     def warm_up(self, state: FleetState | None = None) -> "ControllerProtocol":
         """Run every per-tick member once (see :func:`warm_up`); returns self."""
 
@@ -99,9 +105,9 @@ def dummy_state(ctrl) -> FleetState:
 
 def warm_up(ctrl, state: FleetState | None = None):
     """Evaluate every per-tick member of ``ctrl`` once (init_topology, update_topology, leader,
-    inputs, energy, sigma) at ``state`` (default :func:`dummy_state`), so that compiled kernels
-    (numba, whose start-up takes seconds) are loaded before a real-time loop starts rather than at
-    its first tick. Returns ``ctrl``."""
+    inputs, energy, sigma, step_rate) at ``state`` (default :func:`dummy_state`), so that compiled
+    kernels (numba, whose start-up takes seconds) are loaded before a real-time loop starts rather
+    than at its first tick. Returns ``ctrl``."""
     st = dummy_state(ctrl) if state is None else state
     topo = ctrl.init_topology(st)
     topo = ctrl.update_topology(topo, st)
@@ -109,4 +115,5 @@ def warm_up(ctrl, state: FleetState | None = None):
     ctrl.inputs(st, topo, leader)
     ctrl.energy(st, topo, leader)
     ctrl.sigma(st, topo)
+    ctrl.step_rate(st, topo)
     return ctrl

@@ -11,6 +11,7 @@ mission's law, gains, potential, leader, obstacles and hysteresis; it satisfies
     E    = ctrl.energy(state, topo, leader)   # (3.36)/(3.45)/(3.50)/(4.9)/(4.25)/(4.29)
     ctrl.leader(t) -> LeaderState | None      # analytic virtual leader
     ctrl.sigma(state, topo) -> (N,) | None    # σ_i (4.19) for the flocking laws
+    ctrl.step_rate(state, topo) -> float | None  # fastest mode [1/s], for sim's sub-steps
 
 Which equation runs (``ctrl.variant``):
 
@@ -164,6 +165,7 @@ class Controller:
         self.needs_accelerations = False
         self.epsilon = None
         self.obstacles = Obstacles()
+        self._lhat_cache = None  # (topology, λ_min(L̂)) for step_rate of (3.49)
         self._input_bounds = None if mission.input_bound is None else np.asarray(mission.input_bound, float)
         if m.offsets is not None and self.law != "consensus-digraph":
             raise _err(mission, "offsets", f"offsets δ_i are used by law consensus-digraph only, not {self.law}")
@@ -337,6 +339,26 @@ class Controller:
             return C.energy_consensus_proximity(p, v, nb.src, nb.dst, self.mass, self.apf,
                                                 self.h if leader is not None else None, leader, self.k1)
         return F.flocking_energy(p, v, nb.src, nb.dst, self.fparams, leader)
+
+    def step_rate(self, state: FleetState, topo: Topology) -> float | None:
+        """Upper bound [1/s] on the fastest mode |λ| of the linearised closed loop at ``state``
+        over ``topo`` (:func:`fleetctl.laws.consensus.proximity_rate`), for consensus-proximity,
+        whose bounded APF (3.31) stiffens like 2ψ̂³/r⁴ towards s = r; ``sim`` sub-divides a step
+        that would not resolve it. None for the other laws (their inputs are bounded by design
+        (4.15), or the digraph is fixed and linear)."""
+        if self.law != "consensus-proximity":
+            return None
+        nb = topo.neighbours
+        w = self.a_ij * nb.weight
+        h = self.h if self._leader is not None else None
+        lmin = None
+        if self.needs_accelerations:
+            if self._lhat_cache is None or self._lhat_cache[0] is not topo:
+                self._lhat_cache = (topo, C.lhat_min_eigenvalue(nb.src, nb.dst, w, self.h, self.n_agents))
+            lmin = self._lhat_cache[1]
+        if lmin is not None and not lmin > 1e-12:
+            return None  # L̂ singular (a component without an informed agent): no bound
+        return C.proximity_rate(state.p, nb.src, nb.dst, w, self.mass, self.apf, h, self.k1, self.k2, lmin)
 
     def sigma(self, state: FleetState, topo: Topology):
         """Collision indicators σ_i (4.19) (N,) for law flocking; None for the consensus laws."""

@@ -422,6 +422,10 @@ class DirectedFlockingController:
         nb = topo.neighbours
         return collision_indicator(state.p, nb.src, nb.dst)
 
+    def step_rate(self, state: FleetState, topo: DirectedTopology) -> None:
+        """None: no stiffness bound for (4.53) (``sim`` steps at the mission's dt)."""
+        return None
+
     def warm_up(self, state: FleetState | None = None) -> "DirectedFlockingController":
         """Every per-tick member once (:func:`fleetctl.laws.contract.warm_up`); returns self."""
         return warm_up(self, state)

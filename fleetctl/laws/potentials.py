@@ -72,6 +72,14 @@ class BoundedAPF:
         s = np.minimum(np.asarray(s, dtype=float), self.r)
         return s * self.phi_over_s(s)
 
+    def dphi(self, s):
+        """ψ''(s) = ψ̂² [2(r − s) g − 2s(2r − s) g'] / g³ with g = ψ̂(r − s) + s², g' = 2s − ψ̂
+        (E,) [N/m]: the stiffness of one edge along its own direction (s saturated at r like
+        φ). It grows like 2ψ̂³/r⁴ towards s = r, which is what makes a large ψ̂ stiff."""
+        s = np.minimum(np.asarray(s, dtype=float), self.r)
+        g = self._g(s)
+        return self.psi_max**2 * (2.0 * (self.r - s) * g - 2.0 * s * (2.0 * self.r - s) * (2.0 * s - self.psi_max)) / g**3
+
     @property
     def phi_hat(self) -> float:
         return _max_abs(self.phi, 0.0, self.r)

@@ -12,7 +12,14 @@ Integration scheme (one step of length h = dt, the last step shortened to end at
 2. classical RK4 on (p, v); every stage evaluates the law at the stage state and the leader at
    the stage time ``ctrl.leader(t + c·h)`` (analytic); the accelerations of the agents that
    Assumption 3.1 lets the laws use (3.24)-(3.26), (3.47)-(3.49) are those applied at the
-   start of the step (``FleetState.a``), i.e. the previous step's applied u_i/m_i;
+   start of the step (``FleetState.a``), i.e. the previous step's applied u_i/m_i. Where the
+   law gives a bound on its fastest mode (``ctrl.step_rate``: consensus-proximity, whose APF
+   (3.31) stiffens like 2ψ̂³/r⁴ near s = r), the step is taken in k equal RK4 sub-steps, still
+   under the step's topology, with h/k·rate ≤ 1 at the start, at the stage states and at the end
+   of every sub-step (a sub-step that reaches a stiffer state is taken again with more); ``substeps`` counts the
+   extra ones. Without them a large ψ̂ makes a dt that suits ψ̂ = 100 blow up: Example 3.6 with
+   ψ̂ = 1710 at dt = 0.01 lost 1777 links in 10 s with its energy rising by 3·10⁹ within one
+   topology, and none with sub-steps;
 3. last guard: where the mission has input bounds û_i, every stage input is clamped to
    ‖u_i‖ ≤ û_i. A step in which any stage needed the clamp counts in ``clamp_engaged_steps``;
    for the flocking laws under their theorem conditions it must stay 0.
@@ -55,6 +62,13 @@ class SimulationDiverged(FleetctlError):
 _RECORD_BYTES = 256 * 2**20
 _MAX_FRAMES = 20000
 _CLAMP_TOL = 1e-9
+#: a step h is sub-divided when h·ctrl.step_rate(...) exceeds this. RK4 is stable for |hλ| < 2.6
+#: (its stability region holds that left half-disc) but not accurate there: on Example 3.6's
+#: fleet with ψ̂ = 3000 a bound of 2.5 still let the energy rise by up to 17 within one topology;
+#: with 1 it never rose (8 of 8 draws), for 3-14 extra sub-steps in 1000 steps.
+_RATE_STEP = 1.0
+#: more sub-steps than this in one step: SimulationDiverged (the law is too stiff for any dt)
+_MAX_SUBSTEPS = 20000
 
 
 @dataclass
@@ -137,6 +151,61 @@ def _min_edge(p: np.ndarray, topo) -> float:
     return float(np.sqrt(np.einsum("ij,ij->i", d, d).min()))
 
 
+def _rk4(accel, t, h, p, v, a1, c1, a_prev, topo, stages=None):
+    """One classical RK4 step of length h from (p, v) at t with stage-1 acceleration a1 (clamped
+    flag c1); returns (p, v, any stage clamped). With a list ``stages``, the (p, v) of stages 2-4
+    are appended to it (where the law's stiffness is probed)."""
+    p2, v2 = p + 0.5 * h * v, v + 0.5 * h * a1
+    _, a2, c2 = accel(t + 0.5 * h, p2, v2, a_prev, topo)
+    p3, v3 = p + 0.5 * h * v2, v + 0.5 * h * a2
+    _, a3, c3 = accel(t + 0.5 * h, p3, v3, a_prev, topo)
+    p4, v4 = p + h * v3, v + h * a3
+    _, a4, c4 = accel(t + h, p4, v4, a_prev, topo)
+    if stages is not None:
+        stages += [(t + 0.5 * h, p2, v2), (t + 0.5 * h, p3, v3), (t + h, p4, v4)]
+    p = p + (h / 6.0) * (v + 2 * v2 + 2 * v3 + v4)
+    v = v + (h / 6.0) * (a1 + 2 * a2 + 2 * a3 + a4)
+    return p, v, bool(c1 or c2 or c3 or c4)
+
+
+def _advance(ctrl, accel, t, h, p, v, a1, c1, a_prev, topo, rate, mission, dt):
+    """RK4 over [t, t + h] in as many equal sub-steps as the law's fastest mode needs: h·rate ≤
+    _RATE_STEP at the start of every sub-step, at each of its stage states and at its end (a
+    sub-step that reaches a stiffer state than it started from is taken again, split; a stage
+    probe matters where a stage enters a stiff region that the end state has left again).
+    Returns (p, v, clamped, sub-steps taken)."""
+    n_sub = 1 if rate * h <= _RATE_STEP else int(math.ceil(rate * h / _RATE_STEP))
+    while True:
+        hs = h / n_sub
+        pp, vv, clamped, aa, cc = p, v, False, a1, c1
+        ok = True
+        for j in range(n_sub):
+            ts = t + j * hs
+            if j:
+                _, aa, cc = accel(ts, pp, vv, a_prev, topo)
+            stages: list = []
+            pp, vv, c = _rk4(accel, ts, hs, pp, vv, aa, cc, a_prev, topo, stages)
+            clamped = clamped or c
+            stages.append((ts + hs, pp, vv))
+            r_max = 0.0
+            for tq, pq, vq in stages:
+                if not np.isfinite(pq).all():
+                    r_max = math.inf
+                    break
+                r_max = max(r_max, ctrl.step_rate(FleetState(t=tq, p=pq, v=vq, a=a_prev), topo) or 0.0)
+            if r_max * hs > _RATE_STEP * (1 + 1e-9):
+                ok = False
+                need = int(math.ceil(r_max * h / _RATE_STEP)) if math.isfinite(r_max) else 2 * n_sub
+                n_sub = max(2 * n_sub, need)
+                break
+        if ok:
+            return pp, vv, clamped, n_sub
+        if n_sub > _MAX_SUBSTEPS:
+            raise SimulationDiverged(
+                f"{mission.source}: the law is too stiff to integrate at t = {t:.6g} s (its fastest mode "
+                f"needs more than {_MAX_SUBSTEPS} sub-steps of dt = {dt:g} s)")
+
+
 _TRIU: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
 
@@ -176,7 +245,8 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
         over the run; an undirected link counts once), ``edges_added``, ``n_switches``,
         ``connected_throughout``, ``strongly_connected_throughout`` (null for undirected
         graphs), ``max_input_ratio`` (max over agents and steps of ‖u_i‖/û_i, null without
-        bounds), ``clamp_engaged_steps``, ``final_velocity_spread`` and
+        bounds), ``clamp_engaged_steps``, ``substeps`` (RK4 sub-steps taken beyond one per
+        step where the law is stiff, see the module docstring), ``final_velocity_spread`` and
         ``final_position_spread`` (max ‖v_i − v_j‖, max ‖p_i − p_j‖ at the end),
         ``energy_initial``, ``energy_final``, ``energy_increase_max`` (largest increase
         E(t) − E(s), s ≤ t, of the law's collective energy within one interval of fixed
@@ -225,6 +295,7 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
     lv_rec = np.empty((T, n)) if has_leader else None
 
     clamp_steps = 0
+    substeps = 0
 
     def accel(t, p, v, a_prev, topo):
         """(u_raw, acceleration) at a stage: u from the law, clamped as last guard."""
@@ -292,17 +363,15 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
         h = min(dt, T_end - t) if k == steps - 1 else dt
         if k % k_rec == 0:
             record(k, t, p, v, u_start, E, topo)
-        # RK4 with the topology held fixed over the step
+        # RK4 with the topology held fixed over the step, in sub-steps where the law is stiff
         a1, c1 = a_start, c_start  # stage 1 = the input at the start of the step
-        p2, v2 = p + 0.5 * h * v, v + 0.5 * h * a1
-        _, a2, c2 = accel(t + 0.5 * h, p2, v2, a_prev, topo)
-        p3, v3 = p + 0.5 * h * v2, v + 0.5 * h * a2
-        _, a3, c3 = accel(t + 0.5 * h, p3, v3, a_prev, topo)
-        p4, v4 = p + h * v3, v + h * a3
-        _, a4, c4 = accel(t + h, p4, v4, a_prev, topo)
-        p = p + (h / 6.0) * (v + 2 * v2 + 2 * v3 + v4)
-        v = v + (h / 6.0) * (a1 + 2 * a2 + 2 * a3 + a4)
-        if c1 or c2 or c3 or c4:
+        rate = ctrl.step_rate(FleetState(t=t, p=p, v=v, a=a_prev), topo)
+        if rate is None:
+            p, v, clamped = _rk4(accel, t, h, p, v, a1, c1, a_prev, topo)
+        else:
+            p, v, clamped, n_here = _advance(ctrl, accel, t, h, p, v, a1, c1, a_prev, topo, rate, mission, dt)
+            substeps += n_here - 1
+        if clamped:
             clamp_steps += 1
         if not (np.isfinite(p).all() and np.isfinite(v).all()):
             raise SimulationDiverged(
@@ -392,6 +461,7 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
         "strongly_connected_throughout": None if strong_all is None else bool(strong_all),
         "max_input_ratio": max_ratio,
         "clamp_engaged_steps": int(clamp_steps),
+        "substeps": int(substeps),
         "final_velocity_spread": metrics.velocity_spread(v),
         "final_position_spread": metrics.position_spread(p),
         "energy_initial": E0,
