@@ -167,7 +167,36 @@ def test_example_3_5_omega_is_empty_and_says_so():
     # N(N-1)/2 ψ(r-ε) alone exceeds ψ̂ = 100 for N = 15, r = 5, ε = 1
     assert om.value > 105 * 100 * 16 / (100 + 16) - 1e-9
     assert "empty" in om.detail and any("empty" in n for n in r.notes)
-    assert not r.condition("refined").required
+    assert r.condition("energy bound of the proof").required
+
+
+def test_omega_as_stated_does_not_cover_long_initial_edges():
+    """(3.37) and (3.38) hold but the proof's V(t0) + q·ψ(r−ε) < ψ̂ does not: with ψ̂ = 1710
+    (Example 3.6's fleet) box draws whose initial edges are longer than r − ε carry more than
+    ψ(r − ε) each, so V̄ of (3.37) undercounts the energy the proof adds up. Such a state is not
+    certified (the proof's row is required)."""
+    from fleetctl.laws import build_controller
+    from fleetctl.state import FleetState
+
+    lead = {"position": [5, 5], "velocity": [0.3, 0.2], "informed": [1, 8, 15], "gain": 1.0}
+    m = proximity_mission(psi_max=1710.0, leader=lead)
+    ctrl = build_controller(m)
+    found = 0
+    for seed in range(400):
+        st = m.draw_state(np.random.default_rng(seed))
+        r = check_mission(m, st)
+        if not (r.condition("connected").holds and r.condition("(3.37)").holds and r.condition("Ω").holds):
+            continue
+        row = r.condition("energy bound of the proof")
+        topo = ctrl.init_topology(st)
+        q = 105 - topo.neighbours.n_edges // 2
+        V0 = ctrl.energy(FleetState(0.0, st.p, st.v), topo, ctrl.leader(0.0))
+        assert row.value == pytest.approx(V0 + q * float(ctrl.apf.psi(4.0)), rel=1e-12)
+        assert row.bound == 1710.0 and row.holds == (row.value < 1710.0)
+        if not row.holds:
+            found += 1
+            assert not r.all_hold and "longer than r − ε" in row.detail
+    assert found >= 3
 
 
 def test_proximity_small_fleet_can_meet_omega():

@@ -26,7 +26,11 @@ imports the mission package, which sits above it).
 
 Where a condition *as stated in the thesis* is far more conservative than its proof needs, the
 stated form is the required row and the sharper bound that the proof supports is added as an
-informational row (``required=False``), so users see both. See ``docs/theory.md``.
+informational row (``required=False``), so users see both. Where the stated conditions do not
+imply a step of the thesis's own proof, the step is a required row too: Theorems 3.4-3.6 state
+x(t0) ∈ Ω (V̄ < ψ̂, V̄ of (3.37) counting ψ(r − ε) for all N(N−1)/2 pairs) but their proofs need
+V(x(t0)) + q·ψ(r − ε) < ψ̂, which Ω does not give when initial edges are longer than r − ε.
+See ``docs/theory.md``.
 """
 
 from __future__ import annotations
@@ -243,12 +247,18 @@ def _check_proximity(mission, state, source) -> CheckReport:
          + (f" ≥ ψ̂ = {psi_hat:g}: Ω is empty for this mission whatever the initial state "
             f"(N = {n}, r = {r:g}, ε = {eps:g})." if empty else f", against ψ̂ = {psi_hat:g}.")),
         source=source))
-    refined = V0 + q * psi_add
+    proof = V0 + q * psi_add
+    long_edges = int(np.sum(s > r - eps))
     conds.append(Condition(
-        "refined energy bound V(x(t0)) + q·ψ(r−ε) < ψ̂ (proof of Thm " + theorem + ")", theorem,
-        refined, psi_hat, bool(refined < psi_hat),
-        f"Sharper sufficient bound the proof supports: only the q = {q} pairs that are not yet "
-        "edges can still be added, each adding at most ψ(r − ε).", required=False, source=source))
+        "energy bound of the proof V(x(t0)) + q·ψ(r−ε) < ψ̂ (proof of Thm " + theorem + ")", theorem,
+        proof, psi_hat, bool(proof < psi_hat),
+        f"The proof bounds V(t) ≤ V(x(t0)) + Σ_k q_k·ψ(r − ε) over the q = {q} pairs that are not yet "
+        "edges (no edge is lost while V < ψ̂, so at most q are added, each at a distance ≤ r − ε) and "
+        "then uses V(x(t0)) + q·ψ(r − ε) ≤ V̄(x(t0)) < ψ̂. That step needs every initial edge to carry "
+        f"at most ψ(r − ε); {long_edges} of the {pairs.shape[0]} initial edges are longer than r − ε "
+        "= " + f"{r - eps:g} m, and (3.37)-(3.38) do not imply it then, so this row is required too "
+        "(without it the proof does not cover the state; with it, (3.38) could be dropped).",
+        source=source))
     if empty:
         notes.append(f"Theorem {theorem}'s set Ω (3.38) is empty for these parameters: even with "
                      f"zero velocities V̄ ≥ N(N−1)/2·ψ(r−ε) = {max_pairs * psi_add:.4g} ≥ ψ̂ = {psi_hat:g}.")
