@@ -1,5 +1,5 @@
 """Measured conservatism of the certified boundaries (docs/theory.md): sweep one parameter of a
-mission across its certification boundary (fleetctl.theory.repair.certified_boundary) and
+mission across its certification boundary (fleetctl.certify.certified_boundary) and
 simulate the ideal model over seeded draws at each value (compiled loop for flocking without
 obstacles, fleetctl.sim.simulate otherwise). A trial succeeds when no edge is lost, no pair
 comes closer than flight.min_separation and the input clamp never engages.
@@ -18,7 +18,7 @@ import numpy as np
 from fleetctl.mission import load_mission
 from fleetctl.mission.sampling import draw_initial_state, is_random
 from fleetctl.state import FleetState
-from fleetctl.theory.repair import PARAMS, _transform_state, certified_boundary, reference_state
+from fleetctl.certify import PARAMS, certified_boundary, reference_state, transform_state
 
 
 def _run(m, state):
@@ -60,7 +60,7 @@ def sweep(path, param, values, trials, jitter):
         m2 = m.with_overrides(p.overrides(m, x))
         okc = 0
         for st in base:
-            ok, _ = _run(m2, _transform_state(m, p, x, st))
+            ok, _ = _run(m2, transform_state(m, p, x, st))
             okc += ok
         rows.append({"x": x, "value": p.value(m, x), "success": okc / len(base)})
     emp = [r for r in rows if r["success"] == 1.0]

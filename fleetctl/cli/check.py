@@ -7,9 +7,9 @@ when the mission asks for ``resample_until_valid``). Prints a rich table (condit
 value, bound, holds) or, with ``--json``, only one JSON object on stdout.
 
 When a condition fails, a "suggestions" section gives, per free parameter, the nearest value
-that makes the whole theorem hold (:mod:`fleetctl.theory.repair`; ``--json``: ``suggestions:
+that makes the whole theorem hold (:mod:`fleetctl.certify`; ``--json``: ``suggestions:
 [{param, value, condition, holds_after, ...}]``), and a "warnings" section lists the mission lint
-(:mod:`fleetctl.theory.lint`; ``--json``: ``warnings: [{kind, detail, value, bound}]``).
+(:mod:`fleetctl.certify.lint`; ``--json``: ``warnings: [{kind, detail, value, bound}]``).
 ``--fix PARAM[,PARAM] --out FIXED.yaml`` writes the repaired mission (the rest of the file
 unchanged, a comment on each change) after re-checking it; the report is then of FIXED.yaml.
 
@@ -21,6 +21,7 @@ missing or the source file).
 from __future__ import annotations
 
 import json
+import shlex
 from pathlib import Path
 
 import numpy as np
@@ -68,7 +69,7 @@ def report_dict(mission, report, draw) -> dict:
 def _fix(mission: Path, fix: str, out: Path | None, m, report) -> Path:
     """Repair MISSION with the parameters of ``--fix`` and write it to ``--out``; returns the path."""
     from fleetctl.errors import UsageError
-    from fleetctl.theory.repair import repair, write_fixed
+    from fleetctl.certify import repair, write_fixed
 
     if out is None:
         raise UsageError("--fix needs --out FIXED.yaml (the source mission is never overwritten)")
@@ -101,8 +102,7 @@ def register(app: typer.Typer) -> None:
         """Check the theorem preconditions of MISSION (exit 0 all hold, 1 one fails, 2 bad mission);
         suggest the nearest repair per parameter, and lint the mission."""
         from fleetctl.errors import UsageError
-        from fleetctl.theory.lint import lint_mission
-        from fleetctl.theory.repair import suggest
+        from fleetctl.certify import lint_mission, preferred, suggest
 
         if not (position_error >= 0) or position_error != position_error or position_error == float("inf"):
             raise UsageError(f"--position-error must be a finite number ≥ 0 m, not {position_error:g}")
@@ -159,11 +159,11 @@ def register(app: typer.Typer) -> None:
                     mark = "[green]✓[/]" if s.value is not None and s.holds_after else "[red]✗[/]"
                     extra = f" [yellow](adds warning: {', '.join(s.new_warnings)})[/]" if s.new_warnings else ""
                     console.print(f"  {mark} {s.param}: {s.text}{extra}", highlight=False)
-                best = next((s for s in sugg if s.value is not None and s.holds_after and not s.new_warnings), None) \
-                    or next((s for s in sugg if s.value is not None and s.holds_after), None)
+                best = preferred(sugg)
                 if best is not None:
                     stem = mission.with_name(mission.stem + "_fixed" + (mission.suffix or ".yaml"))
-                    console.print(f"  repair: fleetctl check {mission} --fix {best.param} --out {stem}", highlight=False)
+                    console.print(f"  repair: fleetctl check {shlex.quote(str(mission))} --fix {best.param} "
+                                  f"--out {shlex.quote(str(stem))}", highlight=False, soft_wrap=True)
                 elif not pairs:
                     console.print("  no single parameter makes it hold; --pairs searches two-parameter repairs, "
                                   "--fix A,B applies one", highlight=False)

@@ -1,9 +1,10 @@
-"""Mission lint (fleetctl.theory.lint): each kind fires on a constructed mission with the number
+"""Mission lint (fleetctl.certify.lint): each kind fires on a constructed mission with the number
 behind it, and stays silent on the shipped missions that fly cleanly."""
 
 from __future__ import annotations
 
 import copy
+import json
 from pathlib import Path
 
 import numpy as np
@@ -11,7 +12,7 @@ import pytest
 
 from fleetctl.mission import load_mission
 from fleetctl.mission.loader import mission_from_dict
-from fleetctl.theory.lint import MPC_ACC_HOR_MAX, informed_pair_equilibrium, lint_mission
+from fleetctl.certify.lint import MPC_ACC_HOR_MAX, informed_pair_equilibrium, lint_mission
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -104,11 +105,24 @@ def test_estimate_error_on_d_and_the_band():
 
 
 def test_input_authority():
-    m = _m(agents__input_bound=[2.0, 2.0, 2.0, 3.5])
+    m = _m(agents__input_bound=[2.0, 2.0, 2.0, 5.5])
     ws = [w for w in lint_mission(m) if w.kind == "input_authority"]
-    assert len(ws) == 1 and ws[0].value == 3.5 and ws[0].bound == MPC_ACC_HOR_MAX
-    assert "input_authority" not in kinds(_m(agents__input_bound=[2.0, 2.0, 2.0, 6.0], agents__mass=[1, 1, 1, 2]))
-    assert "input_authority" not in kinds(_m(agents__input_bound=6.0, agents__kind="rover"))
+    assert len(ws) == 1 and ws[0].value == 5.5 and ws[0].bound == MPC_ACC_HOR_MAX == 5.0
+    assert "input_authority" not in kinds(_m(agents__input_bound=[2.0, 2.0, 2.0, 5.0]))
+    assert "input_authority" not in kinds(_m(agents__input_bound=[2.0, 2.0, 2.0, 10.0], agents__mass=[1, 1, 1, 2]))
+    assert "input_authority" not in kinds(_m(agents__input_bound=10.0, agents__kind="rover"))
+
+
+def test_input_authority_threshold_is_px4s_default():
+    """MPC_ACC_HOR_MAX as PX4 SITL reported it (the capture the mock serves): value and firmware
+    default both 5 m/s²."""
+    import lzma
+    import struct
+
+    data = json.loads(lzma.open(ROOT / "sitl_mock/data/px4_params_quad.json.xz").read())
+    row = next(r for r in data["params"] if r[0] == "MPC_ACC_HOR_MAX")
+    value, default = (struct.unpack("<f", struct.pack("<I", bits))[0] for bits in (row[2], row[4]))
+    assert value == default == MPC_ACC_HOR_MAX
 
 
 def test_leader_too_fast():
@@ -120,15 +134,34 @@ def test_leader_too_fast():
                                                      "gain": 0.5}))
 
 
-@pytest.mark.parametrize("name", ["flock_3", "mixed_flock_6", "patrol_6", "formation_6"])
+#: shipped missions the lint must stay silent on (they fly cleanly in the ideal model)
+CLEAN = ["directed_flock_12", "directed_flock_equal_radii", "directed_flock_heterogeneous",
+         "ex3_1_digraph_consensus", "ex3_2_digraph_leader", "ex3_3_digraph_leader_circle",
+         "ex3_4_digraph_accel_leader", "flock_3", "formation_6", "mixed_flock_6", "patrol_6"]
+#: findings on shipped missions, reported, not silenced: the thesis's examples are at its own scale
+#: (r = 5 / 3, ε = 1 / 0.5 m: a GPS-grade estimate cannot hold their bands; Examples 4.1-4.4 ask
+#: for û_i/m_i = 5.4 m/s² > PX4's 5 m/s²); flock_12's twelve informed agents settle closer than its
+#: min_separation (the ideal model reaches 0.58 m in 600 s)
+KNOWN = {"ex3_5_proximity_consensus": ["estimate_error"], "ex3_6_proximity_leader": ["estimate_error"],
+         "ex3_7_proximity_accel_leader": ["estimate_error"], "flock_12": ["informed_collapse"],
+         **{f"ex4_{k}": ["estimate_error", "estimate_error", "input_authority"]
+            for k in ("1_flocking", "2_flocking_leader", "3_flocking_obstacles", "4_leader_obstacles")}}
+#: being redesigned elsewhere for PX4-grade estimates (quickstart today: its 1 m spacing and band
+#: are below 2σ_rel of a 0.5 m estimate); not asserted here until that lands
+REDESIGNED = {"quickstart", "leader_flock_5"}
+
+
+@pytest.mark.parametrize("name", CLEAN)
 def test_silent_on_the_clean_shipped_missions(name):
     assert kinds(load_mission(ROOT / f"missions/{name}.yaml")) == []
 
 
-def test_known_findings_on_shipped_missions():
-    """Reported, not silenced: quickstart's 1 m spacing and band are below 2σ_rel of a GPS-grade
-    estimate and its agents 6-7 ask for more than MPC_ACC_HOR_MAX; flock_12's twelve informed
-    agents settle closer than its min_separation (the ideal model reaches 0.58 m in 600 s)."""
-    assert sorted(kinds(load_mission(ROOT / "missions/quickstart.yaml"))) == [
-        "estimate_error", "estimate_error", "input_authority"]
-    assert kinds(load_mission(ROOT / "missions/flock_12.yaml")) == ["informed_collapse"]
+@pytest.mark.parametrize("name", sorted(KNOWN))
+def test_known_findings_on_shipped_missions(name):
+    assert sorted(kinds(load_mission(ROOT / f"missions/{name}.yaml"))) == KNOWN[name]
+
+
+def test_every_shipped_mission_is_classified():
+    """A new mission must be put in CLEAN or KNOWN (or REDESIGNED) above."""
+    stems = {p.stem for p in (ROOT / "missions").glob("*.yaml")}
+    assert stems - set(CLEAN) - set(KNOWN) - REDESIGNED == set()

@@ -23,8 +23,12 @@ Kinds (all numbers from the law's own objects, ``build_controller(mission)``):
   95 % of the relative error along a line): the estimate cannot hold the agents apart at d, and
   edges at the band chatter.
 * ``input_authority``: û_i/m_i above the horizontal acceleration the vehicle can be asked for,
-  PX4's MPC_ACC_HOR_MAX (default 3 m/s², the value the bundled mock applies) for multicopters:
-  the law's input condition assumes inputs up to û_i are delivered.
+  PX4's MPC_ACC_HOR_MAX for multicopters: the law's input condition assumes inputs up to û_i
+  are delivered. The threshold is PX4's default, 5 m/s²: the firmware default and the value
+  PX4 SITL (PX4-Autopilot a70a5583931d, airframe 10040 ``sihsim_quadx``) reported when its
+  parameters were captured (``sitl_mock/data/px4_params_quad.json.xz``; the mock serves that
+  set). fleetctl never imports the mock, so the number is written here and a test reads it
+  back from the capture.
 * ``leader_too_fast``: an agent starting at v_i(0) needs at least ‖v_0 − v_i(0)‖·m_i/û_i seconds
   to match the leader's velocity at its full input bound, and falls behind the leader by at least
   L_i = ‖v_0 − v_i(0)‖²·m_i/(2û_i) metres meanwhile (whatever the law). Warns when L_i ≥ r: it
@@ -40,8 +44,8 @@ import numpy as np
 
 __all__ = ["Warning", "lint_mission", "MPC_ACC_HOR_MAX", "DEFAULT_POSITION_ERROR", "informed_pair_equilibrium"]
 
-#: PX4's default MPC_ACC_HOR_MAX [m/s²] (also sitl_mock's ``acc_hor_max``)
-MPC_ACC_HOR_MAX = 3.0
+#: PX4's default MPC_ACC_HOR_MAX [m/s²] (firmware default; PX4 SITL reports 5.0, see above)
+MPC_ACC_HOR_MAX = 5.0
 #: assumed absolute horizontal position error of a GPS-grade estimate [m]
 DEFAULT_POSITION_ERROR = 0.5
 #: how many relative-error sigmas d and ε must exceed
@@ -216,7 +220,7 @@ def _input_authority(mission, ctrl) -> list[Warning]:
     return [Warning(
         "input_authority",
         f"û_i/m_i = {a[i]:.3g} m/s² (agent {i + 1}; {n_over} multicopter(s) above) exceeds PX4's "
-        f"MPC_ACC_HOR_MAX = {MPC_ACC_HOR_MAX:g} m/s² (the mock's limit too): the vehicle cannot deliver the "
+        f"default MPC_ACC_HOR_MAX = {MPC_ACC_HOR_MAX:g} m/s²: the vehicle cannot deliver the "
         "input bound the law's input condition assumes", value=float(a[i]), bound=MPC_ACC_HOR_MAX)]
 
 
