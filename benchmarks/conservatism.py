@@ -22,7 +22,7 @@ from fleetctl.certify import PARAMS, certified_boundary, reference_state, transf
 
 
 def _run(m, state):
-    from fleetctl.campaign import compiled
+    from fleetctl.sim import compiled
 
     if compiled.supports(m):
         s = compiled.simulate_summary(m, state=state)

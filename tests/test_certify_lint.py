@@ -69,7 +69,7 @@ def test_informed_collapse_fires_with_the_equilibrium_distance():
 def test_informed_collapse_matches_the_ideal_model():
     """Two informed agents alone: the simulated pair settles at the lint's s* (final separation;
     on the way in it overshoots far closer)."""
-    from fleetctl.campaign.compiled import simulate_summary
+    from fleetctl.sim.compiled import simulate_summary
 
     d = copy.deepcopy(BASE)
     d["agents"].update(count=2, initial={"position": [[0, 0], [3, 0]], "velocity": [[0, 0], [0, 0]]})

@@ -151,7 +151,7 @@ def _random_states(m, k: int, rng, jitter: float = 0.02) -> list[FleetState]:
 
 
 def _guarantees(m, st, duration=None) -> dict:
-    from fleetctl.campaign import compiled
+    from fleetctl.sim import compiled
 
     if compiled.supports(m):
         return compiled.simulate_summary(m, state=st, duration=duration)

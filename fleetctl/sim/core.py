@@ -17,9 +17,9 @@ Integration scheme (one step of length h = dt, the last step shortened to end at
    (3.31) stiffens like 2ψ̂³/r⁴ near s = r), the step is taken in k equal RK4 sub-steps, still
    under the step's topology, with h/k·rate ≤ 1 at the start, at the stage states and at the end
    of every sub-step (a sub-step that reaches a stiffer state is taken again with more); ``substeps`` counts the
-   extra ones. Without them a large ψ̂ makes a dt that suits ψ̂ = 100 blow up: Example 3.6 with
-   ψ̂ = 1710 at dt = 0.01 lost 1777 links in 10 s with its energy rising by 3·10⁹ within one
-   topology, and none with sub-steps;
+   extra ones. Without them a dt that suits ψ̂ = 100 does not resolve a large ψ̂: Example 3.6's
+   fleet with ψ̂ = 1710 at dt = 0.01 had its energy rise by 40 and 64 within one topology in 10 s
+   on two box draws (the exact flow has V̇ ≤ 0 there), and never with sub-steps (2-3 extra);
 3. last guard: where the mission has input bounds û_i, every stage input is clamped to
    ‖u_i‖ ≤ û_i. A step in which any stage needed the clamp counts in ``clamp_engaged_steps``;
    for the flocking laws under their theorem conditions it must stay 0.
@@ -41,10 +41,11 @@ import numpy as np
 from fleetctl import metrics
 from fleetctl.errors import FleetctlError, UsageError
 from fleetctl.goal import goal_reached_time
-from fleetctl.graph import is_connected, is_strongly_connected
 from fleetctl.laws import build_controller
 from fleetctl.laws.obstacles import parse_obstacles
 from fleetctl.mission.sampling import initial_state
+from fleetctl.sim.stepping import MAX_SUBSTEPS, advance, rk4
+from fleetctl.sim.summary import SummaryAccumulator, build_summary, graph_directed
 from fleetctl.state import FleetState
 from fleetctl.theory import check_mission
 from fleetctl.theory.directed import directed_summary
@@ -62,13 +63,7 @@ class SimulationDiverged(FleetctlError):
 _RECORD_BYTES = 256 * 2**20
 _MAX_FRAMES = 20000
 _CLAMP_TOL = 1e-9
-#: a step h is sub-divided when h·ctrl.step_rate(...) exceeds this. RK4 is stable for |hλ| < 2.6
-#: (its stability region holds that left half-disc) but not accurate there: on Example 3.6's
-#: fleet with ψ̂ = 3000 a bound of 2.5 still let the energy rise by up to 17 within one topology;
-#: with 1 it never rose (8 of 8 draws), for 3-14 extra sub-steps in 1000 steps.
-_RATE_STEP = 1.0
-#: more sub-steps than this in one step: SimulationDiverged (the law is too stiff for any dt)
-_MAX_SUBSTEPS = 20000
+
 
 
 @dataclass
@@ -122,11 +117,6 @@ def auto_record_every(steps: int, n_agents: int, dim: int) -> int:
     return max(1, math.ceil(steps / (max_frames - 1)))
 
 
-def _edge_keys(topo) -> np.ndarray:
-    nb = topo.neighbours
-    return np.sort(nb.dst.astype(np.int64) * nb.n_agents + nb.src.astype(np.int64))
-
-
 _DENSE_MAX = 128
 
 
@@ -149,61 +139,6 @@ def _min_edge(p: np.ndarray, topo) -> float:
         return math.inf
     d = p[nb.dst] - p[nb.src]
     return float(np.sqrt(np.einsum("ij,ij->i", d, d).min()))
-
-
-def _rk4(accel, t, h, p, v, a1, c1, a_prev, topo, stages=None):
-    """One classical RK4 step of length h from (p, v) at t with stage-1 acceleration a1 (clamped
-    flag c1); returns (p, v, any stage clamped). With a list ``stages``, the (p, v) of stages 2-4
-    are appended to it (where the law's stiffness is probed)."""
-    p2, v2 = p + 0.5 * h * v, v + 0.5 * h * a1
-    _, a2, c2 = accel(t + 0.5 * h, p2, v2, a_prev, topo)
-    p3, v3 = p + 0.5 * h * v2, v + 0.5 * h * a2
-    _, a3, c3 = accel(t + 0.5 * h, p3, v3, a_prev, topo)
-    p4, v4 = p + h * v3, v + h * a3
-    _, a4, c4 = accel(t + h, p4, v4, a_prev, topo)
-    if stages is not None:
-        stages += [(t + 0.5 * h, p2, v2), (t + 0.5 * h, p3, v3), (t + h, p4, v4)]
-    p = p + (h / 6.0) * (v + 2 * v2 + 2 * v3 + v4)
-    v = v + (h / 6.0) * (a1 + 2 * a2 + 2 * a3 + a4)
-    return p, v, bool(c1 or c2 or c3 or c4)
-
-
-def _advance(ctrl, accel, t, h, p, v, a1, c1, a_prev, topo, rate, mission, dt):
-    """RK4 over [t, t + h] in as many equal sub-steps as the law's fastest mode needs: h·rate ≤
-    _RATE_STEP at the start of every sub-step, at each of its stage states and at its end (a
-    sub-step that reaches a stiffer state than it started from is taken again, split; a stage
-    probe matters where a stage enters a stiff region that the end state has left again).
-    Returns (p, v, clamped, sub-steps taken)."""
-    n_sub = 1 if rate * h <= _RATE_STEP else int(math.ceil(rate * h / _RATE_STEP))
-    while True:
-        hs = h / n_sub
-        pp, vv, clamped, aa, cc = p, v, False, a1, c1
-        ok = True
-        for j in range(n_sub):
-            ts = t + j * hs
-            if j:
-                _, aa, cc = accel(ts, pp, vv, a_prev, topo)
-            stages: list = []
-            pp, vv, c = _rk4(accel, ts, hs, pp, vv, aa, cc, a_prev, topo, stages)
-            clamped = clamped or c
-            stages.append((ts + hs, pp, vv))
-            r_max = 0.0
-            for tq, pq, vq in stages:
-                if not np.isfinite(pq).all():
-                    r_max = math.inf
-                    break
-                r_max = max(r_max, ctrl.step_rate(FleetState(t=tq, p=pq, v=vq, a=a_prev), topo) or 0.0)
-            if r_max * hs > _RATE_STEP * (1 + 1e-9):
-                ok = False
-                need = int(math.ceil(r_max * h / _RATE_STEP)) if math.isfinite(r_max) else 2 * n_sub
-                n_sub = max(2 * n_sub, need)
-                break
-        if ok:
-            return pp, vv, clamped, n_sub
-        if n_sub > _MAX_SUBSTEPS:
-            raise SimulationDiverged(
-                f"{mission.source}: the law is too stiff to integrate at t = {t:.6g} s (its fastest mode "
-                f"needs more than {_MAX_SUBSTEPS} sub-steps of dt = {dt:g} s)")
 
 
 _TRIU: dict[int, tuple[np.ndarray, np.ndarray]] = {}
@@ -239,26 +174,14 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
             still uses the default checker).
 
     Returns:
-        :class:`SimResult`; ``summary`` holds ``mission, law, n_agents, dim, duration_s, dt,
-        steps, seed, n_draws, wall_s, min_pair_distance`` [m, over all steps],
-        ``min_obstacle_clearance`` [m, null without obstacles], ``edges_lost`` (links removed
-        over the run; an undirected link counts once), ``edges_added``, ``n_switches``,
-        ``connected_throughout``, ``strongly_connected_throughout`` (null for undirected
-        graphs), ``max_input_ratio`` (max over agents and steps of ‖u_i‖/û_i, null without
-        bounds), ``clamp_engaged_steps``, ``substeps`` (RK4 sub-steps taken beyond one per
-        step where the law is stiff, see the module docstring), ``final_velocity_spread`` and
-        ``final_position_spread`` (max ‖v_i − v_j‖, max ‖p_i − p_j‖ at the end),
-        ``energy_initial``, ``energy_final``, ``energy_increase_max`` (largest increase
-        E(t) − E(s), s ≤ t, of the law's collective energy within one interval of fixed
-        topology), ``energy_increase_max_relative`` (the same divided by max(|E(t0)|, 1e-12)),
-        ``min_sigma`` (smallest σ_i (4.19) over recorded samples, null without),
-        ``leader_tracking_error_final`` (max over informed agents of ‖p_i − δ_i − p_0‖ at the
-        end [m], null without leader), ``leader_velocity_error_final`` (max over all agents of
-        ‖v_i − v_0‖ [m/s]), ``theorem_conditions`` (the ``fleetctl check`` object for the
-        initial state; null with ``check=False``), ``goal`` (the mission's goal,
-        null without) and ``goal_reached_t`` (when the goal had held for its ``hold_s``, at
-        the recording stride [s]; null without a goal or if never; the simulation still goes
-        to the end, :mod:`fleetctl.goal`).
+        :class:`SimResult`; ``summary`` is the dict of :class:`fleetctl.sim.summary.Summary`
+        (keys :data:`~fleetctl.sim.summary.SIM_KEYS`; README "summary.json fields"), built by
+        :func:`~fleetctl.sim.summary.build_summary` from the figures this loop feeds a
+        :class:`~fleetctl.sim.summary.SummaryAccumulator` at every step (σ_i and
+        ``goal_reached_t`` at the recording stride), plus ``substeps`` (RK4 sub-steps taken
+        beyond one per step where the law is stiff, see the module docstring) and, for
+        ``flocking-directed``, the Section 4.2 extras of :func:`fleetctl.theory.directed.directed_summary`.
+        ``theorem_conditions`` is null with ``check=False``.
     """
     wall0 = time.perf_counter()
     ctrl = build_controller(mission) if controller is None else controller
@@ -294,7 +217,6 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
     lp_rec = np.empty((T, n)) if has_leader else None
     lv_rec = np.empty((T, n)) if has_leader else None
 
-    clamp_steps = 0
     substeps = 0
 
     def accel(t, p, v, a_prev, topo):
@@ -315,29 +237,23 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
     obstacles = parse_obstacles(mission.model.obstacles)
     proximity = mission.model.law != "consensus-digraph"
     k_full = max(k_rec, 20)  # all-pairs distance stride for large proximity fleets
-    directed = bool(mission.model.law in ("consensus-digraph", "flocking-directed")
-                    or mission.directed_sensing)
+    # the running summary figures (fleetctl.sim.summary: the definitions every engine shares)
+    acc = SummaryAccumulator(directed=graph_directed(mission))
 
     p = np.array(state.p, float)
     v = np.array(state.v, float)
     a_prev = np.zeros_like(p) if state.a is None else np.array(state.a, float)
     topo = ctrl.init_topology(FleetState(t=0.0, p=p, v=v, a=a_prev))
-    keys0 = _edge_keys(topo)
-    keys = keys0
     edges_initial = np.vstack([topo.neighbours.src, topo.neighbours.dst]).astype(np.int64)
-    connected_all = is_connected(topo.neighbours)
-    strong_all = is_strongly_connected(topo.neighbours) if directed else None
-    removed = 0
-    added = 0
+    acc.graph(topo.neighbours)
     switch_times: list[float] = []
-    min_pair = _min_pair(p)
-    clearance = obstacles.min_clearance(p) if obstacles else None
+    acc.min_pair(_min_pair(p))
+    if obstacles:
+        acc.clearance(obstacles.min_clearance(p))
     u0, a_start, c_start = accel(0.0, p, v, a_prev, topo)
-    max_ratio = metrics.input_ratio(u0, bounds) if bounds is not None else None
+    acc.inputs(u0, bounds)
     E = float(ctrl.energy(FleetState(t=0.0, p=p, v=v, a=a_prev), topo, leader0))
-    E0 = E
-    interval_min = E
-    inc_max = 0.0
+    acc.energy(E)
     r = 0  # next record slot
 
     def record(k, t, p, v, u, E, topo):
@@ -350,6 +266,7 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
         ne_rec[r] = topo.neighbours.n_edges
         s = ctrl.sigma(FleetState(t=t, p=p, v=v), topo)
         s_rec[r] = np.nan if s is None else s
+        acc.sigma(s)
         if has_leader:
             L = ctrl.leader(t)
             lp_rec[r] = L.p
@@ -367,12 +284,16 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
         a1, c1 = a_start, c_start  # stage 1 = the input at the start of the step
         rate = ctrl.step_rate(FleetState(t=t, p=p, v=v, a=a_prev), topo)
         if rate is None:
-            p, v, clamped = _rk4(accel, t, h, p, v, a1, c1, a_prev, topo)
+            p, v, clamped = rk4(accel, t, h, p, v, a1, c1, a_prev, topo)
         else:
-            p, v, clamped, n_here = _advance(ctrl, accel, t, h, p, v, a1, c1, a_prev, topo, rate, mission, dt)
+            done = advance(ctrl, accel, t, h, p, v, a1, c1, a_prev, topo, rate)
+            if done is None:
+                raise SimulationDiverged(
+                    f"{mission.source}: the law is too stiff to integrate at t = {t:.6g} s (its fastest mode "
+                    f"needs more than {MAX_SUBSTEPS} sub-steps of dt = {dt:g} s)")
+            p, v, clamped, n_here = done
             substeps += n_here - 1
-        if clamped:
-            clamp_steps += 1
+        acc.clamp(clamped)
         if not (np.isfinite(p).all() and np.isfinite(v).all()):
             raise SimulationDiverged(
                 f"{mission.source}: simulation diverged at t = {t + h:.6g} s (non-finite positions or "
@@ -383,103 +304,46 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
         L1 = ctrl.leader(t1)
         # energy at the end of the step, still under the step's topology
         E_end = float(ctrl.energy(st1, topo, L1))
-        inc_max = max(inc_max, E_end - interval_min)
-        interval_min = min(interval_min, E_end)
         new = ctrl.update_topology(topo, st1)
-        if new is not topo:
-            nk = _edge_keys(new)
-            if nk.shape != keys.shape or not np.array_equal(nk, keys):
-                removed += int(np.setdiff1d(keys, nk, assume_unique=True).size)
-                added += int(np.setdiff1d(nk, keys, assume_unique=True).size)
-                switch_times.append(t1)
-                keys = nk
-                connected_all = connected_all and is_connected(new.neighbours)
-                if directed:
-                    strong_all = strong_all and is_strongly_connected(new.neighbours)
-                topo = new
-                E_end = float(ctrl.energy(st1, topo, L1))
-                interval_min = E_end
-            else:
-                topo = new
-        E = E_end
+        if new is not topo and acc.topology(new.neighbours):  # the edge set changed: a switch
+            switch_times.append(t1)
+            topo = new
+            E = float(ctrl.energy(st1, topo, L1))
+            acc.energy(E, before=E_end)
+        else:
+            topo = new
+            E = E_end
+            acc.energy(E)
         if N <= _DENSE_MAX or not proximity or (k + 1) % k_full == 0 or k + 1 == steps:
-            min_pair = min(min_pair, _min_pair(p))
+            acc.min_pair(_min_pair(p))
         else:
             # large proximity-graph fleets: every pair closer than r − ε is an edge after the
             # hysteresis update (Definition 3.2), so the edge minimum is exact where it matters
             # (near collisions); all pairs are measured every k_full steps as well
-            min_pair = min(min_pair, _min_edge(p, topo))
-        if clearance is not None:
-            clearance = min(clearance, obstacles.min_clearance(p))
+            acc.min_pair(_min_edge(p, topo))
+        if obstacles:
+            acc.clearance(obstacles.min_clearance(p))
         u_start, a_start, c_start = accel(t1, p, v, a_prev, topo)
-        if bounds is not None:
-            max_ratio = max(max_ratio, metrics.input_ratio(u_start, bounds))
+        acc.inputs(u_start, bounds)
         if progress is not None and ((k + 1) % every == 0 or k + 1 == steps):
             progress(k + 1, steps)
     record(steps, T_end, p, v, u_start, E, topo)
     assert r == T
 
-    symmetric = not directed
-    lost = removed // 2 if symmetric else removed
-    gained = added // 2 if symmetric else added
-    final_leader = ctrl.leader(T_end)
-    track = vel_err = None
-    if final_leader is not None:
-        offs = np.zeros((N, n)) if mission.model.offsets is None else np.asarray(mission.model.offsets, float)
-        informed = np.asarray(mission.model.leader.informed, int) - 1 if mission.model.leader is not None else np.arange(N)
-        dev = np.linalg.norm(p - offs - final_leader.p, axis=1)
-        track = float(dev[informed].max())
-        vel_err = float(np.linalg.norm(v - final_leader.v, axis=1).max())
     theorem = None
     if check is not False:
         theorem = (check_mission if check is None else check)(
             mission, FleetState(t=0.0, p=np.array(state.p), v=np.array(state.v), a=state.a)).to_dict()
-    has_energy = bool(np.isfinite(e_rec).all())
-    sig_min = None
-    if np.isfinite(s_rec).any():
-        sig_min = float(np.nanmin(s_rec))
-    summary = {
-        "mission": mission.model.name,
-        "law": mission.model.law,
-        "n_agents": int(N),
-        "dim": int(n),
-        "duration_s": T_end,
-        "dt": dt,
-        "steps": int(steps),
-        "seed": seed,
-        "n_draws": int(n_draws),
-        "record_every": int(k_rec),
-        "wall_s": None,
-        "min_pair_distance": _finite(min_pair),
-        "min_obstacle_clearance": clearance,
-        "edges_initial": int(keys0.size // 2 if symmetric else keys0.size),
-        "edges_final": int(keys.size // 2 if symmetric else keys.size),
-        "edges_lost": int(lost),
-        "edges_added": int(gained),
-        "n_switches": len(switch_times),
-        "connected_throughout": bool(connected_all),
-        "strongly_connected_throughout": None if strong_all is None else bool(strong_all),
-        "max_input_ratio": max_ratio,
-        "clamp_engaged_steps": int(clamp_steps),
-        "substeps": int(substeps),
-        "final_velocity_spread": metrics.velocity_spread(v),
-        "final_position_spread": metrics.position_spread(p),
-        "energy_initial": E0,
-        "energy_final": E,
-        # laws without a collective energy (fixed-digraph consensus) give NaN: reported as null
-        "energy_increase_max": float(inc_max) if has_energy else None,
-        "energy_increase_max_relative": float(inc_max / max(abs(E0), 1e-12)) if has_energy else None,
-        "min_sigma": sig_min,
-        "leader_tracking_error_final": track,
-        "leader_velocity_error_final": vel_err,
-        "theorem_conditions": theorem,
+    summary_args = dict(
+        n_agents=N, dim=n, duration_s=T_end, dt=dt, steps=steps, seed=seed, n_draws=n_draws, record_every=k_rec,
+        p=p, v=v, leader=ctrl.leader(T_end), theorem=theorem,
         # when the mission's goal (if any) would have ended a flight, at the recording stride
-        "goal": None if mission.model.goal is None else mission.model.goal.model_dump(),
-        "goal_reached_t": _goal_time(mission, t_rec, p_rec, v_rec, lv_rec),
-    }
+        goal_reached_t=_goal_time(mission, t_rec, p_rec, v_rec, lv_rec))
+    extras = {"substeps": int(substeps)}  # sim only: RK4 sub-steps beyond one per step (module docstring)
     if mission.model.law == "flocking-directed":  # Section 4.2 extras: γ̃, α(t), energy series, drift
-        summary.update(directed_summary(SimpleNamespace(t=t_rec, p=p_rec, v=v_rec, energy=e_rec), mission))
-    summary["wall_s"] = time.perf_counter() - wall0
+        extras.update(directed_summary(SimpleNamespace(t=t_rec, p=p_rec, v=v_rec, energy=e_rec), mission))
+    summary = build_summary(mission, acc.totals(), wall_s=time.perf_counter() - wall0, **summary_args).to_dict()
+    summary.update(extras)
     return SimResult(
         t=t_rec, p=p_rec, v=v_rec, u=u_rec, energy=e_rec, sigma=s_rec, n_edges=ne_rec,
         leader_p=lp_rec, leader_v=lv_rec, switch_times=np.asarray(switch_times, float),
@@ -496,6 +360,3 @@ def _goal_time(mission, t, p, v, leader_v):
         return None
     return goal_reached_time(goal, t, p, v, offsets=mission.model.offsets, leader_v=leader_v)
 
-
-def _finite(x: float):
-    return float(x) if math.isfinite(x) else None
