@@ -308,6 +308,47 @@ def test_certified_boundary_failing_and_holding():
     assert not certify(q.with_overrides({"hysteresis": bq.boundary * 0.95})).all_hold
 
 
+def test_run_refusal_offers_the_fix_command(monkeypatch):
+    """`run` refuses an uncertified mission in one line that carries the exact --fix command
+    (the clean repair), and `--force` still flies; a mission without a file gets no command."""
+    from types import SimpleNamespace
+
+    from fleetctl.errors import SafetyAbort
+    from fleetctl.runtime import preflight
+
+    monkeypatch.chdir(ROOT)
+    m = load_mission("missions/flock_3.yaml")
+    theorem = certify(m).to_dict()
+    ctx = SimpleNamespace(opts=SimpleNamespace(force=False), mission=m, log=None)
+    with pytest.raises(SafetyAbort) as ei:
+        preflight.require_theorems(ctx, theorem)
+    msg = str(ei.value)
+    assert "\n" not in msg and msg.endswith("(use --force to fly anyway)")
+    assert ("; certified repair: fleetctl check missions/flock_3.yaml --fix leader.velocity "
+            "--out missions/flock_3_fixed.yaml (holds with leader speed") in msg
+    events = []
+    forced = SimpleNamespace(opts=SimpleNamespace(force=True), mission=m,
+                             log=SimpleNamespace(event=lambda what, detail=None: events.append(what)))
+    preflight.require_theorems(forced, theorem)
+    assert events == ["theorem conditions fail, flying anyway (--force)"]
+    d = mission_from_dict(json.loads(json.dumps(m.model.model_dump(mode="json", exclude_none=True))))
+    with pytest.raises(SafetyAbort) as ei:
+        preflight.require_theorems(SimpleNamespace(opts=ctx.opts, mission=d, log=None), theorem)
+    assert "certified repair" not in str(ei.value)
+
+
+def test_sweep_certification_reports_the_boundary_beside_each_value():
+    from fleetctl.certify.boundary import sweep_certification
+
+    m = load_mission(MISSIONS / "mixed_flock_6.yaml")
+    c = sweep_certification(m, [("hysteresis", [0.5, 1.0, 3.0]), ("leader.gain", [1.0])])
+    assert [(e["value"], e["certified"]) for e in c["by_value"]] == [
+        (0.5, False), (1.0, True), (3.0, True), (1.0, None)]  # no leader: leader.gain is not valid
+    (b,) = c["boundaries"]
+    assert b["param"] == "hysteresis" and b["holds_now"] and b["direction"] == ">=" and 0.5 < b["boundary"] < 1.0
+    assert certify(m.with_overrides({"hysteresis": b["boundary"]})).all_hold
+
+
 def _cli(*args):
     return CliRunner().invoke(app, ["check", *map(str, args)])
 

@@ -38,7 +38,7 @@ def reference(tmp_path_factory) -> list[dict]:
     """An uninterrupted 2-worker campaign through the CLI."""
     out = tmp_path_factory.mktemp("ref") / "camp"
     res = CliRunner().invoke(app, ["sweep", str(MISSION), "--trials", str(TRIALS), "--vary", VARY[0],
-                                   "--out", str(out), "--workers", "2", "--seed", "11"])
+                                   "--out", str(out), "--workers", "2", "--seed", "11", "--boundary"])
     assert res.exit_code == 0, res.output
     assert "worst trials" in res.output and "fleetctl sim" in res.output
     import json
@@ -49,6 +49,11 @@ def reference(tmp_path_factory) -> list[dict]:
     assert set(rep["overall"]) == {"no_collision", "no_edge_lost", "bounds_respected", "alignment_reached"}
     assert all(0.0 <= x <= 1.0 for x in rep["overall"].values())
     assert rep["worst"] and all(Path(w["mission_file"]).is_file() for w in rep["worst"])
+    # --boundary: Theorem 4.1 as check decides it at each swept value, and c_v's boundary
+    cert = rep["certification"]
+    assert [(c["value"], c["certified"]) for c in cert["by_value"]] == [(0.5, False), (2.0, False)]
+    assert [b["param"] for b in cert["boundaries"]] == ["gains.velocity_gain"]
+    assert "certified boundary of gains.velocity_gain" in res.output
     for f in ("campaign.json", "results.parquet", "report.json", "figures/rates_gains_velocity_gain.png",
               "figures/min_separation_hist.png", "figures/convergence_time_hist.png"):
         assert (out / f).is_file(), f

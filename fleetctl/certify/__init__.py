@@ -32,9 +32,9 @@ from fleetctl.certify.lint import lint_mission
 from fleetctl.certify.params import PARAMS, free_params
 from fleetctl.certify.repair import Repair, repair
 from fleetctl.certify.search import Suggestion, search
-from fleetctl.certify.suggest import fix_command, preferred, suggest
+from fleetctl.certify.suggest import fix_command, preferred, refusal_hint, suggest
 from fleetctl.certify.yamlfix import write_fixed
 
 __all__ = ["PARAMS", "Boundary", "Repair", "Suggestion", "certified_boundary", "certify", "fix_command",
-           "free_params", "holds_at", "lint_mission", "preferred", "reference_state", "repair", "search",
-           "suggest", "transform_state", "write_fixed"]
+           "free_params", "holds_at", "lint_mission", "preferred", "reference_state", "refusal_hint", "repair",
+           "search", "suggest", "transform_state", "write_fixed"]

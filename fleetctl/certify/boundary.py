@@ -96,4 +96,31 @@ def holds_at(mission, overrides: dict) -> bool | None:
     return None if rep is None else bool(rep.all_hold)
 
 
-__all__ = ["Boundary", "certified_boundary", "holds_at"]
+def sweep_certification(mission, varies) -> dict:
+    """For ``fleetctl sweep --boundary``: per varied ``(path, values)`` whether the theorem holds
+    at each value (:func:`holds_at`, as ``check`` decides; None where the value makes the mission
+    invalid) and, where ``path`` is a free parameter (:data:`~fleetctl.certify.params.PARAMS`)
+    set by a scalar, its certification boundary in the mission's own units over the swept range.
+    Returns ``{"by_value": [{path, value, certified}], "boundaries": [Boundary.to_dict() + value]}``."""
+    from fleetctl.certify.params import free_params
+
+    by_value, bounds = [], []
+    free = set(free_params(mission))
+    for path, values in varies:
+        for v in values:
+            by_value.append({"path": path, "value": v, "certified": holds_at(mission, {path: v})})
+        p = PARAMS.get(path)
+        nums = [float(v) for v in values if isinstance(v, (int, float)) and not isinstance(v, bool)]
+        if p is None or path not in free or len(nums) != len(values) or not nums:
+            continue
+        x0 = float(p.current(mission))
+        if not (isinstance(p.value(mission, x0), (int, float)) and abs(float(p.value(mission, x0)) - x0) < 1e-12):
+            continue  # a coordinate that is not the swept value itself (a factor, a speed scale)
+        lo, hi = min(nums + [x0]), max(nums + [x0])
+        dlo, dhi, _ = p.domain(mission)
+        b = certified_boundary(mission, path, lo=max(lo, dlo), hi=min(hi, dhi))
+        bounds.append(b.to_dict())
+    return {"by_value": by_value, "boundaries": bounds}
+
+
+__all__ = ["Boundary", "certified_boundary", "holds_at", "sweep_certification"]

@@ -1,5 +1,5 @@
 """The suggestions ``fleetctl check`` prints for a failing mission (:func:`suggest`), the one a
-refusal offers (:func:`preferred`, :func:`fix_command`), and two-parameter repairs
+refusal offers (:func:`preferred`, :func:`fix_command`, :func:`refusal_hint`), and two-parameter repairs
 (:func:`pair_suggestions`, ``--pairs``).
 
 A suggestion is *clean* when the repaired mission adds no lint warning
@@ -99,6 +99,25 @@ def fix_command(mission_path: str | Path, report=None, mission=None, suggestions
     extra = f" (adds warning: {', '.join(best.new_warnings)})" if best.new_warnings else ""
     return (f"fleetctl check {shlex.quote(str(p))} --fix {best.param} --out {shlex.quote(str(out))}"
             f"   # {best.text}{extra}")
+
+
+def refusal_hint(mission) -> str:
+    """What ``fleetctl run``'s refusal appends for an uncertified ``mission`` (loaded from a
+    file): ``"; certified repair: fleetctl check M --fix P --out M_fixed.yaml (why)"``, or ""
+    when there is none (no single parameter, the theorem holds on check's draw, or the mission
+    has no file). Never raises: a refusal must not fail on its hint."""
+    from fleetctl.errors import FleetctlError
+
+    if not mission.source or mission.source.startswith("<"):
+        return ""
+    try:
+        line = fix_command(mission.source, mission=mission)
+    except (FleetctlError, OSError, ValueError):
+        return ""
+    if line is None:
+        return ""
+    cmd, _, why = line.partition("   # ")
+    return f"; certified repair: {cmd} ({why})" if why else f"; certified repair: {cmd}"
 
 
 def pair_suggestions(mission, report=None, n_first: int = 2, n_second: int = 2, keep: int = 2,

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import os
 import time
 from pathlib import Path
 from typing import Optional
@@ -38,8 +40,12 @@ class _RateColumn(ProgressColumn):
 def sweep_command(mission_path: Path | None, out: Path | None, trials: int, vary: list[str],
                   scheduler: str | None, workers: int | None, resume: Path | None, seed: int | None,
                   chunk: int | None, collision_distance: float | None, alignment_tol: float,
-                  plots: bool, engine: str = "auto", scheduler_timeout: float = 10.0) -> int:
-    """Library entry of the command; returns the exit code."""
+                  plots: bool, engine: str = "auto", scheduler_timeout: float = 10.0,
+                  boundary: bool = False) -> int:
+    """Library entry of the command; returns the exit code. ``boundary``: also report, per swept
+    value, whether the theorem holds there (as ``check`` decides) and the certification
+    boundary of each swept free parameter (:func:`fleetctl.certify.boundary.sweep_certification`),
+    beside the empirical rates (table column "certified", report.json ``certification``)."""
     from fleetctl.campaign import CampaignSpec, ResultStore, Vary, new_manifest, run_campaign
     from fleetctl.campaign.report import GUARANTEES, write_report
     from fleetctl.mission import load_mission, mission_from_dict
@@ -83,6 +89,15 @@ def sweep_command(mission_path: Path | None, out: Path | None, trials: int, vary
     if table is None:
         raise CampaignError("no trial finished")
     report = write_report(Path(out), table, manifest, plots=plots)
+    cert = None
+    if boundary:
+        from fleetctl.certify.boundary import sweep_certification
+
+        cert = sweep_certification(mission, [(v["path"], v["values"]) for v in manifest["varies"]])
+        report["certification"] = cert
+        tmp = Path(out) / "report.json.tmp"
+        tmp.write_text(json.dumps(report, indent=2))
+        os.replace(tmp, Path(out) / "report.json")
     t = Table(title=f"campaign {out}: {report['trials']} trials "
                     f"({_fmt_rate(outcome.trials_per_s)} trials/s this run)")
     t.add_column("parameter")
@@ -92,18 +107,32 @@ def sweep_command(mission_path: Path | None, out: Path | None, trials: int, vary
     for g in gs:
         t.add_column(g.replace("_", " "), justify="right")
     t.add_column("min sep median", justify="right")
+    if cert is not None:
+        t.add_column("certified", justify="center")
+        held = {(c["path"], json.dumps(c["value"])): c["certified"] for c in cert["by_value"]}
 
     def pct(x):
         return "-" if x is None else f"{100 * x:.1f}%"
 
     t.add_row("(all)", "", str(report["trials"] - report["errors"]),
               *[pct(report["overall"][g]) for g in gs],
-              f"{report['min_pair_distance'].get('median', float('nan')):.3f}")
+              f"{report['min_pair_distance'].get('median', float('nan')):.3f}", *([""] if cert else []))
     for r in report["by_param"]:
         mm = r["min_pair_distance_median"]
+        extra = []
+        if cert is not None:
+            h = held.get((r["path"], json.dumps(r["value"])))
+            extra = ["-" if h is None else ("yes" if h else "no")]
         t.add_row(r["path"], str(r["value"]), str(r["trials"]), *[pct(r[g]) for g in gs],
-                  "-" if mm is None else f"{mm:.3f}")
+                  "-" if mm is None else f"{mm:.3f}", *extra)
     console.print(t)
+    for b in (cert or {}).get("boundaries", []):
+        if b["boundary"] is not None:
+            where = f"holds for {b['param']} {b['direction']} {b['boundary']:.6g}"
+        else:
+            where = "holds over the whole swept range" if b["holds_now"] else "holds nowhere in the swept range"
+        console.print(f"certified boundary of {b['param']}: {where} (mission: {b['current']:g}, "
+                      f"{'certified' if b['holds_now'] else 'not certified'})", markup=False)
     if report["worst"]:
         console.print("worst trials (rerun alone):")
         for w in report["worst"]:
@@ -138,8 +167,9 @@ def register(app: typer.Typer) -> None:
         plots: bool = typer.Option(True, "--plots/--no-plots", help="Write figures."),
         scheduler_timeout: float = typer.Option(10.0, "--scheduler-timeout", help="Seconds to wait for --scheduler."),
         engine: str = typer.Option("auto", "--engine", help="auto | compiled | reference: the compiled whole-run loop (law flocking, one radius, no obstacles) or fleetctl sim's integrator."),
+        boundary: bool = typer.Option(False, "--boundary", help="Also report where each swept parameter crosses the theorem's certification boundary (as `fleetctl check` decides), beside the empirical rates."),
     ) -> None:
         """Run a Monte Carlo / gain-sweep campaign of `fleetctl sim` trials on Dask."""
         code = sweep_command(mission, out, trials, vary, scheduler, workers, resume, seed, chunk,
-                             collision_distance, alignment_tol, plots, engine, scheduler_timeout)
+                             collision_distance, alignment_tol, plots, engine, scheduler_timeout, boundary)
         raise typer.Exit(code)

@@ -233,5 +233,7 @@ def require_theorems(ctx: FlightContext, theorem: dict | None) -> None:
     failed = [c.get("name", "?") for c in theorem.get("conditions", []) if c.get("holds") is False]
     msg = f"theorem conditions do not hold for the initial state: {', '.join(failed) or 'see fleetctl check'}"
     if not ctx.opts.force:
-        raise SafetyAbort(msg + " (use --force to fly anyway)")
+        from fleetctl.certify import refusal_hint
+
+        raise SafetyAbort(msg + refusal_hint(ctx.mission) + " (use --force to fly anyway)")
     ctx.log.event("theorem conditions fail, flying anyway (--force)", detail=failed)
