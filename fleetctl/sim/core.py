@@ -12,7 +12,14 @@ Integration scheme (one step of length h = dt, the last step shortened to end at
 2. classical RK4 on (p, v); every stage evaluates the law at the stage state and the leader at
    the stage time ``ctrl.leader(t + c·h)`` (analytic); the accelerations of the agents that
    Assumption 3.1 lets the laws use (3.24)-(3.26), (3.47)-(3.49) are those applied at the
-   start of the step (``FleetState.a``), i.e. the previous step's applied u_i/m_i;
+   start of the step (``FleetState.a``), i.e. the previous step's applied u_i/m_i. Where the
+   law gives a bound on its fastest mode (``ctrl.step_rate``: consensus-proximity, whose APF
+   (3.31) stiffens like 2ψ̂³/r⁴ near s = r), the step is taken in k equal RK4 sub-steps, still
+   under the step's topology, with h/k·rate ≤ 1 at the start, at the stage states and at the end
+   of every sub-step (a sub-step that reaches a stiffer state is taken again with more); ``substeps`` counts the
+   extra ones. Without them a dt that suits ψ̂ = 100 does not resolve a large ψ̂: Example 3.6's
+   fleet with ψ̂ = 1710 at dt = 0.01 had its energy rise by 40 and 64 within one topology in 10 s
+   on two box draws (the exact flow has V̇ ≤ 0 there), and never with sub-steps (2-3 extra);
 3. last guard: where the mission has input bounds û_i, every stage input is clamped to
    ‖u_i‖ ≤ û_i. A step in which any stage needed the clamp counts in ``clamp_engaged_steps``;
    for the flocking laws under their theorem conditions it must stay 0.
@@ -37,6 +44,7 @@ from fleetctl.goal import goal_reached_time
 from fleetctl.laws import build_controller
 from fleetctl.laws.obstacles import parse_obstacles
 from fleetctl.mission.sampling import initial_state
+from fleetctl.sim.stepping import MAX_SUBSTEPS, advance, rk4
 from fleetctl.sim.summary import SummaryAccumulator, build_summary, graph_directed
 from fleetctl.state import FleetState
 from fleetctl.theory import check_mission
@@ -55,6 +63,7 @@ class SimulationDiverged(FleetctlError):
 _RECORD_BYTES = 256 * 2**20
 _MAX_FRAMES = 20000
 _CLAMP_TOL = 1e-9
+
 
 
 @dataclass
@@ -169,8 +178,9 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
         (keys :data:`~fleetctl.sim.summary.SIM_KEYS`; README "summary.json fields"), built by
         :func:`~fleetctl.sim.summary.build_summary` from the figures this loop feeds a
         :class:`~fleetctl.sim.summary.SummaryAccumulator` at every step (σ_i and
-        ``goal_reached_t`` at the recording stride), plus, for ``flocking-directed``, the
-        Section 4.2 extras of :func:`fleetctl.theory.directed.directed_summary`.
+        ``goal_reached_t`` at the recording stride), plus ``substeps`` (RK4 sub-steps taken
+        beyond one per step where the law is stiff, see the module docstring) and, for
+        ``flocking-directed``, the Section 4.2 extras of :func:`fleetctl.theory.directed.directed_summary`.
         ``theorem_conditions`` is null with ``check=False``.
     """
     wall0 = time.perf_counter()
@@ -206,6 +216,8 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
     s_rec = np.empty((T, N))
     lp_rec = np.empty((T, n)) if has_leader else None
     lv_rec = np.empty((T, n)) if has_leader else None
+
+    substeps = 0
 
     def accel(t, p, v, a_prev, topo):
         """(u_raw, acceleration) at a stage: u from the law, clamped as last guard."""
@@ -268,17 +280,20 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
         h = min(dt, T_end - t) if k == steps - 1 else dt
         if k % k_rec == 0:
             record(k, t, p, v, u_start, E, topo)
-        # RK4 with the topology held fixed over the step
+        # RK4 with the topology held fixed over the step, in sub-steps where the law is stiff
         a1, c1 = a_start, c_start  # stage 1 = the input at the start of the step
-        p2, v2 = p + 0.5 * h * v, v + 0.5 * h * a1
-        _, a2, c2 = accel(t + 0.5 * h, p2, v2, a_prev, topo)
-        p3, v3 = p + 0.5 * h * v2, v + 0.5 * h * a2
-        _, a3, c3 = accel(t + 0.5 * h, p3, v3, a_prev, topo)
-        p4, v4 = p + h * v3, v + h * a3
-        _, a4, c4 = accel(t + h, p4, v4, a_prev, topo)
-        p = p + (h / 6.0) * (v + 2 * v2 + 2 * v3 + v4)
-        v = v + (h / 6.0) * (a1 + 2 * a2 + 2 * a3 + a4)
-        acc.clamp(c1 or c2 or c3 or c4)
+        rate = ctrl.step_rate(FleetState(t=t, p=p, v=v, a=a_prev), topo)
+        if rate is None:
+            p, v, clamped = rk4(accel, t, h, p, v, a1, c1, a_prev, topo)
+        else:
+            done = advance(ctrl, accel, t, h, p, v, a1, c1, a_prev, topo, rate)
+            if done is None:
+                raise SimulationDiverged(
+                    f"{mission.source}: the law is too stiff to integrate at t = {t:.6g} s (its fastest mode "
+                    f"needs more than {MAX_SUBSTEPS} sub-steps of dt = {dt:g} s)")
+            p, v, clamped, n_here = done
+            substeps += n_here - 1
+        acc.clamp(clamped)
         if not (np.isfinite(p).all() and np.isfinite(v).all()):
             raise SimulationDiverged(
                 f"{mission.source}: simulation diverged at t = {t + h:.6g} s (non-finite positions or "
@@ -324,9 +339,9 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
         p=p, v=v, leader=ctrl.leader(T_end), theorem=theorem,
         # when the mission's goal (if any) would have ended a flight, at the recording stride
         goal_reached_t=_goal_time(mission, t_rec, p_rec, v_rec, lv_rec))
-    extras = {}
+    extras = {"substeps": int(substeps)}  # sim only: RK4 sub-steps beyond one per step (module docstring)
     if mission.model.law == "flocking-directed":  # Section 4.2 extras: γ̃, α(t), energy series, drift
-        extras = directed_summary(SimpleNamespace(t=t_rec, p=p_rec, v=v_rec, energy=e_rec), mission)
+        extras.update(directed_summary(SimpleNamespace(t=t_rec, p=p_rec, v=v_rec, energy=e_rec), mission))
     summary = build_summary(mission, acc.totals(), wall_s=time.perf_counter() - wall0, **summary_args).to_dict()
     summary.update(extras)
     return SimResult(
