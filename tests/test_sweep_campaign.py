@@ -1,8 +1,12 @@
-"""Campaigns on a real local Dask cluster: rows and report, bit-identical results whatever the
-number of workers, resume after a SIGKILL, a worker dying mid-campaign, and bad input."""
+"""Campaigns on a real local Dask cluster and on a separate scheduler with its own worker
+processes: rows and report, bit-identical results whatever the number of workers, the cluster or
+the batching, one part per batch, resume after a SIGKILL recomputing only the missing trials, a
+worker dying mid-campaign, and bad input."""
 
 from __future__ import annotations
 
+import contextlib
+import json
 import os
 import signal
 import subprocess
@@ -18,7 +22,7 @@ from fleetctl.campaign import CampaignSpec, ResultStore, Vary, new_manifest, run
 from fleetctl.cli import app
 from fleetctl.mission import load_mission
 
-from conftest import free_udp_ports
+from conftest import REPO, free_udp_ports
 
 MISSION = Path(__file__).parent / "data" / "sweep_small.yaml"
 TRIALS = 12
@@ -33,6 +37,49 @@ def _rows(path: Path) -> list[dict]:
     return rows
 
 
+def _part_trials(out: Path) -> list[list[int]]:
+    """The trials of each part file, in part order (duplicates kept: nothing is deduplicated)."""
+    parts = sorted((out / "results").glob("part-*.parquet"))
+    return [pq.read_table(p, columns=["trial"]).column("trial").to_pylist() for p in parts]
+
+
+@pytest.fixture(scope="module")
+def scheduler(tmp_path_factory):
+    """``dask scheduler`` and ``dask worker --nworkers 2 --nthreads 1`` as separate processes on
+    localhost (workers started by their nanny, as on a real cluster); yields the address."""
+    from dask.distributed import Client
+
+    d = tmp_path_factory.mktemp("sched")
+    file = d / "scheduler.json"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])}
+    kw = dict(env=env, cwd=d, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    procs = [subprocess.Popen([sys.executable, "-m", "dask", "scheduler", "--host", "127.0.0.1", "--port", "0",
+                               "--no-dashboard", "--scheduler-file", str(file)], **kw)]
+    try:
+        deadline = time.monotonic() + 120
+        addr = None
+        while addr is None:  # the file appears before its content is written
+            assert time.monotonic() < deadline and procs[0].poll() is None, "dask scheduler did not start"
+            time.sleep(0.05)
+            with contextlib.suppress(OSError, ValueError, KeyError):
+                addr = json.loads(file.read_text())["address"]
+        procs.append(subprocess.Popen([sys.executable, "-m", "dask", "worker", "--scheduler-file", str(file),
+                                       "--nworkers", "2", "--nthreads", "1", "--no-dashboard"], **kw))
+        with Client(addr, timeout="60s") as c:
+            c.wait_for_workers(2, timeout=120)
+        yield addr
+    finally:
+        for p in reversed(procs):
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(p.pid, signal.SIGTERM)
+        for p in reversed(procs):
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait()
+
+
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory) -> list[dict]:
     """An uninterrupted 2-worker campaign through the CLI."""
@@ -41,8 +88,6 @@ def reference(tmp_path_factory) -> list[dict]:
                                    "--out", str(out), "--workers", "2", "--seed", "11"])
     assert res.exit_code == 0, res.output
     assert "worst trials" in res.output and "fleetctl sim" in res.output
-    import json
-
     rep = json.loads((out / "report.json").read_text())
     assert rep["trials"] == TRIALS and rep["errors"] == 0
     assert {r["value"] for r in rep["by_param"]} == {0.5, 2.0}
@@ -66,13 +111,34 @@ def test_campaign_rows_cover_every_trial_and_grid_point(reference):
     assert len({r["seed"] for r in reference}) == TRIALS
 
 
-def test_one_worker_gives_bit_identical_rows(reference, tmp_path):
+def test_one_worker_gives_bit_identical_rows_one_part_per_batch(reference, tmp_path):
     mission = load_mission(MISSION)
     manifest = new_manifest(CampaignSpec(str(MISSION), TRIALS, [Vary.parse(VARY[0])], 11), mission)
     out = tmp_path / "one"
     outcome = run_campaign(out, mission, manifest, workers=1, chunk=5)
     assert outcome.complete and outcome.done_now == TRIALS
     assert _rows(out / "results.parquet") == reference
+    # --chunk 5: batches of trials 0-4, 5-9, 10-11, each written as one part when it finished
+    assert sorted(_part_trials(out)) == [[0, 1, 2, 3, 4], [5, 6, 7, 8, 9], [10, 11]]
+
+
+def test_scheduler_with_separate_worker_processes_gives_bit_identical_rows(reference, scheduler, tmp_path):
+    """The same campaign through --scheduler (automatic batches) reaches the same rows bit for
+    bit; so does a longer one, whose first TRIALS rows are the same trials."""
+    out = tmp_path / "sched"
+    res = CliRunner().invoke(app, ["sweep", str(MISSION), "--trials", str(TRIALS), "--vary", VARY[0],
+                                   "--out", str(out), "--scheduler", scheduler, "--seed", "11", "--no-plots"])
+    assert res.exit_code == 0, res.output
+    assert _rows(out / "results.parquet") == reference
+    mission = load_mission(MISSION)
+    manifest = new_manifest(CampaignSpec(str(MISSION), 300, [Vary.parse(VARY[0])], 11), mission)
+    outcome = run_campaign(tmp_path / "long", mission, manifest, scheduler=scheduler)
+    assert outcome.complete and outcome.done_now == 300 and outcome.failed_chunks == 0
+    assert _rows(tmp_path / "long" / "results.parquet")[:TRIALS] == reference
+    parts = _part_trials(tmp_path / "long")
+    assert sorted(t for p in parts for t in p) == list(range(300))  # every trial once
+    sizes = [len(p) for p in parts]
+    assert max(sizes) > 2 and min(sizes) >= 1  # probe batches first, then sized from measured costs
 
 
 def test_worst_trial_reruns_alone_with_fleetctl_sim(reference, tmp_path):
@@ -88,14 +154,17 @@ def test_worst_trial_reruns_alone_with_fleetctl_sim(reference, tmp_path):
         assert res.summary[k] == r[k], k
 
 
-def test_resume_after_sigkill_yields_the_same_rows(reference, tmp_path):
-    """Kill (SIGKILL, CLI and workers) a longer campaign after its first flush, resume it, and
+@pytest.mark.parametrize("chunk", [None, 1], ids=["auto-batches", "chunk-1"])
+def test_resume_after_sigkill_recomputes_only_missing_trials(reference, tmp_path, chunk):
+    """Kill (SIGKILL, CLI and workers) a longer campaign after its first part, resume it, and
     check it against the uninterrupted one: trial k's row does not depend on the campaign size,
-    so its first TRIALS rows must equal the reference."""
-    total = 240
+    so its first TRIALS rows must equal the reference; and across all parts, those written
+    before the kill and by the resume, every trial appears exactly once."""
+    total = 600 if chunk is None else 240
     out = tmp_path / "killed"
     cmd = [sys.executable, "-m", "fleetctl", "sweep", str(MISSION), "--trials", str(total), "--vary", VARY[0],
-           "--out", str(out), "--workers", "1", "--chunk", "1", "--seed", "11", "--no-plots"]
+           "--out", str(out), "--workers", "1", "--seed", "11", "--no-plots"]
+    cmd += ["--chunk", str(chunk)] if chunk else []
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
         deadline = time.monotonic() + 240
@@ -110,18 +179,25 @@ def test_resume_after_sigkill_yields_the_same_rows(reference, tmp_path):
     done = ResultStore(out).finished_trials()
     assert 0 < len(done) < total, f"kill was not mid-campaign ({len(done)} of {total} done)"
     assert not (out / "results.parquet").exists()
+    n_parts = len(_part_trials(out))
     res = CliRunner().invoke(app, ["sweep", "--resume", str(out), "--workers", "2", "--no-plots"])
     assert res.exit_code == 0, res.output
     rows = _rows(out / "results.parquet")
     assert [r["trial"] for r in rows] == list(range(total))
     assert rows[:TRIALS] == reference
+    parts = _part_trials(out)
+    assert sorted(t for p in parts for t in p) == list(range(total))
+    assert sorted(t for p in parts[n_parts:] for t in p) == sorted(set(range(total)) - done)
 
 
-def test_a_worker_killed_mid_campaign_loses_nothing(reference, tmp_path):
+@pytest.mark.parametrize("chunk,total", [(None, 200), (1, TRIALS)], ids=["auto-batches", "chunk-1"])
+def test_a_worker_killed_mid_campaign_loses_nothing(reference, tmp_path, chunk, total):
+    """SIGKILL one of two workers once the first batch is in: Dask reruns its batches on the
+    other, every trial is written exactly once, and the rows are the reference's."""
     from dask.distributed import Client, LocalCluster
 
     mission = load_mission(MISSION)
-    manifest = new_manifest(CampaignSpec(str(MISSION), TRIALS, [Vary.parse(VARY[0])], 11), mission)
+    manifest = new_manifest(CampaignSpec(str(MISSION), total, [Vary.parse(VARY[0])], 11), mission)
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
                       silence_logs=50) as cluster, Client(cluster) as client:
         victims = list(client.run(os.getpid).values())
@@ -132,11 +208,12 @@ def test_a_worker_killed_mid_campaign_loses_nothing(reference, tmp_path):
                 os.kill(victims[0], signal.SIGKILL)
                 killed.append(victims[0])
 
-        outcome = run_campaign(tmp_path / "k", mission, manifest, chunk=1, client=client,
+        outcome = run_campaign(tmp_path / "k", mission, manifest, chunk=chunk, client=client,
                                on_progress=on_progress)
     assert killed
-    assert outcome.complete
-    assert _rows(tmp_path / "k" / "results.parquet") == reference
+    assert outcome.complete and outcome.failed_chunks == 0
+    assert _rows(tmp_path / "k" / "results.parquet")[:TRIALS] == reference
+    assert sorted(t for p in _part_trials(tmp_path / "k") for t in p) == list(range(total))
 
 
 @pytest.mark.parametrize("args,needle", [
@@ -145,6 +222,7 @@ def test_a_worker_killed_mid_campaign_loses_nothing(reference, tmp_path):
     (["--vary", "agents.bogus=1,2"], "agents.bogus"),
     (["--vary", "agents.count=0,5"], "agents.count"),
     (["--trials", "0"], "--trials"),
+    (["--chunk", "0"], "--chunk"),
 ])
 def test_bad_campaign_input_is_one_clear_line(tmp_path, args, needle):
     res = CliRunner().invoke(app, ["sweep", str(MISSION), "--out", str(tmp_path / "c"), *args])

@@ -108,3 +108,83 @@ def test_campaign_rows_and_report_carry_the_missions_goal():
     assert all(r["goal_reached"] is None and r["goal_time_s"] is None for r in plain)
     rep0 = summarize(pa.Table.from_pylist(plain), {"varies": []})
     assert rep0["guarantees"] == list(GUARANTEES) and "goal_time_s" not in rep0
+
+
+def test_batch_sizer_targets_measured_work_and_shrinks_at_the_tail():
+    from fleetctl.campaign.runner import BatchSizer
+
+    s = BatchSizer(target_s=0.5, first=2, tail=4, cap=10_000)
+    assert s.cost_s is None and s.size(10_000, 2) == 2  # nothing measured yet: a small probe
+    s.observe(2, 0.010)  # 5 ms per trial
+    assert s.cost_s == pytest.approx(0.005)
+    assert s.size(10_000, 2) == 100  # 0.5 s of work
+    assert s.size(400, 2) == 50  # at most 1/4 of what is left per worker slot
+    assert s.size(3, 2) == 1 and s.size(0, 2) == 1
+    s.observe(98, 49.0)  # the next trials cost 0.5 s each: batches follow the mean cost
+    assert s.cost_s == pytest.approx(49.01 / 100) and s.size(10_000, 2) == 1
+    fast = BatchSizer(target_s=0.5, cap=300)
+    fast.observe(1000, 0.001)
+    assert fast.size(10**9, 1) == 300  # bounded, so progress and resume stay fine-grained
+    fixed = BatchSizer(fixed=7)
+    fixed.observe(10, 100.0)
+    assert fixed.size(3, 2) == 7 == fixed.size(10**6, 64)  # --chunk overrides everything
+
+
+def test_a_trials_row_depends_only_on_the_campaign_and_its_index():
+    """Batches of any composition and order give trial k the same row (all but wall_s), and the
+    same as run_trial with the planned (combo, params, seed)."""
+    from conftest import REPO
+    from fleetctl.campaign.runner import plan, work_of
+    from fleetctl.campaign.trial import run_batch, run_trial
+    from fleetctl.mission import load_mission
+
+    m = load_mission(REPO / "tests" / "data" / "sweep_small.yaml")
+    manifest = {"trials": 9, "seed": 11, "engine": "auto", "thresholds": {"collision_distance": 0.05, "alignment_tol": 0.05},
+                "varies": [{"path": "gains.velocity_gain", "values": [0.5, 2.0, 3.0]}]}
+    work = work_of(manifest, m, "t")
+    items = plan(manifest)
+    assert [it[0] for it in items] == list(range(9)) and [it[1] for it in items] == [k % 3 for k in range(9)]
+    assert all(it[3] == trial_seed(11, it[0]) and it[2] == {"gains.velocity_gain": (0.5, 2.0, 3.0)[it[1]]}
+               for it in items)
+
+    def strip(rows):
+        return {r["trial"]: {k: v for k, v in r.items() if k != "wall_s"} for r in rows}
+
+    whole, busy = run_batch(work, list(range(9)))
+    assert busy > 0 and [r["trial"] for r in whole] == list(range(9))
+    pieces = run_batch(work, [7, 2, 5])[0] + run_batch(work, [0])[0] + run_batch(work, [8, 6, 4, 3, 1])[0]
+    assert strip(pieces) == strip(whole)
+    one = [run_trial(m, *it, manifest["thresholds"]) for it in items]
+    assert strip(one) == strip(whole)
+    # another campaign seed gives trial 0 another row (the comparisons above can fail)
+    other = work_of({**manifest, "seed": 12}, m, "t")
+    assert strip(run_batch(other, [0])[0])[0] != strip(whole)[0]
+
+
+def test_tune_allocator_stops_the_page_faults_of_a_frozen_mmap_threshold():
+    """With MALLOC_TRIM_THRESHOLD_ set (as Dask's nanny sets it for every worker), each 2 MiB
+    temporary array is a fresh mmap whose pages fault in again; after tune_allocator they are
+    reused from the heap."""
+    import subprocess
+    import sys
+
+    from conftest import REPO
+
+    code = ("import resource, numpy as np\n"
+            "from fleetctl.campaign.trial import tune_allocator\n"
+            "def faults():\n"
+            "    f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt\n"
+            "    for _ in range(100):\n"
+            "        np.ones(1 << 18).sum()\n"
+            "    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0\n"
+            "before = faults()\n"
+            "ok = tune_allocator()\n"
+            "faults()\n"
+            "print(before, ok, faults())\n")
+    env = {**__import__("os").environ, "MALLOC_TRIM_THRESHOLD_": "65536", "PYTHONPATH": str(REPO)}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    before, ok, after = out.stdout.split()
+    assert ok == "True"
+    assert int(before) > 100 * 400  # 512 pages per 2 MiB array, every time
+    assert int(after) < int(before) / 20

@@ -1,10 +1,11 @@
 """Run a campaign on Dask (dask.distributed): a local cluster of worker processes by default, or
-an existing scheduler. Results stream into a :class:`~fleetctl.campaign.store.ResultStore` as
-trials finish; a resumed campaign skips finished trials.
+an existing scheduler. Trials go to the workers in batches sized from their measured cost;
+each finished batch is written to a :class:`~fleetctl.campaign.store.ResultStore` as one part;
+a resumed campaign runs only the trials missing from the store.
 
 Trial k of a campaign runs grid point ``k mod G`` (G = number of grid points) with seed
 ``trial_seed(campaign_seed, k)``, so results are identical whatever the number of workers, the
-completion order, or interruptions.
+batching, the completion order, or interruptions.
 """
 
 from __future__ import annotations
@@ -15,9 +16,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-from fleetctl.campaign.seeds import trial_seed
 from fleetctl.campaign.store import ResultStore
-from fleetctl.campaign.trial import run_chunk
+from fleetctl.campaign.trial import CampaignWork, compiled_engine, run_batch, warm_up
 from fleetctl.campaign.vary import Vary, grid, validate_grid
 from fleetctl.errors import CampaignError, UsageError
 
@@ -74,20 +74,65 @@ class CampaignOutcome:
         return self.done_now / self.wall_s if self.wall_s > 0 else 0.0
 
 
+def work_of(manifest: dict, mission, token: str = "") -> CampaignWork:
+    """The :class:`~fleetctl.campaign.trial.CampaignWork` of a manifest (its mission object given)."""
+    varies = [Vary(v["path"], tuple(v["values"])) for v in manifest["varies"]]
+    points = tuple(grid(varies)) if varies else ({},)
+    return CampaignWork(mission, points, int(manifest["seed"]), dict(manifest["thresholds"]),
+                        manifest.get("engine", "auto"), token)
+
+
 def plan(manifest: dict) -> list[tuple[int, int, dict[str, Any], int]]:
     """All trials of a manifest as ``(trial, combo, params, seed)``."""
-    varies = [Vary(v["path"], tuple(v["values"])) for v in manifest["varies"]]
-    points = grid(varies) if varies else [{}]
-    G = len(points)
-    return [(k, k % G, points[k % G], trial_seed(manifest["seed"], k)) for k in range(manifest["trials"])]
+    work = work_of(manifest, None)
+    return [work.item(k) for k in range(manifest["trials"])]
+
+
+class BatchSizer:
+    """Trials per Dask task, from the measured cost of the trials finished so far.
+
+    ``fixed`` (``--chunk``): always that many. Otherwise the first batches (before any has been
+    measured) hold ``first`` trials; then a batch holds ``target_s`` of work at the mean measured
+    cost per trial, and at most 1/``tail`` of the trials not yet handed out per worker slot, so
+    that batches shrink towards the end and the workers finish together. Always 1..``cap``.
+    """
+
+    def __init__(self, fixed: int | None = None, target_s: float = 0.5, first: int = 2,
+                 tail: int = 4, cap: int = 10_000):
+        self.fixed, self.target_s, self.first, self.tail, self.cap = fixed, target_s, first, tail, cap
+        self.trials = 0
+        self.busy_s = 0.0
+
+    def observe(self, n: int, busy_s: float) -> None:
+        """A batch of ``n`` trials took ``busy_s`` seconds of trial work."""
+        self.trials += n
+        self.busy_s += busy_s
+
+    @property
+    def cost_s(self) -> float | None:
+        """Mean seconds per trial measured so far (None before the first batch)."""
+        return self.busy_s / self.trials if self.trials else None
+
+    def size(self, remaining: int, slots: int) -> int:
+        """Trials in the next batch, ``remaining`` trials not yet handed out, ``slots`` worker threads."""
+        if self.fixed:
+            return self.fixed
+        if self.cost_s is None:
+            n = self.first
+        else:
+            n = int(self.target_s / max(self.cost_s, 1e-9))
+            n = min(n, -(-remaining // (self.tail * max(1, slots))))
+        return max(1, min(n, self.cap))
 
 
 @contextlib.contextmanager
 def dask_client(scheduler: str | None, workers: int | None, timeout_s: float = 10.0):
     """A Dask client: to ``scheduler`` if given, else to a new LocalCluster of ``workers``
-    single-threaded worker processes (default: one per core)."""
+    single-threaded worker processes (default: one per core), with the workers' statistical
+    profiler off (it interrupts the trials every 10 ms to sample their stacks)."""
     import os
 
+    import dask
     from dask.distributed import Client, LocalCluster
 
     if scheduler:
@@ -101,8 +146,9 @@ def dask_client(scheduler: str | None, workers: int | None, timeout_s: float = 1
             client.close()
         return
     n = workers or os.cpu_count() or 1
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=40)
+    with dask.config.set({"distributed.worker.profile.enabled": False}):
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=40)
     client = Client(cluster)
     try:
         yield client
@@ -111,84 +157,94 @@ def dask_client(scheduler: str | None, workers: int | None, timeout_s: float = 1
         cluster.close()
 
 
+def _slots(client, default: int = 1) -> int:
+    """Worker threads the scheduler knows of now (at least 1; ``default`` if it cannot say)."""
+    try:
+        return max(1, sum(client.nthreads().values()))
+    except Exception:  # scheduler busy or gone: keep the last value
+        return default
+
+
 def run_campaign(out: str | Path, mission, manifest: dict, *, scheduler: str | None = None,
                  workers: int | None = None, chunk: int | None = None,
                  on_progress: Callable[[int, int], None] | None = None,
-                 flush_s: float = 2.0, client=None, scheduler_timeout: float = 10.0) -> CampaignOutcome:
+                 client=None, scheduler_timeout: float = 10.0, target_s: float = 0.5,
+                 in_flight: int = 2) -> CampaignOutcome:
     """Run (or resume) the campaign described by ``manifest`` into ``out``.
 
-    Trials already in the store are skipped. Rows are flushed to a new Parquet part at least every
-    ``flush_s`` seconds. ``on_progress(done, total)`` is called as trials finish. A chunk that
-    fails (its worker died more often than Dask allows, or it raised) is reported in the outcome;
-    its trials stay unfinished for a later ``--resume``. ``client``: an existing Dask client to
-    use instead of making one (tests, notebooks).
+    Trials already in the store are skipped. The rest go to the workers in batches of trial
+    indices (:class:`BatchSizer`: ``chunk`` trials each if given, else about ``target_s`` seconds
+    of measured work), ``in_flight`` batches per worker thread at a time so a worker never waits
+    for the round trip; each finished batch is written at once as one Parquet part.
+    ``on_progress(done, total)`` is called as batches finish. A batch that fails (its worker died
+    more often than Dask allows, or it raised) is reported in the outcome; its trials stay
+    unfinished for a later ``--resume``. ``client``: an existing Dask client to use instead of
+    making one (tests, notebooks, benchmarks).
     """
+    import uuid
+    from collections import deque
+
     from dask.distributed import as_completed
 
+    if chunk is not None and chunk < 1:
+        raise UsageError(f"--chunk {chunk}: must be at least 1")
     store = ResultStore(out)
     if not store.exists():
         store.write_manifest(manifest)
-    items = plan(manifest)
+    total = int(manifest["trials"])
     finished = store.finished_trials()
-    todo = [it for it in items if it[0] not in finished]
-    total = len(items)
+    todo = deque(k for k in range(total) if k not in finished)
     done_before = total - len(todo)
     if on_progress:
         on_progress(done_before, total)
-    thresholds = manifest["thresholds"]
-    engine = manifest.get("engine", "auto")
+    work = work_of(manifest, mission, uuid.uuid4().hex)
     if todo:
-        warm_up(mission, engine)
+        warm_up(mission, work.engine)  # fills numba's cache before the workers load it
     t0 = time.perf_counter()
     done_now = failed = 0
     if todo:
         ctx = contextlib.nullcontext(client) if client is not None else dask_client(scheduler, workers, scheduler_timeout)
         with ctx as client:
-            n_workers = max(1, len(client.scheduler_info().get("workers", {})) or (workers or 1))
-            size = chunk or max(1, min(32, len(todo) // (n_workers * 8) or 1))
-            mfut = client.scatter(mission, broadcast=True)
-            futures = [client.submit(run_chunk, mfut, todo[k:k + size], thresholds, engine, pure=False)
-                       for k in range(0, len(todo), size)]
-            buffer: list[dict] = []
-            last = time.perf_counter()
-            try:
-                for fut in as_completed(futures):
-                    try:
-                        rows = fut.result()
-                    except Exception:  # KilledWorker or a bug in one chunk: keep going
-                        failed += 1
-                        continue
-                    finally:
-                        fut.release()
-                    buffer.extend(rows)
+            sizer = BatchSizer(chunk, target_s)
+            slots = _slots(client)
+            checked = time.perf_counter()
+            wfut = client.scatter(work, broadcast=True)
+            queue = as_completed()
+            running = 0
+
+            def submit() -> None:
+                nonlocal running
+                n = sizer.size(len(todo), slots)
+                batch = [todo.popleft() for _ in range(min(n, len(todo)))]
+                queue.add(client.submit(run_batch, wfut, batch, pure=False))
+                running += 1
+
+            while todo and running < in_flight * slots:
+                submit()
+            for fut in queue:
+                running -= 1
+                try:
+                    rows, busy = fut.result()
+                except Exception:  # KilledWorker or a bug in one batch: keep going
+                    failed += 1
+                    rows = None
+                finally:
+                    fut.release()
+                if rows is not None:
+                    store.append(rows)
+                    sizer.observe(len(rows), busy)
                     done_now += len(rows)
                     if on_progress:
                         on_progress(done_before + done_now, total)
-                    if time.perf_counter() - last >= flush_s:
-                        store.append(buffer)
-                        buffer = []
-                        last = time.perf_counter()
-            finally:
-                store.append(buffer)  # never lose finished rows, even on Ctrl-C
+                if todo and time.perf_counter() - checked > 2.0:  # workers may join or leave
+                    slots, checked = _slots(client, slots), time.perf_counter()
+                while todo and running < in_flight * slots:
+                    submit()
     wall = time.perf_counter() - t0
     outcome = CampaignOutcome(Path(out), total, done_before, done_now, failed, wall)
     if outcome.complete:
         store.consolidate()
     return outcome
-
-
-def warm_up(mission, engine: str) -> None:
-    """Compile (or load from numba's on-disk cache) the compiled loop once in this process before
-    the workers start, so they load it from the cache instead of each compiling it."""
-    from fleetctl.campaign import compiled
-
-    if engine == "reference" or not compiled.supports(mission):
-        return
-    m = mission.with_overrides({"duration": 2 * float(mission.model.dt)})
-    try:
-        compiled.simulate_summary(m)
-    except Exception:  # a mission that cannot even draw its start fails properly in the trials
-        pass
 
 
 def new_manifest(spec: CampaignSpec, mission) -> dict:
@@ -197,9 +253,7 @@ def new_manifest(spec: CampaignSpec, mission) -> dict:
         raise UsageError("--trials must be at least 1")
     if spec.engine not in ("auto", "compiled", "reference"):
         raise UsageError(f"--engine {spec.engine!r}: expected auto, compiled or reference")
-    from fleetctl.campaign import compiled
-
-    if spec.engine == "compiled" and not compiled.supports(mission):
+    if spec.engine == "compiled" and not compiled_engine().supports(mission):
         raise UsageError(f"--engine compiled covers law flocking with one sensing radius and no obstacles; "
                          f"{spec.mission_path} has law {mission.model.law}")
     points = grid(spec.varies) if spec.varies else [{}]

@@ -1,11 +1,11 @@
-"""Crash-safe columnar results: one Parquet part file per flush, written atomically.
+"""Crash-safe columnar results: one Parquet part file per batch of trials, written atomically.
 
 A campaign directory holds ``campaign.json`` (the manifest: mission, grid, trials, seed) and
-``results/part-NNNNNN.parquet`` files, each a batch of finished trial rows. A part is written to a
-temporary name and renamed, so a crash or kill never leaves a half-written part: at most the
-rows not yet flushed are lost, and ``--resume`` recomputes exactly those (trial seeds do not
-depend on the order of execution). ``results.parquet`` is the consolidated, trial-sorted table
-written when a campaign finishes.
+``results/part-NNNNNN.parquet`` files, each one batch of finished trial rows (one Dask task's).
+A part is written to a temporary name and renamed, so a crash or kill never leaves a
+half-written part: at most the batches still running are lost, and ``--resume`` recomputes
+exactly those trials (trial seeds do not depend on the order of execution).
+``results.parquet`` is the consolidated, trial-sorted table written when a campaign finishes.
 """
 
 from __future__ import annotations
@@ -22,12 +22,17 @@ PARTS = "results"
 FINAL = "results.parquet"
 
 
+def _part_number(path: Path) -> int:
+    return int(path.stem.split("-")[1])
+
+
 class ResultStore:
     """Append-only store of trial rows in ``root``. Opening creates nothing; ``write_manifest``
     and ``append`` create files."""
 
     def __init__(self, root: str | Path):
         self.root = Path(root)
+        self._next: int | None = None
 
     @property
     def parts_dir(self) -> Path:
@@ -46,9 +51,13 @@ class ResultStore:
         return json.loads((self.root / MANIFEST).read_text())
 
     def _next_part(self) -> Path:
-        self.parts_dir.mkdir(parents=True, exist_ok=True)
-        existing = sorted(self.parts_dir.glob("part-*.parquet"))
-        k = int(existing[-1].stem.split("-")[1]) + 1 if existing else 0
+        """The next part's path: after the highest part on disk (listed once per store object,
+        then counted, so a campaign of many batches does not list the directory per batch)."""
+        if self._next is None:
+            self.parts_dir.mkdir(parents=True, exist_ok=True)
+            self._next = max((_part_number(q) for q in self.parts_dir.glob("part-*.parquet")), default=-1) + 1
+        k = self._next
+        self._next += 1
         return self.parts_dir / f"part-{k:06d}.parquet"
 
     def append(self, rows: list[dict]) -> None:
@@ -67,7 +76,7 @@ class ResultStore:
     def read(self) -> pa.Table | None:
         """All rows written so far (duplicates of a trial, possible after a crash between a
         flush and its bookkeeping, are dropped keeping the first), sorted by trial."""
-        parts = sorted(self.parts_dir.glob("part-*.parquet")) if self.parts_dir.is_dir() else []
+        parts = sorted(self.parts_dir.glob("part-*.parquet"), key=_part_number) if self.parts_dir.is_dir() else []
         if not parts:
             return None
         tables = [pq.read_table(p) for p in parts]

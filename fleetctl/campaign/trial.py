@@ -1,16 +1,35 @@
 """One campaign trial: a ``fleetctl sim`` of the mission with its seed and varied parameters,
-reduced to one flat row of scalars. Runs inside Dask workers; imports nothing heavy at module
-level beyond numpy."""
+reduced to one flat row of scalars, and the batches of trials a Dask task runs. Runs inside Dask
+workers; imports nothing heavy at module level beyond numpy.
+
+Trial k of a campaign is fully defined by the :class:`CampaignWork` (mission, grid points,
+campaign seed, thresholds, engine) and k: grid point ``k mod G``, seed
+``trial_seed(campaign_seed, k)``. A task receives only trial indices, so a row cannot depend on
+how trials were batched, on the worker, or on the order of execution.
+"""
 
 from __future__ import annotations
 
+import ctypes
 import math
+import sys
 import time
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from fleetctl.campaign.seeds import trial_seed
 from fleetctl.goal import goal_time_from_series
+
+
+def compiled_engine():
+    """The compiled whole-run loop module (``simulate_summary``, ``supports``): the one place the
+    campaign imports it. Imported lazily so that a worker pays for numba only when it runs a
+    trial."""
+    from fleetctl.campaign import compiled
+
+    return compiled
 
 # summary fields copied into each row (scalars); anything missing becomes null
 SUMMARY_FIELDS = (
@@ -58,7 +77,7 @@ def run_trial(mission, trial: int, combo: int, params: dict[str, Any], seed: int
     """Simulate one trial and return its row.
 
     ``engine``: ``reference`` runs :func:`fleetctl.sim.simulate`; ``compiled`` the numba loop of
-    :mod:`fleetctl.campaign.compiled` (same law and summary, agreeing to round-off); ``auto`` the
+    :func:`compiled_engine` (same law and summary, agreeing to round-off); ``auto`` the
     compiled loop where it covers the mission. The choice depends only on the mission, never on
     the worker, so a campaign is reproducible bit for bit.
 
@@ -68,7 +87,6 @@ def run_trial(mission, trial: int, combo: int, params: dict[str, Any], seed: int
     ``alignment_reached`` (final velocity spread below alignment_tol), and, for a mission with a
     ``goal``, ``goal_reached`` and ``goal_time_s`` (null otherwise).
     """
-    from fleetctl.campaign import compiled
     from fleetctl.errors import FleetctlError
     from fleetctl.sim import simulate
 
@@ -78,6 +96,7 @@ def run_trial(mission, trial: int, combo: int, params: dict[str, Any], seed: int
     t0 = time.perf_counter()
     try:
         m = mission.with_overrides(params) if params else mission
+        compiled = compiled_engine()
         use_compiled = engine == "compiled" or (engine == "auto" and compiled.supports(m))
         row["engine"] = "compiled" if use_compiled else "reference"
         if use_compiled:
@@ -125,7 +144,94 @@ def run_trial(mission, trial: int, combo: int, params: dict[str, Any], seed: int
     return row
 
 
-def run_chunk(mission, items: list[tuple[int, int, dict, int]], thresholds: dict[str, float],
-              engine: str = "auto") -> list[dict]:
-    """Run a chunk of trials ``(trial, combo, params, seed)`` in one task (amortises Dask overhead)."""
-    return [run_trial(mission, t, c, p, s, thresholds, engine) for (t, c, p, s) in items]
+@dataclass(frozen=True)
+class CampaignWork:
+    """Everything a worker needs to run any trial of one campaign; scattered to the workers once.
+
+    ``points``: the grid ({path: value} per point, at least one, ``[{}]`` without ``--vary``);
+    ``seed``: the campaign seed; ``thresholds``: see :func:`run_trial`; ``token``: names this
+    campaign run in a worker's per-process warm-up bookkeeping (any string; not part of a row).
+    """
+
+    mission: Any
+    points: tuple
+    seed: int
+    thresholds: dict
+    engine: str = "auto"
+    token: str = ""
+
+    def item(self, k: int) -> tuple[int, int, dict[str, Any], int]:
+        """Trial ``k`` as ``(trial, combo, params, seed)``."""
+        combo = k % len(self.points)
+        return k, combo, self.points[combo], trial_seed(self.seed, k)
+
+    def row(self, k: int) -> dict:
+        """The row of trial ``k``."""
+        t, c, p, s = self.item(k)
+        return run_trial(self.mission, t, c, p, s, self.thresholds, self.engine)
+
+
+_PREPARED: set[str] = set()
+
+
+def run_batch(work: CampaignWork, trials: list[int]) -> tuple[list[dict], float]:
+    """Run trials ``trials`` (indices) of ``work`` in one Dask task; returns their rows and the
+    seconds the trials took [s, wall clock], from which the campaign sizes later batches.
+
+    The first batch a process runs for a campaign first tunes the allocator
+    (:func:`tune_allocator`) and warms the engine up (:func:`warm_up`: imports, numba's cache), both
+    outside the returned time.
+    """
+    if work.token not in _PREPARED:
+        tune_allocator()
+        warm_up(work.mission, work.engine)
+        _PREPARED.add(work.token)
+    t0 = time.perf_counter()
+    rows = [work.row(int(k)) for k in trials]
+    return rows, time.perf_counter() - t0
+
+
+def warm_up(mission, engine: str) -> None:
+    """Compile (or load from numba's on-disk cache) the compiled loop and import what a trial
+    imports, by running the mission for two steps; nothing when the mission does not use the
+    compiled loop. A mission that cannot even draw its start is left to fail properly in the
+    trials."""
+    compiled = compiled_engine()
+    if engine == "reference" or not compiled.supports(mission):
+        return
+    m = mission.with_overrides({"duration": 2 * float(mission.model.dt)})
+    try:
+        compiled.simulate_summary(m)
+    except Exception:
+        pass
+
+
+# glibc mallopt parameters (malloc.h)
+_M_TRIM_THRESHOLD = -1
+_M_MMAP_THRESHOLD = -3
+_MMAP_THRESHOLD = 32 << 20  # glibc's own upper bound for its dynamic threshold (64-bit)
+
+
+def tune_allocator() -> bool:
+    """Let glibc keep freed memory for reuse in this process; returns whether it was set.
+
+    Dask's nanny starts every worker with ``MALLOC_TRIM_THRESHOLD_=65536`` (to hand memory back
+    to the OS promptly). Setting any such variable also freezes glibc's mmap threshold at its
+    initial 128 KiB, so every larger temporary array of a trial is a fresh ``mmap`` whose pages
+    fault in again: about 340 k extra page faults per 380 trials of Example 4.1, +20 % CPU per
+    trial (benchmarks/bench_sweep.py). This sets the thresholds glibc itself would reach
+    (mmap 32 MiB, trim 64 MiB), so a worker process allocates like a plain Python process. Speed
+    only: results do not depend on it. No-op off glibc.
+    """
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(None)
+        libc.gnu_get_libc_version  # glibc only (musl has no mallopt thresholds)
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):
+        return False
+    mallopt.argtypes = (ctypes.c_int, ctypes.c_int)
+    ok = mallopt(_M_MMAP_THRESHOLD, _MMAP_THRESHOLD) == 1
+    ok = mallopt(_M_TRIM_THRESHOLD, 2 * _MMAP_THRESHOLD) == 1 and ok
+    return ok
