@@ -246,3 +246,35 @@ def test_existing_campaign_is_not_overwritten_and_resume_needs_a_campaign(tmp_pa
     assert res.exit_code == 2 and "--resume" in res.output
     res = CliRunner().invoke(app, ["sweep", "--resume", str(tmp_path / "nothing")])
     assert res.exit_code == 2 and "no campaign.json" in res.output
+
+
+def test_a_failing_batch_is_reported_and_resume_runs_only_its_trials(reference, tmp_path, monkeypatch):
+    """A batch that raises (here: trial 7 crashes; an in-process cluster so the patch reaches the
+    worker) fails alone: the other batches are written, the outcome counts one failure and the
+    campaign is incomplete; a resume runs exactly that batch's trials."""
+    from dask.distributed import Client, LocalCluster
+
+    import fleetctl.campaign.trial as trial_mod
+
+    real = trial_mod.run_trial
+
+    def crashing(mission, trial, *a, **kw):
+        if trial == 7:
+            raise RuntimeError("boom")
+        return real(mission, trial, *a, **kw)
+
+    mission = load_mission(MISSION)
+    manifest = new_manifest(CampaignSpec(str(MISSION), TRIALS, [Vary.parse(VARY[0])], 11), mission)
+    out = tmp_path / "f"
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None,
+                      silence_logs=50) as cluster, Client(cluster) as client:
+        monkeypatch.setattr(trial_mod, "run_trial", crashing)
+        outcome = run_campaign(out, mission, manifest, chunk=3, client=client)
+        assert outcome.failed_chunks == 1 and not outcome.complete
+        assert outcome.done_now == TRIALS - 3 and not (out / "results.parquet").exists()
+        assert ResultStore(out).finished_trials() == set(range(TRIALS)) - {6, 7, 8}
+        monkeypatch.setattr(trial_mod, "run_trial", real)
+        again = run_campaign(out, mission, manifest, chunk=3, client=client)
+    assert again.complete and again.done_before == TRIALS - 3 and again.done_now == 3
+    assert _part_trials(out)[-1] == [6, 7, 8]
+    assert _rows(out / "results.parquet") == reference

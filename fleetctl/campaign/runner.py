@@ -125,11 +125,17 @@ class BatchSizer:
         return max(1, min(n, self.cap))
 
 
+# Dask settings of the local cluster (scheduler, nannies and client in this process, workers in
+# their own): no statistical profiler (it samples every thread's stack every 10 ms), and an event
+# loop health check every 1 s instead of every 20 ms (with 2 workers it alone cost 2-3 % of a
+# core in this process and 1 % in each idle worker; benchmarks/profile_sweep.py).
+LOCAL_CLUSTER_CONFIG = {"distributed.worker.profile.enabled": False, "distributed.admin.tick.interval": "1s"}
+
+
 @contextlib.contextmanager
 def dask_client(scheduler: str | None, workers: int | None, timeout_s: float = 10.0):
     """A Dask client: to ``scheduler`` if given, else to a new LocalCluster of ``workers``
-    single-threaded worker processes (default: one per core), with the workers' statistical
-    profiler off (it interrupts the trials every 10 ms to sample their stacks)."""
+    single-threaded worker processes (default: one per core) with :data:`LOCAL_CLUSTER_CONFIG`."""
     import os
 
     import dask
@@ -146,10 +152,10 @@ def dask_client(scheduler: str | None, workers: int | None, timeout_s: float = 1
             client.close()
         return
     n = workers or os.cpu_count() or 1
-    with dask.config.set({"distributed.worker.profile.enabled": False}):
+    with dask.config.set(LOCAL_CLUSTER_CONFIG):
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                dashboard_address=None, silence_logs=40)
-    client = Client(cluster)
+        client = Client(cluster)
     try:
         yield client
     finally:
@@ -209,7 +215,9 @@ def run_campaign(out: str | Path, mission, manifest: dict, *, scheduler: str | N
             slots = _slots(client)
             checked = time.perf_counter()
             wfut = client.scatter(work, broadcast=True)
-            queue = as_completed()
+            # results come with the futures (no second round trip per batch); a failed batch
+            # yields its exception instead of raising
+            queue = as_completed(with_results=True, raise_errors=False)
             running = 0
 
             def submit() -> None:
@@ -221,16 +229,14 @@ def run_campaign(out: str | Path, mission, manifest: dict, *, scheduler: str | N
 
             while todo and running < in_flight * slots:
                 submit()
-            for fut in queue:
+            for fut, result in queue:
                 running -= 1
-                try:
-                    rows, busy = fut.result()
-                except Exception:  # KilledWorker or a bug in one batch: keep going
+                ok = fut.status == "finished"
+                fut.release()
+                if not ok:  # KilledWorker or a bug in one batch: keep going
                     failed += 1
-                    rows = None
-                finally:
-                    fut.release()
-                if rows is not None:
+                else:
+                    rows, busy = result
                     store.append(rows)
                     sizer.observe(len(rows), busy)
                     done_now += len(rows)

@@ -73,10 +73,15 @@ class ResultStore:
             os.fsync(fh.fileno())
         os.replace(tmp, path)
 
+    def _parts(self) -> list[Path]:
+        if not self.parts_dir.is_dir():
+            return []
+        return sorted(self.parts_dir.glob("part-*.parquet"), key=_part_number)
+
     def read(self) -> pa.Table | None:
         """All rows written so far (duplicates of a trial, possible after a crash between a
         flush and its bookkeeping, are dropped keeping the first), sorted by trial."""
-        parts = sorted(self.parts_dir.glob("part-*.parquet"), key=_part_number) if self.parts_dir.is_dir() else []
+        parts = self._parts()
         if not parts:
             return None
         tables = [pq.read_table(p) for p in parts]
@@ -92,8 +97,14 @@ class ResultStore:
         return table.sort_by("trial")
 
     def finished_trials(self) -> set[int]:
-        t = self.read()
-        return set() if t is None else set(t.column("trial").to_pylist())
+        """The trials with a row on disk (reads only the ``trial`` column of every part)."""
+        parts = self._parts()
+        if not parts:
+            return set()
+        import pyarrow.dataset as ds
+
+        col = ds.dataset([str(p) for p in parts], format="parquet").to_table(columns=["trial"]).column("trial")
+        return set(col.to_pylist())
 
     def consolidate(self) -> Path:
         """Write ``results.parquet`` (all rows, sorted by trial) atomically and return its path."""
