@@ -1,80 +1,203 @@
-"""Campaign throughput: trials/s of a 7-agent Example 4.1 campaign on 1 and 2 Dask workers,
-beside the same trials run as a plain loop of ``fleetctl sim`` calls (``simulate``) in one
-process, all in the same run on the same machine.
+"""Campaign throughput: trials/s of a 7-agent Example 4.1 campaign (10 s trials) run by the Dask
+engine on 1 and 2 local worker processes and on a separate ``dask scheduler`` with two
+``dask worker`` processes, side by side with the baseline, the same trials as a plain loop in
+this process, all in the same run, interleaved.
 
-    python benchmarks/bench_sweep.py [--trials 2000] [--duration 10] [--mission missions/ex4_1_flocking.yaml]
+    python benchmarks/bench_sweep.py [--trials 2000] [--repeat 3] [--duration 10]
+                                     [--mission missions/ex4_1_flocking.yaml] [--reference-trials 0]
 
-Rows:
-* plain loop of ``simulate`` (what a user scripting ``fleetctl sim`` gets; measured on a subset);
-* plain loop of the campaign's trial function (compiled engine), one process;
-* Dask campaigns (``run_campaign``) on a LocalCluster of 1 and 2 worker processes, timed with the
-  cluster already up (steady state) and, separately, including the cluster start.
+Rows (each repeat runs them in this order, then the plain loop again; a ratio divides by the mean
+of the two plain-loop rates of its own repeat, so a change of machine load between repeats does
+not bias it):
+
+* plain loop: the campaign's trial function for trials 0..N-1 (compiled engine), one process,
+  after a warm-up: the engine's own speed, nothing written;
+* ``run_campaign`` on a LocalCluster of 1 and of 2 worker processes (``fleetctl sweep
+  --workers N``), and through ``--scheduler`` to ``dask scheduler`` + ``dask worker --nworkers 2
+  --nthreads 1`` started here on localhost. Each is timed twice: "steady", a campaign on workers
+  that have run one campaign already, and "cold", the first campaign on freshly started workers
+  (their imports and numba cache load included); the cluster start is printed apart. Every
+  campaign writes its parts and results.parquet and the rows are checked to be bit-identical
+  (all columns but wall_s) across the cases;
+* optionally (``--reference-trials K``) a plain loop of ``fleetctl sim`` (``simulate``) on K
+  trials, for scale.
+
+Reports each rate's min / median over the repeats and the ratios to the plain loop, with the
+1-minute load average before every repeat (the machine is shared; a load above the core count
+means the figures understate the engine).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import platform
 import shutil
+import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
 
-from fleetctl.campaign import CampaignSpec, new_manifest, plan, run_campaign
-from fleetctl.campaign.runner import warm_up
-from fleetctl.campaign.trial import run_trial
+import pyarrow.parquet as pq
+
+from fleetctl.campaign import CampaignSpec, new_manifest, run_campaign
+from fleetctl.campaign.runner import dask_client, work_of
+from fleetctl.campaign.trial import warm_up
 from fleetctl.mission import load_mission
-from fleetctl.sim import simulate
+
+
+def _rows(out: Path) -> list[dict]:
+    rows = pq.read_table(out / "results.parquet").to_pylist()
+    for r in rows:
+        r.pop("wall_s")
+    return rows
+
+
+class _Scheduler:
+    """``dask scheduler`` and ``dask worker --nworkers 2 --nthreads 1`` as separate processes."""
+
+    def __init__(self, workers: int = 2):
+        self.dir = Path(tempfile.mkdtemp(prefix="bench_sweep_sched_"))
+        self.file = self.dir / "scheduler.json"
+        self.workers = workers
+        self.procs: list[subprocess.Popen] = []
+
+    def __enter__(self) -> str:
+        dask = [sys.executable, "-m", "dask"]
+        quiet = dict(stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        self.procs.append(subprocess.Popen(dask + ["scheduler", "--host", "127.0.0.1", "--port", "0",
+                                                   "--no-dashboard", "--scheduler-file", str(self.file)], **quiet))
+        deadline = time.monotonic() + 60
+        addr = None
+        while addr is None:  # the file appears before its content is written
+            if time.monotonic() > deadline:
+                raise SystemExit("dask scheduler did not start")
+            time.sleep(0.05)
+            try:
+                addr = json.loads(self.file.read_text())["address"]
+            except (OSError, ValueError, KeyError):
+                pass
+        self.procs.append(subprocess.Popen(dask + ["worker", "--scheduler-file", str(self.file),
+                                                   "--nworkers", str(self.workers), "--nthreads", "1",
+                                                   "--no-dashboard"], **quiet))
+        from dask.distributed import Client
+
+        with Client(addr, timeout="30s") as c:
+            c.wait_for_workers(self.workers, timeout=60)
+        return addr
+
+    def __exit__(self, *exc) -> None:
+        for p in reversed(self.procs):
+            p.terminate()
+        for p in reversed(self.procs):
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+        shutil.rmtree(self.dir, ignore_errors=True)
+
+
+def _campaign(mission, manifest, **kw) -> tuple[float, list[dict]]:
+    out = Path(tempfile.mkdtemp(prefix="bench_sweep_"))
+    try:
+        t0 = time.perf_counter()
+        outcome = run_campaign(out / "c", mission, manifest, **kw)
+        wall = time.perf_counter() - t0
+        assert outcome.complete, outcome
+        return manifest["trials"] / wall, _rows(out / "c")
+    finally:
+        shutil.rmtree(out, ignore_errors=True)
+
+
+def _plain(work, trials: int) -> float:
+    t0 = time.perf_counter()
+    for k in range(trials):
+        work.row(k)
+    return trials / (time.perf_counter() - t0)
+
+
+def _dask_case(name: str, mission, manifest) -> dict:
+    """Cluster start, a cold campaign and a steady one for one case."""
+    t0 = time.perf_counter()
+    if name == "scheduler":
+        with _Scheduler(2) as addr:
+            up = time.perf_counter() - t0
+            cold, rows = _campaign(mission, manifest, scheduler=addr)
+            steady, rows2 = _campaign(mission, manifest, scheduler=addr)
+    else:
+        with dask_client(None, int(name[0])) as client:
+            up = time.perf_counter() - t0
+            cold, rows = _campaign(mission, manifest, client=client)
+            steady, rows2 = _campaign(mission, manifest, client=client)
+    assert rows == rows2
+    return {"up": up, "cold": cold, "steady": steady, "rows": rows}
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__)
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--mission", default="missions/ex4_1_flocking.yaml")
     ap.add_argument("--trials", type=int, default=2000)
-    ap.add_argument("--reference-trials", type=int, default=20)
+    ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--duration", type=float, default=10.0)
+    ap.add_argument("--reference-trials", type=int, default=0)
+    ap.add_argument("--cases", default="1 worker,2 workers,scheduler")
     args = ap.parse_args()
-    from dask.distributed import Client, LocalCluster
 
     mission = load_mission(args.mission).with_overrides({"duration": args.duration})
     manifest = new_manifest(CampaignSpec(args.mission, args.trials, [], 1), mission)
-    items = plan(manifest)
-    th = manifest["thresholds"]
-    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, python {platform.python_version()}")
+    work = work_of(manifest, mission)
+    cases = [c.strip() for c in args.cases.split(",")]
+    print(f"machine: {platform.machine()} {platform.processor() or ''}, {os.cpu_count()} cores, "
+          f"python {platform.python_version()}")
     print(f"mission {args.mission} (N={mission.n_agents}, {args.duration} s at dt {mission.model.dt}), "
-          f"{args.trials} trials")
+          f"{args.trials} trials per campaign, {args.repeat} repeats")
     warm_up(mission, "auto")
-    simulate(mission, seed=1)
-    t0 = time.perf_counter()
-    for (_, _, _, s) in items[:args.reference_trials]:
-        simulate(mission, seed=s)
-    ref = args.reference_trials / (time.perf_counter() - t0)
-    print(f"plain loop of fleetctl sim (simulate), 1 process : {ref:9.2f} trials/s")
-    t0 = time.perf_counter()
-    for (k, c, p, s) in items:
-        run_trial(mission, k, c, p, s, th)
-    loop = args.trials / (time.perf_counter() - t0)
-    print(f"plain loop of campaign trials (compiled), 1 process: {loop:9.2f} trials/s")
-    rates = {}
-    for workers in (1, 2):
-        out = Path(tempfile.mkdtemp(prefix="bench_sweep_"))
-        try:
-            t_start = time.perf_counter()
-            with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                              dashboard_address=None, silence_logs=50) as cluster, Client(cluster) as client:
-                up = time.perf_counter() - t_start
-                t0 = time.perf_counter()
-                run_campaign(out, mission, manifest, client=client)
-                steady = args.trials / (time.perf_counter() - t0)
-            total = args.trials / (time.perf_counter() - t_start)
-            rates[workers] = steady
-        finally:
-            shutil.rmtree(out, ignore_errors=True)
-        print(f"dask campaign, {workers} worker(s): {steady:9.2f} trials/s steady "
-              f"({total:.2f} trials/s including the {up:.1f} s cluster start)")
-    print(f"speed-up, 2 vs 1 worker: {rates[2] / rates[1]:.2f}x;  1 worker vs plain loop of fleetctl sim: "
-          f"{rates[1] / ref:.1f}x;  1 worker vs plain loop of compiled trials: {rates[1] / loop:.2f}x")
+    _plain(work, 20)
+    if args.reference_trials:
+        from fleetctl.sim import simulate
+
+        t0 = time.perf_counter()
+        for k in range(args.reference_trials):
+            simulate(mission, seed=work.item(k)[3])
+        print(f"plain loop of fleetctl sim (simulate): {args.reference_trials / (time.perf_counter() - t0):.2f} trials/s")
+    rates: dict[str, list[float]] = {"plain": []}
+    ratios: dict[str, list[float]] = {}
+    reference_rows = None
+    for rep in range(args.repeat):
+        load = os.getloadavg()[0]
+        before = _plain(work, args.trials)
+        res = {c: _dask_case(c, mission, manifest) for c in cases}
+        after = _plain(work, args.trials)
+        plain = 0.5 * (before + after)
+        rates["plain"] += [before, after]
+        line = [f"repeat {rep + 1} (load {load:.2f}): plain {before:.1f} / {after:.1f}"]
+        for c, r in res.items():
+            if reference_rows is None:
+                reference_rows = r["rows"]
+            assert r["rows"] == reference_rows, f"{c}: rows differ"
+            for kind in ("steady", "cold"):
+                rates.setdefault(f"{c} {kind}", []).append(r[kind])
+                ratios.setdefault(f"{c} {kind}", []).append(r[kind] / plain)
+            rates.setdefault(f"{c} start s", []).append(r["up"])
+            line.append(f"{c} {r['steady']:.1f} steady ({r['steady'] / plain:.2f}x), "
+                        f"{r['cold']:.1f} cold, start {r['up']:.1f} s")
+        print(";  ".join(line), flush=True)
+    print(f"load average after: {os.getloadavg()[0]:.2f}")
+    print(f"rows bit-identical (all columns but wall_s) across {', '.join(cases)} and every repeat: yes")
+
+    def mm(xs, fmt):
+        return f"min {fmt.format(min(xs))}, median {fmt.format(statistics.median(xs))}"
+
+    print(f"{'plain loop (compiled trials), 1 process':44s} {mm(rates['plain'], '{:.1f}')} trials/s")
+    for c in cases:
+        for kind in ("steady", "cold"):
+            k = f"{c} {kind}"
+            print(f"{'dask ' + k:44s} {mm(rates[k], '{:.1f}')} trials/s;  / plain: {mm(ratios[k], '{:.3f}')}")
+        print(f"{'dask ' + c + ' cluster start':44s} {mm(rates[c + ' start s'], '{:.2f}')} s")
 
 
 if __name__ == "__main__":

@@ -69,7 +69,6 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=300)
     ap.add_argument("--duration", type=float, default=10.0)
     args = ap.parse_args()
-    import dask
     from dask.distributed import Client, LocalCluster
 
     mission = load_mission(args.mission).with_overrides({"duration": args.duration})
