@@ -27,7 +27,7 @@ def compiled_engine():
     """The compiled whole-run loop module (``simulate_summary``, ``supports``): the one place the
     campaign imports it. Imported lazily so that a worker pays for numba only when it runs a
     trial."""
-    from fleetctl.campaign import compiled
+    from fleetctl.sim import compiled
 
     return compiled
 
