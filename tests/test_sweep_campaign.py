@@ -29,12 +29,28 @@ TRIALS = 12
 VARY = ["gains.velocity_gain=0.5,2.0"]
 
 
-def _rows(path: Path) -> list[dict]:
+def _values(path: Path) -> list[dict]:
     """Rows without the wall-time column (the only one allowed to differ between runs)."""
     rows = pq.read_table(path).to_pylist()
     for r in rows:
         r.pop("wall_s")
     return rows
+
+
+def _bits(rows: list[dict]) -> list[dict]:
+    """``rows`` with every float as its exact bit pattern (``float.hex``: -0.0 and 0.0 differ, so
+    do floats one ulp apart), so that ``==`` on them is a bit-for-bit comparison."""
+    return [{k: v.hex() if isinstance(v, float) else v for k, v in r.items()} for r in rows]
+
+
+def _rows(path: Path) -> list[dict]:
+    """The rows of a results file for a bit-for-bit comparison (:func:`_values`, :func:`_bits`)."""
+    return _bits(_values(path))
+
+
+def _schema(path: Path) -> list[tuple[str, str]]:
+    """Column names and types of a results file, wall_s aside."""
+    return [(f.name, str(f.type)) for f in pq.read_schema(path) if f.name != "wall_s"]
 
 
 def _part_trials(out: Path) -> list[list[int]]:
@@ -97,7 +113,22 @@ def reference(tmp_path_factory) -> list[dict]:
     for f in ("campaign.json", "results.parquet", "report.json", "figures/rates_gains_velocity_gain.png",
               "figures/min_separation_hist.png", "figures/convergence_time_hist.png"):
         assert (out / f).is_file(), f
-    return _rows(out / "results.parquet")
+    return _values(out / "results.parquet")
+
+
+LONG = 300
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(scheduler, tmp_path_factory) -> Path:
+    """The LONG-trial campaign (same grid and seed as the reference) run in one go through
+    --scheduler, automatic batches: the results directory."""
+    out = tmp_path_factory.mktemp("long") / "camp"
+    mission = load_mission(MISSION)
+    manifest = new_manifest(CampaignSpec(str(MISSION), LONG, [Vary.parse(VARY[0])], 11), mission)
+    outcome = run_campaign(out, mission, manifest, scheduler=scheduler)
+    assert outcome.complete and outcome.done_now == LONG and outcome.failed_chunks == 0
+    return out
 
 
 def test_campaign_rows_cover_every_trial_and_grid_point(reference):
@@ -117,26 +148,23 @@ def test_one_worker_gives_bit_identical_rows_one_part_per_batch(reference, tmp_p
     out = tmp_path / "one"
     outcome = run_campaign(out, mission, manifest, workers=1, chunk=5)
     assert outcome.complete and outcome.done_now == TRIALS
-    assert _rows(out / "results.parquet") == reference
+    assert _rows(out / "results.parquet") == _bits(reference)
     # --chunk 5: batches of trials 0-4, 5-9, 10-11, each written as one part when it finished
     assert sorted(_part_trials(out)) == [[0, 1, 2, 3, 4], [5, 6, 7, 8, 9], [10, 11]]
 
 
-def test_scheduler_with_separate_worker_processes_gives_bit_identical_rows(reference, scheduler, tmp_path):
+def test_scheduler_with_separate_worker_processes_gives_bit_identical_rows(reference, scheduler, uninterrupted,
+                                                                          tmp_path):
     """The same campaign through --scheduler (automatic batches) reaches the same rows bit for
     bit; so does a longer one, whose first TRIALS rows are the same trials."""
     out = tmp_path / "sched"
     res = CliRunner().invoke(app, ["sweep", str(MISSION), "--trials", str(TRIALS), "--vary", VARY[0],
                                    "--out", str(out), "--scheduler", scheduler, "--seed", "11", "--no-plots"])
     assert res.exit_code == 0, res.output
-    assert _rows(out / "results.parquet") == reference
-    mission = load_mission(MISSION)
-    manifest = new_manifest(CampaignSpec(str(MISSION), 300, [Vary.parse(VARY[0])], 11), mission)
-    outcome = run_campaign(tmp_path / "long", mission, manifest, scheduler=scheduler)
-    assert outcome.complete and outcome.done_now == 300 and outcome.failed_chunks == 0
-    assert _rows(tmp_path / "long" / "results.parquet")[:TRIALS] == reference
-    parts = _part_trials(tmp_path / "long")
-    assert sorted(t for p in parts for t in p) == list(range(300))  # every trial once
+    assert _rows(out / "results.parquet") == _bits(reference)
+    assert _rows(uninterrupted / "results.parquet")[:TRIALS] == _bits(reference)
+    parts = _part_trials(uninterrupted)
+    assert sorted(t for p in parts for t in p) == list(range(LONG))  # every trial once
     sizes = [len(p) for p in parts]
     assert max(sizes) > 2 and min(sizes) >= 1  # probe batches first, then sized from measured costs
 
@@ -154,18 +182,16 @@ def test_worst_trial_reruns_alone_with_fleetctl_sim(reference, tmp_path):
         assert res.summary[k] == r[k], k
 
 
-@pytest.mark.parametrize("chunk", [None, 1], ids=["auto-batches", "chunk-1"])
-def test_resume_after_sigkill_recomputes_only_missing_trials(reference, tmp_path, chunk):
-    """Kill (SIGKILL, CLI and workers) a longer campaign after its first part, resume it, and
-    check it against the uninterrupted one: trial k's row does not depend on the campaign size,
-    so its first TRIALS rows must equal the reference; and across all parts, those written
-    before the kill and by the resume, every trial appears exactly once."""
-    total = 600 if chunk is None else 240
-    out = tmp_path / "killed"
+def _interrupt(out: Path, total: int, chunk: int | None, sig: int) -> tuple[int, str]:
+    """Start ``fleetctl sweep`` (1 local worker) as a process group and send ``sig`` to the whole
+    group (the CLI and its Dask processes, as a terminal's Ctrl-C or a kill of the job would) once
+    its first part is on disk; returns its exit code and output."""
     cmd = [sys.executable, "-m", "fleetctl", "sweep", str(MISSION), "--trials", str(total), "--vary", VARY[0],
            "--out", str(out), "--workers", "1", "--seed", "11", "--no-plots"]
     cmd += ["--chunk", str(chunk)] if chunk else []
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    log = out.parent / "sweep.log"
+    with open(log, "w") as fh:
+        proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, start_new_session=True)
     try:
         deadline = time.monotonic() + 240
         while time.monotonic() < deadline:
@@ -173,18 +199,43 @@ def test_resume_after_sigkill_recomputes_only_missing_trials(reference, tmp_path
             if parts or proc.poll() is not None:
                 break
             time.sleep(0.02)
-        os.killpg(proc.pid, signal.SIGKILL)  # the CLI and its Dask workers, no clean-up
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, sig)
+        proc.wait(timeout=120)
     finally:
-        proc.wait(timeout=30)
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=30)
+        with contextlib.suppress(ProcessLookupError):  # leftovers of the group after a SIGINT
+            os.killpg(proc.pid, signal.SIGKILL)
+    return proc.returncode, log.read_text()
+
+
+@pytest.mark.parametrize("chunk,sig", [(None, signal.SIGKILL), (1, signal.SIGKILL), (None, signal.SIGINT)],
+                         ids=["sigkill-auto-batches", "sigkill-chunk-1", "ctrl-c-auto-batches"])
+def test_interrupted_and_resumed_campaign_equals_the_uninterrupted_one(uninterrupted, tmp_path, chunk, sig):
+    """Interrupt a campaign for real once its first part is written (SIGKILL of the CLI and its
+    workers: no clean-up; or Ctrl-C: SIGINT to the group), resume it on 2 workers, and compare it
+    with the same campaign run in one go (on the separate scheduler): the same rows bit for bit,
+    the same schema; across the parts written before the interruption and by the resume, every
+    trial exactly once, the resume running exactly the missing ones. (--chunk 1 runs fewer
+    trials, 120, and is compared with the first rows of the uninterrupted campaign:
+    trial k's row depends on the campaign seed, the grid and k only.)"""
+    total = LONG if chunk is None else 120
+    out = tmp_path / "interrupted"
+    code, text = _interrupt(out, total, chunk, sig)
+    if sig == signal.SIGINT:
+        assert code == 130 and "interrupted" in text and "Traceback" not in text, (code, text)
     done = ResultStore(out).finished_trials()
-    assert 0 < len(done) < total, f"kill was not mid-campaign ({len(done)} of {total} done)"
+    assert 0 < len(done) < total, f"interruption was not mid-campaign ({len(done)} of {total} done)"
     assert not (out / "results.parquet").exists()
     n_parts = len(_part_trials(out))
     res = CliRunner().invoke(app, ["sweep", "--resume", str(out), "--workers", "2", "--no-plots"])
     assert res.exit_code == 0, res.output
     rows = _rows(out / "results.parquet")
     assert [r["trial"] for r in rows] == list(range(total))
-    assert rows[:TRIALS] == reference
+    assert rows == _rows(uninterrupted / "results.parquet")[:total]
+    assert _schema(out / "results.parquet") == _schema(uninterrupted / "results.parquet")
     parts = _part_trials(out)
     assert sorted(t for p in parts for t in p) == list(range(total))
     assert sorted(t for p in parts[n_parts:] for t in p) == sorted(set(range(total)) - done)
@@ -212,7 +263,7 @@ def test_a_worker_killed_mid_campaign_loses_nothing(reference, tmp_path, chunk, 
                                on_progress=on_progress)
     assert killed
     assert outcome.complete and outcome.failed_chunks == 0
-    assert _rows(tmp_path / "k" / "results.parquet")[:TRIALS] == reference
+    assert _rows(tmp_path / "k" / "results.parquet")[:TRIALS] == _bits(reference)
     assert sorted(t for p in _part_trials(tmp_path / "k") for t in p) == list(range(total))
 
 
@@ -277,4 +328,4 @@ def test_a_failing_batch_is_reported_and_resume_runs_only_its_trials(reference, 
         again = run_campaign(out, mission, manifest, chunk=3, client=client)
     assert again.complete and again.done_before == TRIALS - 3 and again.done_now == 3
     assert _part_trials(out)[-1] == [6, 7, 8]
-    assert _rows(out / "results.parquet") == reference
+    assert _rows(out / "results.parquet") == _bits(reference)

@@ -152,15 +152,53 @@ def dask_client(scheduler: str | None, workers: int | None, timeout_s: float = 1
             client.close()
         return
     n = workers or os.cpu_count() or 1
-    with dask.config.set(LOCAL_CLUSTER_CONFIG):
+    # the workers are started ignoring SIGINT (a spawned Python keeps an ignored SIGINT ignored):
+    # Ctrl-C in a terminal reaches the whole process group, and the campaign's own process is
+    # the one that stops them, after the finished batches are on disk
+    with dask.config.set(LOCAL_CLUSTER_CONFIG), _sigint_ignored():
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=40)
+                               dashboard_address=":0", silence_logs=40)
         client = Client(cluster)
     try:
         yield client
     finally:
         client.close()
         cluster.close()
+
+
+@contextlib.contextmanager
+def _sigint_ignored():
+    """SIGINT ignored in this process (and so in the processes it spawns) for the block; a no-op
+    off the main thread."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+@contextlib.contextmanager
+def _quiet_dask():
+    """Dask's and tornado's loggers silenced for the block: after a Ctrl-C the client tears
+    down futures that were still running, and Dask logs each of them as an error with a
+    traceback."""
+    import logging
+
+    loggers = [logging.getLogger(n) for n in ("distributed", "tornado")]
+    levels = [lg.level for lg in loggers]
+    for lg in loggers:
+        lg.setLevel(logging.CRITICAL + 1)
+    try:
+        yield
+    finally:
+        for lg, lv in zip(loggers, levels):
+            lg.setLevel(lv)
 
 
 def _slots(client, default: int = 1) -> int:
@@ -210,7 +248,8 @@ def run_campaign(out: str | Path, mission, manifest: dict, *, scheduler: str | N
     done_now = failed = 0
     if todo:
         ctx = contextlib.nullcontext(client) if client is not None else dask_client(scheduler, workers, scheduler_timeout)
-        with ctx as client:
+        quiet = contextlib.ExitStack()
+        with quiet, ctx as client:
             sizer = BatchSizer(chunk, target_s)
             slots = _slots(client)
             checked = time.perf_counter()
@@ -218,34 +257,43 @@ def run_campaign(out: str | Path, mission, manifest: dict, *, scheduler: str | N
             # results come with the futures (no second round trip per batch); a failed batch
             # yields its exception instead of raising
             queue = as_completed(with_results=True, raise_errors=False)
-            running = 0
+            pending: set = set()
 
             def submit() -> None:
-                nonlocal running
                 n = sizer.size(len(todo), slots)
                 batch = [todo.popleft() for _ in range(min(n, len(todo)))]
-                queue.add(client.submit(run_batch, wfut, batch, pure=False))
-                running += 1
+                fut = client.submit(run_batch, wfut, batch, pure=False)
+                pending.add(fut)
+                queue.add(fut)
 
-            while todo and running < in_flight * slots:
-                submit()
-            for fut, result in queue:
-                running -= 1
-                ok = fut.status == "finished"
-                fut.release()
-                if not ok:  # KilledWorker or a bug in one batch: keep going
-                    failed += 1
-                else:
-                    rows, busy = result
-                    store.append(rows)
-                    sizer.observe(len(rows), busy)
-                    done_now += len(rows)
-                    if on_progress:
-                        on_progress(done_before + done_now, total)
-                if todo and time.perf_counter() - checked > 2.0:  # workers may join or leave
-                    slots, checked = _slots(client, slots), time.perf_counter()
-                while todo and running < in_flight * slots:
+            try:
+                while todo and len(pending) < in_flight * slots:
                     submit()
+                for fut, result in queue:
+                    pending.discard(fut)
+                    ok = fut.status == "finished"
+                    fut.release()
+                    if not ok:  # KilledWorker or a bug in one batch: keep going
+                        failed += 1
+                    else:
+                        rows, busy = result
+                        store.append(rows)
+                        sizer.observe(len(rows), busy)
+                        done_now += len(rows)
+                        if on_progress:
+                            on_progress(done_before + done_now, total)
+                    if todo and time.perf_counter() - checked > 2.0:  # workers may join or leave
+                        slots, checked = _slots(client, slots), time.perf_counter()
+                    while todo and len(pending) < in_flight * slots:
+                        submit()
+            except BaseException:
+                # Ctrl-C (or a failure of this process): every finished batch is on disk; the
+                # running ones are dropped without Dask logging each as an error
+                quiet.enter_context(_quiet_dask())
+                with contextlib.suppress(Exception):
+                    queue.clear()
+                    client.cancel(list(pending), force=True)
+                raise
     wall = time.perf_counter() - t0
     outcome = CampaignOutcome(Path(out), total, done_before, done_now, failed, wall)
     if outcome.complete:
