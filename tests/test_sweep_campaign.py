@@ -1,8 +1,12 @@
-"""Campaigns on a real local Dask cluster: rows and report, bit-identical results whatever the
-number of workers, resume after a SIGKILL, a worker dying mid-campaign, and bad input."""
+"""Campaigns on a real local Dask cluster and on a separate scheduler with its own worker
+processes: rows and report, bit-identical results whatever the number of workers, the cluster or
+the batching, one part per batch, resume after a SIGKILL recomputing only the missing trials, a
+worker dying mid-campaign, and bad input."""
 
 from __future__ import annotations
 
+import contextlib
+import json
 import os
 import signal
 import subprocess
@@ -18,19 +22,78 @@ from fleetctl.campaign import CampaignSpec, ResultStore, Vary, new_manifest, run
 from fleetctl.cli import app
 from fleetctl.mission import load_mission
 
-from conftest import free_udp_ports
+from conftest import REPO, free_udp_ports
 
 MISSION = Path(__file__).parent / "data" / "sweep_small.yaml"
 TRIALS = 12
 VARY = ["gains.velocity_gain=0.5,2.0"]
 
 
-def _rows(path: Path) -> list[dict]:
+def _values(path: Path) -> list[dict]:
     """Rows without the wall-time column (the only one allowed to differ between runs)."""
     rows = pq.read_table(path).to_pylist()
     for r in rows:
         r.pop("wall_s")
     return rows
+
+
+def _bits(rows: list[dict]) -> list[dict]:
+    """``rows`` with every float as its exact bit pattern (``float.hex``: -0.0 and 0.0 differ, so
+    do floats one ulp apart), so that ``==`` on them is a bit-for-bit comparison."""
+    return [{k: v.hex() if isinstance(v, float) else v for k, v in r.items()} for r in rows]
+
+
+def _rows(path: Path) -> list[dict]:
+    """The rows of a results file for a bit-for-bit comparison (:func:`_values`, :func:`_bits`)."""
+    return _bits(_values(path))
+
+
+def _schema(path: Path) -> list[tuple[str, str]]:
+    """Column names and types of a results file, wall_s aside."""
+    return [(f.name, str(f.type)) for f in pq.read_schema(path) if f.name != "wall_s"]
+
+
+def _part_trials(out: Path) -> list[list[int]]:
+    """The trials of each part file, in part order (duplicates kept: nothing is deduplicated)."""
+    parts = sorted((out / "results").glob("part-*.parquet"))
+    return [pq.read_table(p, columns=["trial"]).column("trial").to_pylist() for p in parts]
+
+
+@pytest.fixture(scope="module")
+def scheduler(tmp_path_factory):
+    """``dask scheduler`` and ``dask worker --nworkers 2 --nthreads 1`` as separate processes on
+    localhost (workers started by their nanny, as on a real cluster); yields the address."""
+    from dask.distributed import Client
+
+    d = tmp_path_factory.mktemp("sched")
+    file = d / "scheduler.json"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])}
+    kw = dict(env=env, cwd=d, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    procs = [subprocess.Popen([sys.executable, "-m", "dask", "scheduler", "--host", "127.0.0.1", "--port", "0",
+                               "--no-dashboard", "--scheduler-file", str(file)], **kw)]
+    try:
+        deadline = time.monotonic() + 120
+        addr = None
+        while addr is None:  # the file appears before its content is written
+            assert time.monotonic() < deadline and procs[0].poll() is None, "dask scheduler did not start"
+            time.sleep(0.05)
+            with contextlib.suppress(OSError, ValueError, KeyError):
+                addr = json.loads(file.read_text())["address"]
+        procs.append(subprocess.Popen([sys.executable, "-m", "dask", "worker", "--scheduler-file", str(file),
+                                       "--nworkers", "2", "--nthreads", "1", "--no-dashboard"], **kw))
+        with Client(addr, timeout="60s") as c:
+            c.wait_for_workers(2, timeout=120)
+        yield addr
+    finally:
+        for p in reversed(procs):
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(p.pid, signal.SIGTERM)
+        for p in reversed(procs):
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait()
 
 
 @pytest.fixture(scope="module")
@@ -41,8 +104,6 @@ def reference(tmp_path_factory) -> list[dict]:
                                    "--out", str(out), "--workers", "2", "--seed", "11", "--boundary"])
     assert res.exit_code == 0, res.output
     assert "worst trials" in res.output and "fleetctl sim" in res.output
-    import json
-
     rep = json.loads((out / "report.json").read_text())
     assert rep["trials"] == TRIALS and rep["errors"] == 0
     assert {r["value"] for r in rep["by_param"]} == {0.5, 2.0}
@@ -57,7 +118,22 @@ def reference(tmp_path_factory) -> list[dict]:
     for f in ("campaign.json", "results.parquet", "report.json", "figures/rates_gains_velocity_gain.png",
               "figures/min_separation_hist.png", "figures/convergence_time_hist.png"):
         assert (out / f).is_file(), f
-    return _rows(out / "results.parquet")
+    return _values(out / "results.parquet")
+
+
+LONG = 300
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(scheduler, tmp_path_factory) -> Path:
+    """The LONG-trial campaign (same grid and seed as the reference) run in one go through
+    --scheduler, automatic batches: the results directory."""
+    out = tmp_path_factory.mktemp("long") / "camp"
+    mission = load_mission(MISSION)
+    manifest = new_manifest(CampaignSpec(str(MISSION), LONG, [Vary.parse(VARY[0])], 11), mission)
+    outcome = run_campaign(out, mission, manifest, scheduler=scheduler)
+    assert outcome.complete and outcome.done_now == LONG and outcome.failed_chunks == 0
+    return out
 
 
 def test_campaign_rows_cover_every_trial_and_grid_point(reference):
@@ -71,13 +147,31 @@ def test_campaign_rows_cover_every_trial_and_grid_point(reference):
     assert len({r["seed"] for r in reference}) == TRIALS
 
 
-def test_one_worker_gives_bit_identical_rows(reference, tmp_path):
+def test_one_worker_gives_bit_identical_rows_one_part_per_batch(reference, tmp_path):
     mission = load_mission(MISSION)
     manifest = new_manifest(CampaignSpec(str(MISSION), TRIALS, [Vary.parse(VARY[0])], 11), mission)
     out = tmp_path / "one"
     outcome = run_campaign(out, mission, manifest, workers=1, chunk=5)
     assert outcome.complete and outcome.done_now == TRIALS
-    assert _rows(out / "results.parquet") == reference
+    assert _rows(out / "results.parquet") == _bits(reference)
+    # --chunk 5: batches of trials 0-4, 5-9, 10-11, each written as one part when it finished
+    assert sorted(_part_trials(out)) == [[0, 1, 2, 3, 4], [5, 6, 7, 8, 9], [10, 11]]
+
+
+def test_scheduler_with_separate_worker_processes_gives_bit_identical_rows(reference, scheduler, uninterrupted,
+                                                                          tmp_path):
+    """The same campaign through --scheduler (automatic batches) reaches the same rows bit for
+    bit; so does a longer one, whose first TRIALS rows are the same trials."""
+    out = tmp_path / "sched"
+    res = CliRunner().invoke(app, ["sweep", str(MISSION), "--trials", str(TRIALS), "--vary", VARY[0],
+                                   "--out", str(out), "--scheduler", scheduler, "--seed", "11", "--no-plots"])
+    assert res.exit_code == 0, res.output
+    assert _rows(out / "results.parquet") == _bits(reference)
+    assert _rows(uninterrupted / "results.parquet")[:TRIALS] == _bits(reference)
+    parts = _part_trials(uninterrupted)
+    assert sorted(t for p in parts for t in p) == list(range(LONG))  # every trial once
+    sizes = [len(p) for p in parts]
+    assert max(sizes) > 2 and min(sizes) >= 1  # probe batches first, then sized from measured costs
 
 
 def test_worst_trial_reruns_alone_with_fleetctl_sim(reference, tmp_path):
@@ -93,15 +187,16 @@ def test_worst_trial_reruns_alone_with_fleetctl_sim(reference, tmp_path):
         assert res.summary[k] == r[k], k
 
 
-def test_resume_after_sigkill_yields_the_same_rows(reference, tmp_path):
-    """Kill (SIGKILL, CLI and workers) a longer campaign after its first flush, resume it, and
-    check it against the uninterrupted one: trial k's row does not depend on the campaign size,
-    so its first TRIALS rows must equal the reference."""
-    total = 240
-    out = tmp_path / "killed"
+def _interrupt(out: Path, total: int, chunk: int | None, sig: int) -> tuple[int, str]:
+    """Start ``fleetctl sweep`` (1 local worker) as a process group and send ``sig`` to the whole
+    group (the CLI and its Dask processes, as a terminal's Ctrl-C or a kill of the job would) once
+    its first part is on disk; returns its exit code and output."""
     cmd = [sys.executable, "-m", "fleetctl", "sweep", str(MISSION), "--trials", str(total), "--vary", VARY[0],
-           "--out", str(out), "--workers", "1", "--chunk", "1", "--seed", "11", "--no-plots"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+           "--out", str(out), "--workers", "1", "--seed", "11", "--no-plots"]
+    cmd += ["--chunk", str(chunk)] if chunk else []
+    log = out.parent / "sweep.log"
+    with open(log, "w") as fh:
+        proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, start_new_session=True)
     try:
         deadline = time.monotonic() + 240
         while time.monotonic() < deadline:
@@ -109,24 +204,56 @@ def test_resume_after_sigkill_yields_the_same_rows(reference, tmp_path):
             if parts or proc.poll() is not None:
                 break
             time.sleep(0.02)
-        os.killpg(proc.pid, signal.SIGKILL)  # the CLI and its Dask workers, no clean-up
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, sig)
+        proc.wait(timeout=120)
     finally:
-        proc.wait(timeout=30)
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=30)
+        with contextlib.suppress(ProcessLookupError):  # leftovers of the group after a SIGINT
+            os.killpg(proc.pid, signal.SIGKILL)
+    return proc.returncode, log.read_text()
+
+
+@pytest.mark.parametrize("chunk,sig", [(None, signal.SIGKILL), (1, signal.SIGKILL), (None, signal.SIGINT)],
+                         ids=["sigkill-auto-batches", "sigkill-chunk-1", "ctrl-c-auto-batches"])
+def test_interrupted_and_resumed_campaign_equals_the_uninterrupted_one(uninterrupted, tmp_path, chunk, sig):
+    """Interrupt a campaign for real once its first part is written (SIGKILL of the CLI and its
+    workers: no clean-up; or Ctrl-C: SIGINT to the group), resume it on 2 workers, and compare it
+    with the same campaign run in one go (on the separate scheduler): the same rows bit for bit,
+    the same schema; across the parts written before the interruption and by the resume, every
+    trial exactly once, the resume running exactly the missing ones. (--chunk 1 runs fewer
+    trials, 120, and is compared with the first rows of the uninterrupted campaign:
+    trial k's row depends on the campaign seed, the grid and k only.)"""
+    total = LONG if chunk is None else 120
+    out = tmp_path / "interrupted"
+    code, text = _interrupt(out, total, chunk, sig)
+    if sig == signal.SIGINT:
+        assert code == 130 and "interrupted" in text and "Traceback" not in text, (code, text)
     done = ResultStore(out).finished_trials()
-    assert 0 < len(done) < total, f"kill was not mid-campaign ({len(done)} of {total} done)"
+    assert 0 < len(done) < total, f"interruption was not mid-campaign ({len(done)} of {total} done)"
     assert not (out / "results.parquet").exists()
+    n_parts = len(_part_trials(out))
     res = CliRunner().invoke(app, ["sweep", "--resume", str(out), "--workers", "2", "--no-plots"])
     assert res.exit_code == 0, res.output
     rows = _rows(out / "results.parquet")
     assert [r["trial"] for r in rows] == list(range(total))
-    assert rows[:TRIALS] == reference
+    assert rows == _rows(uninterrupted / "results.parquet")[:total]
+    assert _schema(out / "results.parquet") == _schema(uninterrupted / "results.parquet")
+    parts = _part_trials(out)
+    assert sorted(t for p in parts for t in p) == list(range(total))
+    assert sorted(t for p in parts[n_parts:] for t in p) == sorted(set(range(total)) - done)
 
 
-def test_a_worker_killed_mid_campaign_loses_nothing(reference, tmp_path):
+@pytest.mark.parametrize("chunk,total", [(None, 200), (1, TRIALS)], ids=["auto-batches", "chunk-1"])
+def test_a_worker_killed_mid_campaign_loses_nothing(reference, tmp_path, chunk, total):
+    """SIGKILL one of two workers once the first batch is in: Dask reruns its batches on the
+    other, every trial is written exactly once, and the rows are the reference's."""
     from dask.distributed import Client, LocalCluster
 
     mission = load_mission(MISSION)
-    manifest = new_manifest(CampaignSpec(str(MISSION), TRIALS, [Vary.parse(VARY[0])], 11), mission)
+    manifest = new_manifest(CampaignSpec(str(MISSION), total, [Vary.parse(VARY[0])], 11), mission)
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
                       silence_logs=50) as cluster, Client(cluster) as client:
         victims = list(client.run(os.getpid).values())
@@ -137,11 +264,12 @@ def test_a_worker_killed_mid_campaign_loses_nothing(reference, tmp_path):
                 os.kill(victims[0], signal.SIGKILL)
                 killed.append(victims[0])
 
-        outcome = run_campaign(tmp_path / "k", mission, manifest, chunk=1, client=client,
+        outcome = run_campaign(tmp_path / "k", mission, manifest, chunk=chunk, client=client,
                                on_progress=on_progress)
     assert killed
-    assert outcome.complete
-    assert _rows(tmp_path / "k" / "results.parquet") == reference
+    assert outcome.complete and outcome.failed_chunks == 0
+    assert _rows(tmp_path / "k" / "results.parquet")[:TRIALS] == _bits(reference)
+    assert sorted(t for p in _part_trials(tmp_path / "k") for t in p) == list(range(total))
 
 
 @pytest.mark.parametrize("args,needle", [
@@ -150,6 +278,7 @@ def test_a_worker_killed_mid_campaign_loses_nothing(reference, tmp_path):
     (["--vary", "agents.bogus=1,2"], "agents.bogus"),
     (["--vary", "agents.count=0,5"], "agents.count"),
     (["--trials", "0"], "--trials"),
+    (["--chunk", "0"], "--chunk"),
 ])
 def test_bad_campaign_input_is_one_clear_line(tmp_path, args, needle):
     res = CliRunner().invoke(app, ["sweep", str(MISSION), "--out", str(tmp_path / "c"), *args])
@@ -173,3 +302,35 @@ def test_existing_campaign_is_not_overwritten_and_resume_needs_a_campaign(tmp_pa
     assert res.exit_code == 2 and "--resume" in res.output
     res = CliRunner().invoke(app, ["sweep", "--resume", str(tmp_path / "nothing")])
     assert res.exit_code == 2 and "no campaign.json" in res.output
+
+
+def test_a_failing_batch_is_reported_and_resume_runs_only_its_trials(reference, tmp_path, monkeypatch):
+    """A batch that raises (here: trial 7 crashes; an in-process cluster so the patch reaches the
+    worker) fails alone: the other batches are written, the outcome counts one failure and the
+    campaign is incomplete; a resume runs exactly that batch's trials."""
+    from dask.distributed import Client, LocalCluster
+
+    import fleetctl.campaign.trial as trial_mod
+
+    real = trial_mod.run_trial
+
+    def crashing(mission, trial, *a, **kw):
+        if trial == 7:
+            raise RuntimeError("boom")
+        return real(mission, trial, *a, **kw)
+
+    mission = load_mission(MISSION)
+    manifest = new_manifest(CampaignSpec(str(MISSION), TRIALS, [Vary.parse(VARY[0])], 11), mission)
+    out = tmp_path / "f"
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None,
+                      silence_logs=50) as cluster, Client(cluster) as client:
+        monkeypatch.setattr(trial_mod, "run_trial", crashing)
+        outcome = run_campaign(out, mission, manifest, chunk=3, client=client)
+        assert outcome.failed_chunks == 1 and not outcome.complete
+        assert outcome.done_now == TRIALS - 3 and not (out / "results.parquet").exists()
+        assert ResultStore(out).finished_trials() == set(range(TRIALS)) - {6, 7, 8}
+        monkeypatch.setattr(trial_mod, "run_trial", real)
+        again = run_campaign(out, mission, manifest, chunk=3, client=client)
+    assert again.complete and again.done_before == TRIALS - 3 and again.done_now == 3
+    assert _part_trials(out)[-1] == [6, 7, 8]
+    assert _rows(out / "results.parquet") == _bits(reference)
