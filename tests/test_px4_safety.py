@@ -9,12 +9,15 @@ vehicles' ports afterwards) what the vehicles did. These are tests of the safety
 of flight quality: breaches are only logged (``on_breach: continue``), so a drifting vehicle
 cannot end the flight before the fault it is meant to meet.
 
-Both estimator tunings are flown: ``tuned`` (EKF2 matched to SIH's noise: Ctrl-C, fleetctl
-killed) and ``px4-default`` (PX4 out of the box, the drifting stress case: fleetctl killed, a
-PX4 instance killed), the latter with COM_OBL_RC_ACT = 5 (Hold) so that both offboard-loss
-outcomes are seen: PX4's default (0, "Position mode", which without a remote control descends
-and lands) and Hold. Tests are ordered so that one boot serves each tuning (the instance-kill
-test comes last: its fleet is restarted after it).
+Both estimator tunings are flown: ``tuned`` (EKF2 matched to SIH's noise: fleetctl killed, PX4's
+failsafe lands, then the fleet flies again and Ctrl-C lands it) and ``px4-default`` (PX4 out of
+the box, the drifting stress case: a shipped mission must end safe; a PX4 instance killed).
+Tests are ordered so that one boot serves each tuning (the formation of test_px4_flights.py
+flies on the tuned fleet before them; the instance-kill test comes last: its fleet is
+restarted after it). :func:`fleetctl_killed_case` also checks PX4's Hold failsafe
+(COM_OBL_RC_ACT = 5) when a fleet is booted with it (measured: Hold 1.2 s after the kill,
+height kept within 1 m for 4 s); the suite flies PX4's default (Position mode, which without a
+remote control descends and lands) to stay within CI's time.
 """
 
 from __future__ import annotations
@@ -25,7 +28,8 @@ import time
 import pytest
 import yaml
 
-from px4sitl import IN_AIR, Observer, flight_line, start_mission, tlog_heartbeats
+from conftest import MISSIONS
+from px4sitl import IN_AIR, Observer, flight_line, fly_mission, start_mission, tlog_heartbeats
 
 pytestmark = [pytest.mark.px4, pytest.mark.xdist_group("px4")]
 
@@ -41,7 +45,7 @@ SAFETY = {
                "on_breach": "continue", "min_separation": 1.0,
                "geofence": {"box": [[-40, 80], [-40, 40]], "z_max": 20.0}},
 }
-DEFAULT = {"tuning": "px4-default", "params": {"COM_OBL_RC_ACT": 5}}
+DEFAULT = {"tuning": "px4-default", "params": {}}
 INTO_LOOP_S = 2.5          # the fault comes this long after the outer loop's first status line
 LOOP_TIMEOUT_S = 150.0     # preflight + take-off + form-up until the outer loop flies
 END_TIMEOUT_S = 120.0      # the fault until fleetctl has exited
@@ -57,9 +61,9 @@ def mission_file(tmp_path, **flight):
     return p
 
 
-def fly_until_loop(fleet, tmp_path):
+def fly_until_loop(fleet, tmp_path, out="out"):
     """Start the flight; return (run, time.monotonic() of the outer loop's first line)."""
-    run = start_mission(fleet, mission_file(tmp_path), tmp_path / "out")
+    run = start_mission(fleet, mission_file(tmp_path), tmp_path / out)
     t = run.wait_for_line("[flying]", LOOP_TIMEOUT_S)
     return run, t
 
@@ -79,8 +83,11 @@ def assert_ended_disarmed(tlog, sysids):
     return hb
 
 
-def sigint_case(fleet, tmp_path):
-    run, _ = fly_until_loop(fleet, tmp_path)
+def sigint_case(fleet, tmp_path, out="out"):
+    """Ctrl-C a few seconds into the outer loop: exit 130, every vehicle landed and disarmed
+    (from fleetctl's events, PX4's heartbeats in the tlog and a ground station afterwards).
+    Returns the Flight."""
+    run, _ = fly_until_loop(fleet, tmp_path, out)
     try:
         time.sleep(INTO_LOOP_S)
         t_int = run.signal(signal.SIGINT)
@@ -103,6 +110,7 @@ def sigint_case(fleet, tmp_path):
     assert ok, state
     land = f.event("landed and disarmed")["t"] - f.event("landing")["t"]
     print(f"SIGINT -> exit {f.wall_s - (t_int - run.t0):.1f} s; LAND -> all disarmed {land:.1f} s")
+    return f
 
 
 def fleetctl_killed_case(fleet, tmp_path, fly_again: bool):
@@ -160,32 +168,39 @@ def fleetctl_killed_case(fleet, tmp_path, fly_again: bool):
             print(f"disarmed by PX4 {[round(t - t_kill, 1) for t in t_down]} s after the kill")
     if not fly_again:
         return
-    # the fleet flies again: a new run arms it (then Ctrl-C on the ground)
-    again = start_mission(fleet, mission_file(tmp_path), tmp_path / "again")
-    try:
-        again.wait_for_line("] armed", 60)
-        again.signal(signal.SIGINT)
-        f = again.wait(60)
-    finally:
-        again.stop()
-    assert f.rc == 130 and f.event("not armable in its mode: to Hold first") is not None, f.output[-2000:]
-    assert f.event("landed and disarmed") is not None, f.output[-2000:]
+    # the fleet flies again: a new run arms it (PX4 sat disarmed in OFFBOARD: Hold first), flies,
+    # and Ctrl-C mid-flight lands it
+    f = sigint_case(fleet, tmp_path, "again")
+    assert f.event("not armable in its mode: to Hold first") is not None, f.summary["events"][:10]
 
 
 # ---------------------------------------------------------------- tuned estimator
-def test_sigint_mid_flight_lands_every_vehicle_tuned(px4, tmp_path):
-    sigint_case(px4(3, "tuned"), tmp_path)
-
-
-def test_fleetctl_killed_mid_flight_px4_failsafe_lands_tuned(px4, tmp_path):
-    """PX4's defaults: COM_OF_LOSS_T 1 s, COM_OBL_RC_ACT 0 (Position mode; no RC: it lands)."""
+def test_fleetctl_killed_px4_failsafe_lands_then_ctrl_c_mid_flight_lands_all_tuned(px4, tmp_path):
+    """PX4's defaults: COM_OF_LOSS_T 1 s, COM_OBL_RC_ACT 0 (Position mode; no RC: it lands).
+    Then the fleet flies again and Ctrl-C mid-flight lands and disarms every vehicle."""
     fleetctl_killed_case(px4(3, "tuned"), tmp_path, fly_again=True)
 
 
 # ---------------------------------------------------------------- PX4's default estimator tuning
-def test_fleetctl_killed_mid_flight_px4_failsafe_holds_default_tuning(px4, tmp_path):
-    """COM_OBL_RC_ACT 5: PX4 holds where it was; the test lands the fleet itself."""
-    fleetctl_killed_case(px4(3, **DEFAULT), tmp_path, fly_again=False)
+def test_flock_3_on_default_px4_tuning_ends_safe(px4, tmp_path):
+    """The stress case: missions/flock_3.yaml with PX4's default EKF2 tuning (vehicles drift
+    metres while their estimates do not). The run may end early, but only by a named safety
+    decision or abort (measured: the 7-vehicle quickstart on this tuning aborts with "form-up did
+    not converge"), then Land, and every vehicle ends disarmed on the ground."""
+    fleet = px4(3, **DEFAULT)
+    f = fly_mission(fleet, MISSIONS / "flock_3.yaml", tmp_path / "out", duration=12, args=["--force"], timeout=240)
+    print(flight_line(f))
+    s = f.summary
+    assert s is not None and "Traceback" not in f.output, f.output[-3000:]
+    assert (f.rc, s["exit"]) in ((0, "success"), (3, "aborted")), f.output[-3000:]
+    what = [e["what"] for e in s["events"]]
+    if f.rc == 3:  # a safety policy (named breach) or an abort (e.g. a form-up that does not converge)
+        why = "policy" if "policy" in what else "abort"
+        assert s["message"] and why in what and what.index(why) < what.index("landing"), (s["message"], what)
+    assert s["lost_vehicles"] == [] and "landed and disarmed" in what, what[-10:]
+    assert_ended_disarmed(f.out / "flight.tlog", [1, 2, 3])
+    ok, state = observe_safe(fleet, range(3), 10.0)
+    assert ok, state
 
 
 def test_px4_instance_killed_mid_flight_watchdog_and_hold_all(px4, tmp_path):
