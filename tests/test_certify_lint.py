@@ -139,9 +139,9 @@ CLEAN = ["directed_flock_12", "directed_flock_equal_radii", "directed_flock_hete
          "ex3_1_digraph_consensus", "ex3_2_digraph_leader", "ex3_3_digraph_leader_circle",
          "ex3_4_digraph_accel_leader", "flock_3", "formation_6", "mixed_flock_6", "patrol_6"]
 #: findings on shipped missions, reported, not silenced: the thesis's examples are at its own scale
-#: (r = 5 / 3, ε = 1 / 0.5 m: a GPS-grade estimate cannot hold their bands; Examples 4.1-4.4 ask
-#: for û_i/m_i = 5.4 m/s² > PX4's 5 m/s²); flock_12's twelve informed agents settle closer than its
-#: min_separation (the ideal model reaches 0.58 m in 600 s)
+#: (Examples 3.5-3.7: ε = 1 m; 4.1-4.4: d = 1 m, ε = 0.1 m; a GPS-grade estimate cannot hold
+#: them, and 4.1-4.4 ask for û_i/m_i up to 35 m/s² > PX4's 5 m/s²); flock_12's twelve informed
+#: agents settle closer than its min_separation (the ideal model reaches 0.58 m in 600 s)
 KNOWN = {"ex3_5_proximity_consensus": ["estimate_error"], "ex3_6_proximity_leader": ["estimate_error"],
          "ex3_7_proximity_accel_leader": ["estimate_error"], "flock_12": ["informed_collapse"],
          **{f"ex4_{k}": ["estimate_error", "estimate_error", "input_authority"]
