@@ -151,7 +151,7 @@ def test_a_stiff_law_is_integrated_in_substeps_that_resolve_it():
     assert s["energy_increase_max"] < 1e-12 * s["energy_initial"]  # RK4 at hω ≤ 1 dissipates, never pumps
     # the same law without a rate bound: RK4 at hω = 10 amplifies by |R(10i)| ≈ 400 per step
     blown = simulate(mis, controller=Spring(m, k=1e4, r=0.1), state=_state(p0, v0), check=_no_check).summary
-    assert blown["substeps"] == 0 and blown["energy_final"] > 1e40 * blown["energy_initial"]
+    assert "substeps" not in blown and blown["energy_final"] > 1e40 * blown["energy_initial"]
 
 
 def test_a_step_that_ends_stiffer_than_it_starts_is_taken_again_in_substeps():

@@ -178,9 +178,10 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
         (keys :data:`~fleetctl.sim.summary.SIM_KEYS`; README "summary.json fields"), built by
         :func:`~fleetctl.sim.summary.build_summary` from the figures this loop feeds a
         :class:`~fleetctl.sim.summary.SummaryAccumulator` at every step (σ_i and
-        ``goal_reached_t`` at the recording stride), plus ``substeps`` (RK4 sub-steps taken
-        beyond one per step where the law is stiff, see the module docstring) and, for
-        ``flocking-directed``, the Section 4.2 extras of :func:`fleetctl.theory.directed.directed_summary`.
+        ``goal_reached_t`` at the recording stride), plus, for laws that bound their fastest
+        mode (``ctrl.step_rate``), ``substeps`` (RK4 sub-steps taken beyond one per step, see
+        the module docstring) and, for ``flocking-directed``, the Section 4.2 extras of
+        :func:`fleetctl.theory.directed.directed_summary`.
         ``theorem_conditions`` is null with ``check=False``.
     """
     wall0 = time.perf_counter()
@@ -218,6 +219,7 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
     lv_rec = np.empty((T, n)) if has_leader else None
 
     substeps = 0
+    stiff = False  # the law gave a rate bound (ctrl.step_rate) at some step
 
     def accel(t, p, v, a_prev, topo):
         """(u_raw, acceleration) at a stage: u from the law, clamped as last guard."""
@@ -286,6 +288,7 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
         if rate is None:
             p, v, clamped = rk4(accel, t, h, p, v, a1, c1, a_prev, topo)
         else:
+            stiff = True
             done = advance(ctrl, accel, t, h, p, v, a1, c1, a_prev, topo, rate)
             if done is None:
                 raise SimulationDiverged(
@@ -339,7 +342,8 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
         p=p, v=v, leader=ctrl.leader(T_end), theorem=theorem,
         # when the mission's goal (if any) would have ended a flight, at the recording stride
         goal_reached_t=_goal_time(mission, t_rec, p_rec, v_rec, lv_rec))
-    extras = {"substeps": int(substeps)}  # sim only: RK4 sub-steps beyond one per step (module docstring)
+    # sim only, for laws that bound their fastest mode: RK4 sub-steps beyond one per step
+    extras = {"substeps": int(substeps)} if stiff else {}
     if mission.model.law == "flocking-directed":  # Section 4.2 extras: γ̃, α(t), energy series, drift
         extras.update(directed_summary(SimpleNamespace(t=t_rec, p=p_rec, v=v_rec, energy=e_rec), mission))
     summary = build_summary(mission, acc.totals(), wall_s=time.perf_counter() - wall0, **summary_args).to_dict()
