@@ -92,8 +92,8 @@ class BatchSizer:
     """Trials per Dask task, from the measured cost of the trials finished so far.
 
     ``fixed`` (``--chunk``): always that many. Otherwise the first batches (before any has been
-    measured) hold ``first`` trials; then a batch holds ``target_s`` of work at the mean measured
-    cost per trial, and at most 1/``tail`` of the trials not yet handed out per worker slot, so
+    measured) hold ``first`` trials; then a batch holds ``target_s`` CPU seconds of work at the mean
+    measured CPU cost per trial, and at most 1/``tail`` of the trials not yet handed out per worker slot, so
     that batches shrink towards the end and the workers finish together. Always 1..``cap``.
     """
 
@@ -104,7 +104,7 @@ class BatchSizer:
         self.busy_s = 0.0
 
     def observe(self, n: int, busy_s: float) -> None:
-        """A batch of ``n`` trials took ``busy_s`` seconds of trial work."""
+        """A batch of ``n`` trials took ``busy_s`` CPU seconds of trial work."""
         self.trials += n
         self.busy_s += busy_s
 
@@ -190,7 +190,10 @@ def _quiet_dask():
     traceback."""
     import logging
 
-    loggers = [logging.getLogger(n) for n in ("distributed", "tornado")]
+    # Dask's logging config gives some children their own levels (tornado.application: error)
+    names = ["distributed", "tornado"] + [n for n in logging.root.manager.loggerDict
+                                          if n.split(".")[0] in ("distributed", "tornado")]
+    loggers = [logging.getLogger(n) for n in dict.fromkeys(names)]
     levels = [lg.level for lg in loggers]
     for lg in loggers:
         lg.setLevel(logging.CRITICAL + 1)

@@ -176,7 +176,10 @@ _PREPARED: set[str] = set()
 
 def run_batch(work: CampaignWork, trials: list[int]) -> tuple[list[dict], float]:
     """Run trials ``trials`` (indices) of ``work`` in one Dask task; returns their rows and the
-    seconds the trials took [s, wall clock], from which the campaign sizes later batches.
+    CPU seconds the trials took in this thread [s], from which the campaign sizes later batches
+    (CPU, not wall clock: on a machine shared with other jobs a trial's wall time grows with the
+    load while the campaign's per-batch overhead does not shrink, so batches sized by wall time
+    got small exactly when the overhead mattered most).
 
     The first batch a process runs for a campaign first tunes the allocator
     (:func:`tune_allocator`) and warms the engine up (:func:`warm_up`: imports, numba's cache), both
@@ -186,9 +189,9 @@ def run_batch(work: CampaignWork, trials: list[int]) -> tuple[list[dict], float]
         tune_allocator()
         warm_up(work.mission, work.engine)
         _PREPARED.add(work.token)
-    t0 = time.perf_counter()
+    t0 = time.thread_time()
     rows = [work.row(int(k)) for k in trials]
-    return rows, time.perf_counter() - t0
+    return rows, time.thread_time() - t0
 
 
 def warm_up(mission, engine: str) -> None:

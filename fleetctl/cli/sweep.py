@@ -132,7 +132,7 @@ def register(app: typer.Typer) -> None:
         workers: Optional[int] = typer.Option(None, "--workers", help="Local worker processes (default: one per core)."),
         resume: Optional[Path] = typer.Option(None, "--resume", help="Resume the campaign in this directory."),
         seed: Optional[int] = typer.Option(None, "--seed", help="Campaign seed (default: the mission's seed)."),
-        chunk: Optional[int] = typer.Option(None, "--chunk", help="Trials per Dask task (default: automatic, about 0.5 s of measured work per task)."),
+        chunk: Optional[int] = typer.Option(None, "--chunk", help="Trials per Dask task (default: automatic, about 0.5 CPU-seconds of measured work per task)."),
         collision_distance: Optional[float] = typer.Option(None, "--collision-distance", help="Pair distance counted as a collision [m] (default: mission flight.min_separation)."),
         alignment_tol: float = typer.Option(0.05, "--alignment-tol", help="Velocity spread counted as aligned [m/s]."),
         plots: bool = typer.Option(True, "--plots/--no-plots", help="Write figures."),
