@@ -24,7 +24,10 @@ not bias it):
 
 Reports each rate's min / median over the repeats and the ratios to the plain loop, with the
 1-minute load average before every repeat (the machine is shared; a load above the core count
-means the figures understate the engine).
+means the figures understate the engine). Also, for the local clusters, trials per CPU-second
+of all the campaign's processes (client, scheduler, nannies, workers: ``time.process_time`` in
+each) over the plain loop's: the engine's cost per trial, which other jobs on the machine
+change much less than they change wall-clock rates.
 """
 
 from __future__ import annotations
@@ -101,23 +104,40 @@ class _Scheduler:
         shutil.rmtree(self.dir, ignore_errors=True)
 
 
-def _campaign(mission, manifest, **kw) -> tuple[float, list[dict]]:
+def _cpu(client) -> float:
+    """CPU seconds used so far by this process (the client, and a local cluster's scheduler and
+    nannies) plus every worker process of ``client`` (None: this process only)."""
+    own = time.process_time()
+    return own if client is None else own + sum(client.run(time.process_time).values())
+
+
+def _campaign(mission, manifest, **kw) -> tuple[float, list[dict], float | None]:
+    """Rate [trials/s], rows, and trials per CPU-second of all the campaign's processes (local
+    cluster only; None through --scheduler)."""
     out = Path(tempfile.mkdtemp(prefix="bench_sweep_"))
+    client = kw.get("client")
     try:
+        c0 = _cpu(client) if client is not None else None
         t0 = time.perf_counter()
         outcome = run_campaign(out / "c", mission, manifest, **kw)
         wall = time.perf_counter() - t0
+        per_cpu = manifest["trials"] / (_cpu(client) - c0) if client is not None else None
         assert outcome.complete, outcome
-        return manifest["trials"] / wall, _rows(out / "c")
+        return manifest["trials"] / wall, _rows(out / "c"), per_cpu
     finally:
         shutil.rmtree(out, ignore_errors=True)
 
 
-def _plain(work, trials: int) -> float:
+def _plain(work, trials: int, cpu: list | None = None) -> float:
+    """Rate [trials/s] of the plain loop; appends its trials per CPU-second to ``cpu``."""
+    c0 = time.process_time()
     t0 = time.perf_counter()
     for k in range(trials):
         work.row(k)
-    return trials / (time.perf_counter() - t0)
+    wall = time.perf_counter() - t0
+    if cpu is not None:
+        cpu.append(trials / (time.process_time() - c0))
+    return trials / wall
 
 
 def _dask_case(name: str, mission, manifest) -> dict:
@@ -126,15 +146,15 @@ def _dask_case(name: str, mission, manifest) -> dict:
     if name == "scheduler":
         with _Scheduler(2) as addr:
             up = time.perf_counter() - t0
-            cold, rows = _campaign(mission, manifest, scheduler=addr)
-            steady, rows2 = _campaign(mission, manifest, scheduler=addr)
+            cold, rows, _ = _campaign(mission, manifest, scheduler=addr)
+            steady, rows2, cpu = _campaign(mission, manifest, scheduler=addr)
     else:
         with dask_client(None, int(name[0])) as client:
             up = time.perf_counter() - t0
-            cold, rows = _campaign(mission, manifest, client=client)
-            steady, rows2 = _campaign(mission, manifest, client=client)
+            cold, rows, _ = _campaign(mission, manifest, client=client)
+            steady, rows2, cpu = _campaign(mission, manifest, client=client)
     assert rows == rows2
-    return {"up": up, "cold": cold, "steady": steady, "rows": rows}
+    return {"up": up, "cold": cold, "steady": steady, "rows": rows, "cpu": cpu}
 
 
 def main() -> None:
@@ -165,13 +185,15 @@ def main() -> None:
             simulate(mission, seed=work.item(k)[3])
         print(f"plain loop of fleetctl sim (simulate): {args.reference_trials / (time.perf_counter() - t0):.2f} trials/s")
     rates: dict[str, list[float]] = {"plain": []}
+    plain_cpu: list[float] = []
+    cpu: dict[str, list[float]] = {}
     ratios: dict[str, list[float]] = {}
     reference_rows = None
     for rep in range(args.repeat):
         load = os.getloadavg()[0]
-        before = _plain(work, args.trials)
+        before = _plain(work, args.trials, plain_cpu)
         res = {c: _dask_case(c, mission, manifest) for c in cases}
-        after = _plain(work, args.trials)
+        after = _plain(work, args.trials, plain_cpu)
         plain = 0.5 * (before + after)
         rates["plain"] += [before, after]
         line = [f"repeat {rep + 1} (load {load:.2f}): plain {before:.1f} / {after:.1f}"]
@@ -183,6 +205,8 @@ def main() -> None:
                 rates.setdefault(f"{c} {kind}", []).append(r[kind])
                 ratios.setdefault(f"{c} {kind}", []).append(r[kind] / plain)
             rates.setdefault(f"{c} start s", []).append(r["up"])
+            if r["cpu"] is not None:
+                cpu.setdefault(c, []).append(r["cpu"] / statistics.mean(plain_cpu[-2:]))
             line.append(f"{c} {r['steady']:.1f} steady ({r['steady'] / plain:.2f}x), "
                         f"{r['cold']:.1f} cold, start {r['up']:.1f} s")
         print(";  ".join(line), flush=True)
@@ -198,6 +222,10 @@ def main() -> None:
             k = f"{c} {kind}"
             print(f"{'dask ' + k:44s} {mm(rates[k], '{:.1f}')} trials/s;  / plain: {mm(ratios[k], '{:.3f}')}")
         print(f"{'dask ' + c + ' cluster start':44s} {mm(rates[c + ' start s'], '{:.2f}')} s")
+    print(f"{'plain loop, trials per CPU-second':44s} {mm(plain_cpu, '{:.1f}')}")
+    for c, xs in cpu.items():
+        print(f"{'dask ' + c + ' steady, per CPU-second / plain':44s} {mm(xs, '{:.3f}')}  "
+              f"(all the campaign's processes: client, scheduler, nannies, workers)")
 
 
 if __name__ == "__main__":
