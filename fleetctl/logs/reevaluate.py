@@ -13,8 +13,12 @@ that was sent, u_sent:
 - from a tlog only: a tick is a burst of SET_POSITION_TARGET_LOCAL_NED (one per vehicle); the
   state is each vehicle's latest LOCAL_POSITION_NED before the burst, in the mission frame
   (origins as in :mod:`fleetctl.logs.tlog_source`), and u_sent = m_i · (acceleration
-  feed-forward of the setpoint, first n ENU components). Telemetry is float32 and origins are
-  estimated, so expect small but non-zero differences.
+  feed-forward of the setpoint, first n ENU components, minus the drag compensation ``run``
+  added to it: k·v_sp with the velocity setpoint on the wire in velocity mode, k·v with the
+  telemetry velocity in acceleration mode; k = ``flight.drag_coefficient``,
+  :mod:`fleetctl.runtime.shaping`). Telemetry is float32, origins are estimated, and run's
+  state filter and error compensation moved v and v_sp by a little, so expect small but
+  non-zero differences.
 
 Reported per vehicle: max and RMS over ticks of ||u_law,i − u_sent,i|| [N], and the same
 relative to the max ||u_sent,i||. Ticks where a vehicle is not alive, or where the fleet
@@ -168,6 +172,9 @@ class TlogReevaluator:
         self.ok_size = mission.n_agents == self.N
         self.ctrl = _controller(mission) if self.ok_size else None
         self.mass = np.asarray(mission.mass, float)
+        flight = mission.model.flight
+        self.drag = float(flight.drag_coefficient)
+        self.velocity_mode = flight.setpoint_mode == "velocity"
         b = self.ctrl.input_bounds if self.ctrl is not None else None
         self.bounds = None if b is None else np.asarray(b, float)
         self.cmp = _Compare(self.N)
@@ -211,8 +218,10 @@ class TlogReevaluator:
             if g is None:
                 P, V = snapshot(t)
                 g = self.pending = {"t": t, "P": P, "V": V, "sent": np.full((self.N, 3), np.nan),
+                                    "vsp": np.full((self.N, 3), np.nan),
                                     "have": np.zeros(self.N, bool), "t_last": t}
             g["sent"][i] = r["a"]
+            g["vsp"][i] = r["v"]
             g["have"][i] = True
             g["t_last"] = t
             if g["have"].all():
@@ -235,6 +244,10 @@ class TlogReevaluator:
             self.t_mission0 = g["t"]
         t = g["t"] - self.t_mission0
         p, v = g["P"][:, :d].copy(), g["V"][:, :d].copy()
+        if self.drag:
+            # run sent a_i + k·v_cmd (velocity mode) or a_i + k·v (acceleration mode)
+            vd = g["vsp"][:, :d] if self.velocity_mode else v
+            sent = sent - self.drag * np.nan_to_num(vd)
         if self.a_prev is None:
             self.a_prev = np.zeros((self.N, d))
         state = FleetState(t, p, v, self.a_prev)
