@@ -142,7 +142,7 @@ def test_a_stiff_law_is_integrated_in_substeps_that_resolve_it():
     res = simulate(mis, controller=StiffSpring(m, k=1e4, r=0.1), state=_state(p0, v0), record_every=1,
                    check=_no_check)
     s = res.summary
-    assert s["substeps"] == s["steps"] * (10 - 1)  # ceil(h·ω / 1) = 10 sub-steps per step
+    assert res.substeps == s["steps"] * (10 - 1) and "substeps" not in s  # ceil(h·ω / 1) = 10 sub-steps per step
     # exactly 10 RK4 steps of h/10 per step: the discrete flow of RK4 at hω = 1
     for k in range(1, res.t.size):
         pe, ve = _rk4_oscillator(p0, v0, m, 1e4, 0.01, 10 * k)
@@ -150,8 +150,9 @@ def test_a_stiff_law_is_integrated_in_substeps_that_resolve_it():
         assert np.abs(res.v[k] - ve).max() < 1e-9 * (np.abs(v0).max() + 100 * np.abs(p0).max())
     assert s["energy_increase_max"] < 1e-12 * s["energy_initial"]  # RK4 at hω ≤ 1 dissipates, never pumps
     # the same law without a rate bound: RK4 at hω = 10 amplifies by |R(10i)| ≈ 400 per step
-    blown = simulate(mis, controller=Spring(m, k=1e4, r=0.1), state=_state(p0, v0), check=_no_check).summary
-    assert "substeps" not in blown and blown["energy_final"] > 1e40 * blown["energy_initial"]
+    bres = simulate(mis, controller=Spring(m, k=1e4, r=0.1), state=_state(p0, v0), check=_no_check)
+    blown = bres.summary
+    assert bres.substeps == 0 and blown["energy_final"] > 1e40 * blown["energy_initial"]
 
 
 def test_a_step_that_ends_stiffer_than_it_starts_is_taken_again_in_substeps():
@@ -181,7 +182,7 @@ def test_a_step_that_ends_stiffer_than_it_starts_is_taken_again_in_substeps():
     st = _state([[0.5, 0.0]], [[5.0, 0.0]])
     res = simulate(mis, controller=Wall([1.0]), state=st, check=_no_check)
     s = res.summary
-    assert s["steps"] == 50 and s["substeps"] > 0
+    assert s["steps"] == 50 and res.substeps > 0
     assert s["energy_increase_max"] <= 1e-6 * s["energy_initial"]
     # RK4 at h·rate ≤ 1 dissipates a little where the exact flow conserves (here 3.5 %)
     assert s["energy_final"] == pytest.approx(s["energy_initial"], rel=0.05)

@@ -16,10 +16,11 @@ Integration scheme (one step of length h = dt, the last step shortened to end at
    law gives a bound on its fastest mode (``ctrl.step_rate``: consensus-proximity, whose APF
    (3.31) stiffens like 2ψ̂³/r⁴ near s = r), the step is taken in k equal RK4 sub-steps, still
    under the step's topology, with h/k·rate ≤ 1 at the start, at the stage states and at the end
-   of every sub-step (a sub-step that reaches a stiffer state is taken again with more); ``substeps`` counts the
-   extra ones. Without them a dt that suits ψ̂ = 100 does not resolve a large ψ̂: Example 3.6's
-   fleet with ψ̂ = 1710 at dt = 0.01 had its energy rise by 40 and 64 within one topology in 10 s
-   on two box draws (the exact flow has V̇ ≤ 0 there), and never with sub-steps (2-3 extra);
+   of every sub-step (a sub-step that reaches a stiffer state is taken again with more);
+   ``SimResult.substeps`` counts the extra ones. Without them a dt that suits ψ̂ = 100 does not
+   resolve a large ψ̂: Example 3.6's fleet with ψ̂ = 1710 at dt = 0.01 had its energy rise by
+   40 and 64 within one topology in 10 s on two box draws (the exact flow has V̇ ≤ 0 there),
+   and never with sub-steps (2-3 extra);
 3. last guard: where the mission has input bounds û_i, every stage input is clamped to
    ‖u_i‖ ≤ û_i. A step in which any stage needed the clamp counts in ``clamp_engaged_steps``;
    for the flocking laws under their theorem conditions it must stay 0.
@@ -88,6 +89,8 @@ class SimResult:
         n_draws: draws the initial state took.
         record_every: recording stride in steps.
         summary: dict, see :func:`simulate`.
+        substeps: RK4 sub-steps taken beyond one per step where the law bounds its fastest mode
+            (module docstring); not a summary key (run's summary has the same keys as sim's).
     """
 
     t: np.ndarray
@@ -107,6 +110,7 @@ class SimResult:
     record_every: int
     summary: dict = field(default_factory=dict)
     mission: Any = None
+    substeps: int = 0
 
 
 def auto_record_every(steps: int, n_agents: int, dim: int) -> int:
@@ -178,10 +182,8 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
         (keys :data:`~fleetctl.sim.summary.SIM_KEYS`; README "summary.json fields"), built by
         :func:`~fleetctl.sim.summary.build_summary` from the figures this loop feeds a
         :class:`~fleetctl.sim.summary.SummaryAccumulator` at every step (σ_i and
-        ``goal_reached_t`` at the recording stride), plus, for laws that bound their fastest
-        mode (``ctrl.step_rate``), ``substeps`` (RK4 sub-steps taken beyond one per step, see
-        the module docstring) and, for ``flocking-directed``, the Section 4.2 extras of
-        :func:`fleetctl.theory.directed.directed_summary`.
+        ``goal_reached_t`` at the recording stride), plus, for ``flocking-directed``, the Section
+        4.2 extras of :func:`fleetctl.theory.directed.directed_summary`.
         ``theorem_conditions`` is null with ``check=False``.
     """
     wall0 = time.perf_counter()
@@ -219,7 +221,6 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
     lv_rec = np.empty((T, n)) if has_leader else None
 
     substeps = 0
-    stiff = False  # the law gave a rate bound (ctrl.step_rate) at some step
 
     def accel(t, p, v, a_prev, topo):
         """(u_raw, acceleration) at a stage: u from the law, clamped as last guard."""
@@ -288,7 +289,6 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
         if rate is None:
             p, v, clamped = rk4(accel, t, h, p, v, a1, c1, a_prev, topo)
         else:
-            stiff = True
             done = advance(ctrl, accel, t, h, p, v, a1, c1, a_prev, topo, rate)
             if done is None:
                 raise SimulationDiverged(
@@ -342,8 +342,7 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
         p=p, v=v, leader=ctrl.leader(T_end), theorem=theorem,
         # when the mission's goal (if any) would have ended a flight, at the recording stride
         goal_reached_t=_goal_time(mission, t_rec, p_rec, v_rec, lv_rec))
-    # sim only, for laws that bound their fastest mode: RK4 sub-steps beyond one per step
-    extras = {"substeps": int(substeps)} if stiff else {}
+    extras = {}
     if mission.model.law == "flocking-directed":  # Section 4.2 extras: γ̃, α(t), energy series, drift
         extras.update(directed_summary(SimpleNamespace(t=t_rec, p=p_rec, v=v_rec, energy=e_rec), mission))
     summary = build_summary(mission, acc.totals(), wall_s=time.perf_counter() - wall0, **summary_args).to_dict()
@@ -354,7 +353,7 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
         edges_initial=edges_initial,
         edges_final=np.vstack([topo.neighbours.src, topo.neighbours.dst]).astype(np.int64),
         initial_state=state, n_draws=int(n_draws), record_every=k_rec, summary=summary,
-        mission=mission)
+        mission=mission, substeps=int(substeps))
 
 
 def _goal_time(mission, t, p, v, leader_v):
