@@ -19,6 +19,11 @@ simulated clock, emit due telemetry every ``1/net_hz`` s of sim time (several MA
 per datagram, as PX4 does), flush. The loop sleeps to keep sim time = ``speed`` x wall time; if
 the machine cannot keep up, sim time runs slower (``real_time_factor`` reports it) and every
 timestamp stays on the sim clock.
+
+Why this module is longer than the project's ~400-line guide: :class:`MockFleet` owns the one
+loop thread and everything it steps in order (physics banks, autopilots, endpoints, fault
+injection, the snapshot the telemetry encoders read); the physics, autopilot and endpoint code
+are their own packages, what stays here is the shared state and its schedule.
 """
 
 from __future__ import annotations

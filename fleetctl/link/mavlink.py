@@ -23,6 +23,12 @@
 
 Setpoints are SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_LOCAL_NED (each vehicle's own local
 frame, NED, m, m/s, m/s²; acceleration gravity-compensated as PX4 expects).
+
+Why this module is longer than the project's ~400-line guide: :class:`MavlinkFleetLink` is one
+stateful object (the sockets, the per-vehicle telemetry table, pending commands and their ACKs,
+stream requests, signing) whose methods all share that state; the parts that need none of it
+(stream rates, command attempts, packing SET_POSITION_TARGET_LOCAL_NED, the ground-truth decode)
+are module functions already.
 """
 
 from __future__ import annotations

@@ -10,6 +10,10 @@ into payload records (see ``packer.Layout``) for a subset of vehicles ``rows``. 
 wire are MAVLink's: positions m (local NED, relative to each vehicle's own origin), lat/lon
 degE7, altitudes mm, GLOBAL_POSITION_INT velocities cm/s, angles rad (ATTITUDE) or cdeg
 (headings), time_boot_ms on the simulated clock.
+
+Why this module is longer than the project's ~400-line guide: one small encoder per MAVLink
+message PX4 streams (about 20 of them, each 8-30 lines of field mapping), kept beside the rate
+table that names them.
 """
 
 from __future__ import annotations

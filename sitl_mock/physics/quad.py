@@ -34,6 +34,11 @@ Per vehicle and per physics step ``dt`` (250 Hz by default), in this order:
 
 Response time of the inner loop (an acceleration step to 90 % of the command) and the hover
 thrust are measured by ``tests/test_mock_physics.py`` and documented in ``docs/mock_fidelity.md``.
+
+Why this module is longer than the project's ~400-line guide: :func:`quad_step_kernel` is one
+numba kernel (about 300 lines) that steps every vehicle's whole cascade in one compiled loop, in
+the order listed above; splitting it into several compiled functions would split that order
+across files without making any part testable alone (the tests drive :class:`QuadBank`).
 """
 
 from __future__ import annotations
