@@ -52,6 +52,7 @@ CERTIFYING = {
     "ex4_1_flocking": [], "ex4_2_flocking_leader": [], "ex4_3_flocking_obstacles": [], "ex4_4_leader_obstacles": [],
     "flock_12": ["agents.input_bound"],
     "flock_3": ["agents.input_bound", "leader.velocity", "agents.initial.velocity"],
+    "leader_flock_5": ["agents.input_bound", "leader.velocity", "agents.initial.velocity"],
     "patrol_6": [],
 }
 FIXES = [(stem, p) for stem, ps in CERTIFYING.items() for p in ps]
