@@ -137,7 +137,8 @@ def test_leader_too_fast():
 #: shipped missions the lint must stay silent on (they fly cleanly in the ideal model)
 CLEAN = ["directed_flock_12", "directed_flock_equal_radii", "directed_flock_heterogeneous",
          "ex3_1_digraph_consensus", "ex3_2_digraph_leader", "ex3_3_digraph_leader_circle",
-         "ex3_4_digraph_accel_leader", "flock_3", "formation_6", "mixed_flock_6", "patrol_6"]
+         "ex3_4_digraph_accel_leader", "flock_3", "formation_6", "leader_flock_5", "mixed_flock_6", "patrol_6",
+         "quickstart"]
 #: findings on shipped missions, reported, not silenced: the thesis's examples are at its own scale
 #: (Examples 3.5-3.7: ε = 1 m; 4.1-4.4: d = 1 m, ε = 0.1 m; a GPS-grade estimate cannot hold
 #: them, and 4.1-4.4 ask for û_i/m_i up to 35 m/s² > PX4's 5 m/s²); flock_12's twelve informed
@@ -146,9 +147,9 @@ KNOWN = {"ex3_5_proximity_consensus": ["estimate_error"], "ex3_6_proximity_leade
          "ex3_7_proximity_accel_leader": ["estimate_error"], "flock_12": ["informed_collapse"],
          **{f"ex4_{k}": ["estimate_error", "estimate_error", "input_authority"]
             for k in ("1_flocking", "2_flocking_leader", "3_flocking_obstacles", "4_leader_obstacles")}}
-#: being redesigned elsewhere for PX4-grade estimates (quickstart today: its 1 m spacing and band
-#: are below 2σ_rel of a 0.5 m estimate); not asserted here until that lands
-REDESIGNED = {"quickstart", "leader_flock_5"}
+#: none left: the quick start (4 m spacing) and leader_flock_5 (6 m) were redesigned for GPS-grade
+#: estimates and are in CLEAN
+REDESIGNED: set = set()
 
 
 @pytest.mark.parametrize("name", CLEAN)
