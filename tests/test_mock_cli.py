@@ -35,8 +35,11 @@ def test_cli_runs_prints_vehicle_lines_and_stops_on_sigint():
             ["vehicle", "0:", "sysid", "1"], ["vehicle", "1:", "sysid", "2"], ["vehicle", "2:", "sysid", "3"]]
         assert "rover" in lines[2] and "quadrotor" in lines[0]
         assert f"127.0.0.1:{c.api_base_port + 1}" in lines[1] and str(c.gcs_port) in lines[1]
-        with GroundStation(c.api_base_port + 2, target=3) as gs:  # the rover really is there
-            hb = gs.wait_heartbeat(15)
+        # the rover really is there; 60 s: in a fresh checkout the mock compiles its numba
+        # kernels (physics, estimator) before its loop sends the first HEARTBEAT, which took
+        # over 15 s with the rest of the suite on both cores
+        with GroundStation(c.api_base_port + 2, target=3) as gs:
+            hb = gs.wait_heartbeat(60)
             assert hb is not None and hb.type == 10
         status = p.stdout.readline()
         assert status.startswith("t=") and "armed=0/3" in status  # plain status line (not a TTY)
