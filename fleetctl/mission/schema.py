@@ -314,6 +314,41 @@ class Flight(_Strict):
     estimator: Literal["tuned", "px4-default", "ideal"] | None = None
 
 
+class Network(_Strict):
+    """The radio that carries neighbour states between vehicles (decentralised flight, and the
+    ideal simulator's communication model). Every vehicle broadcasts its state at ``rate_hz``;
+    a broadcast reaches vehicle i only if the sender is within ``range`` of i (true positions),
+    after ``latency_ms`` ± ``jitter_ms`` (uniform), unless lost (probability ``loss``, per
+    message and receiver, independent). The thesis's proximity graph assumes range ≥ r_i,
+    zero latency and no loss.
+
+    Attributes:
+        range: communication range [m]; default: unlimited (the sensing radius then decides
+            who is a neighbour, as in the thesis).
+        latency_ms: mean one-way delay [ms]. Default 0.
+        jitter_ms: delay spread, uniform in ±jitter [ms]. Default 0.
+        loss: probability a message is lost, 0 <= loss < 1. Default 0.
+        rate_hz: broadcast rate per vehicle [Hz]; default: the outer-loop rate
+            (``flight.rate_hz``; in ``sim`` every step).
+        bandwidth_bps: optional limit per channel [bit/s]; messages over it are dropped.
+        neighbour_timeout_s: a neighbour not heard for this long is gone [s]. Default 0.5.
+    """
+
+    range: float | None = Field(None, gt=0)
+    latency_ms: float = Field(0.0, ge=0)
+    jitter_ms: float = Field(0.0, ge=0)
+    loss: float = Field(0.0, ge=0, lt=1)
+    rate_hz: float | None = Field(None, gt=0, le=200)
+    bandwidth_bps: float | None = Field(None, gt=0)
+    neighbour_timeout_s: float = Field(0.5, gt=0)
+
+    @model_validator(mode="after")
+    def _jitter(self):
+        if self.jitter_ms > self.latency_ms:
+            raise ValueError(f"jitter_ms {self.jitter_ms:g} is above latency_ms {self.latency_ms:g} (a delay cannot be negative)")
+        return self
+
+
 class MissionModel(_Strict):
     """The whole mission file. See README "Mission format".
 
@@ -338,3 +373,4 @@ class MissionModel(_Strict):
     potential: Potential = Potential()
     goal: Goal | None = None
     flight: Flight = Flight()
+    network: Network | None = None
