@@ -42,7 +42,6 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import least_squares
 
-EARTH_R = 6371000.0
 AXES = ("N", "E", "D")
 BODY = ("x", "y", "z")    # body axes (FRD) of estimator_sensor_bias
 ACF_LAGS = (0.5, 1.0, 2.0, 5.0, 10.0)   # s, autocorrelation of the errors reported at these lags
@@ -52,19 +51,9 @@ class AnalyseError(Exception):
     pass
 
 
-# ---------------------------------------------------------------------------------------------
-def project(lat_deg, lon_deg, ref_lat_deg, ref_lon_deg):
-    """(lat, lon) deg -> (north, east) m about the reference (PX4's MapProjection::project)."""
-    lat, lon = np.radians(np.asarray(lat_deg, float)), np.radians(np.asarray(lon_deg, float))
-    rlat, rlon = math.radians(ref_lat_deg), math.radians(ref_lon_deg)
-    cdl = np.cos(lon - rlon)
-    arg = np.clip(math.sin(rlat) * np.sin(lat) + math.cos(rlat) * np.cos(lat) * cdl, -1.0, 1.0)
-    c = np.arccos(arg)
-    small = np.abs(c) < 1e-12
-    k = np.where(small, 1.0, c / np.where(small, 1.0, np.sin(c)))
-    x = k * (math.cos(rlat) * np.sin(lat) - math.sin(rlat) * np.cos(lat) * cdl) * EARTH_R
-    y = k * np.cos(lat) * np.sin(lon - rlon) * EARTH_R
-    return x, y
+# geodesy: the recorder's (PX4's MapProjection), so that recordings and analysis agree
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))  # record.py beside this file, however it is loaded
+from record import project  # noqa: E402
 
 
 @dataclass

@@ -63,7 +63,9 @@ import numpy as np
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
-PX4_SITL = os.environ.get("PX4_SITL_DIR", "/work/shared/px4-sitl")
+# PX4 SITL beside the checkout (../shared/px4-sitl), as the tests and fly.py find it
+PX4_SITL = os.environ.get("FLEETCTL_PX4_SITL") or os.environ.get("PX4_SITL_DIR") or os.path.join(
+    os.path.dirname(os.path.abspath(__file__)), "..", "..", "..", "shared", "px4-sitl")
 PX4_COMMIT = "a70a5583931d3294018417afe59dfa3b0e23b07d"
 GCS_SYSID, GCS_COMPID = 245, 190
 EARTH_R = 6371000.0  # m, PX4's CONSTANTS_RADIUS_OF_EARTH (MapProjection)
@@ -810,7 +812,7 @@ def main(argv=None) -> int:
               file=sys.stderr)
         return 2
     if not os.access(os.path.join(PX4_SITL, "start"), os.X_OK):
-        print(f"record.py: PX4 SITL start script not found in {PX4_SITL} (set PX4_SITL_DIR)", file=sys.stderr)
+        print(f"record.py: PX4 SITL start script not found in {PX4_SITL} (set FLEETCTL_PX4_SITL)", file=sys.stderr)
         return 2
     tmp = None
     if args.workdir is None:
