@@ -234,3 +234,18 @@ def test_telemetry_states_place_the_ground_truth_in_the_mission_frame():
     assert np.all(np.isnan(s.p3_true[1]))
     assert TelemetryStates(link, [k1, k2], np.zeros((2, 3)), None).read(1.1).p3_true is None
     assert TelemetryStates(link, [k2], np.zeros((1, 3)), ref).read(1.1).p3_true is None
+
+
+def test_the_filters_error_model_and_the_mocks_estimator_share_pxs_measured_sigmas():
+    """The outer loop's model of the autopilot's estimate error (ENU) and the mock's EKF2 error
+    profiles (NED) come from the same PX4 SIH hovers: their σ per axis must agree, so that a
+    change to one set of measurements cannot leave the other behind. (The τ differ on purpose:
+    the filter's first-order fits vs the mock's pooled fits with a leak, each module says why.)"""
+    from fleetctl.runtime.states import EstimateErrorModel
+    from sitl_mock.physics.estimator import PROFILES
+
+    ned_to_enu = [1, 0, 2]
+    for name in ("tuned", "px4-default"):
+        fl, mock = EstimateErrorModel.named(name), PROFILES[name]
+        np.testing.assert_allclose(fl.pos_sigma, np.asarray(mock.pos_sigma)[ned_to_enu], err_msg=name)
+        np.testing.assert_allclose(fl.vel_sigma, np.asarray(mock.vel_sigma)[ned_to_enu], err_msg=name)
