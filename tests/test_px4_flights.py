@@ -81,10 +81,9 @@ def test_leader_flock_flies_like_the_ideal_model_on_tuned_px4(px4, tmp_path):
 
 # a formation with offsets on the 3-vehicle tuned fleet the safety tests use (no extra boot):
 # digraph consensus (3.3) on a ring both ways, offsets δ_i on an equilateral triangle of 5 m
-# sides, from a loose triangle at rest; it ends on its goal or at 25 s. Gains half formation_6's:
-# with κ1 = 1, κ2 = 2 on two neighbours (velocity gain 4 s⁻¹ against PX4's lagging velocity
-# loop) formation_6 on tuned PX4 ended its 45 s at a velocity spread of 1.47 m/s, its goal
-# never held (one run; the mock reaches it)
+# sides, from a loose triangle at rest; it ends on its goal or at 25 s. Gains formation_6's
+# (κ1 = 0.5, κ2 = 1): with twice these (velocity gain 4·κ2 s⁻¹ on the ring's fastest mode against
+# PX4's lagging velocity loop) formation_6 on tuned PX4 kept oscillating, its goal never held
 TRIANGLE = {
     "name": "px4-triangle-3", "law": "consensus-digraph", "dim": 2, "duration": 25.0, "dt": 0.02, "seed": 3,
     "agents": {"count": 3, "kind": "quad", "mass": 1.0, "sensing_radius": 10.0,
