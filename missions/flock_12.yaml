@@ -1,6 +1,6 @@
-# Flight: meant for flight (`fleetctl run` on the bundled mock, PX4 SITL) and `fleetctl sim`; 12
-# vehicles: not flown on PX4 SIH in the README table (this machine's PX4 fleets stay at 7 or
-# fewer).
+# Flight: meant for flight (`fleetctl run` on the bundled mock and real 12-vehicle fleets) and
+# `fleetctl sim`; not flown on PX4 SIH: the bundled PX4 SITL starts at most 10 instances (its
+# startup script maps instance ports up to 9), so this mission is checked on the mock only.
 # Realistic flight mission: 12 quadrotors in a 3 × 4 grid at 3 m spacing flocking behind a
 # virtual leader that cruises east at 1 m/s (leader-followers flocking (4.22), Theorem 4.2),
 # for `fleetctl run` (PX4 / bundled sitl_mock) and `fleetctl sim`.

@@ -3,7 +3,8 @@
     python benchmarks/px4/fly.py missions/quickstart.yaml --vehicles 7 --tuning tuned --runs 3 \
         --out OUT [--first 0] [--stagger 3] [--force] [--duration S] [--run-arg=--formup=skip]
     python benchmarks/px4/fly.py MISSION ... --set flight.state_filter=raw --label raw   # a variant
-    python benchmarks/px4/fly.py --table OUT [OUT ...]       # median [min, max] per mission and tuning
+    python benchmarks/px4/fly.py MISSION --mock --tuning tuned --runs 3 --out OUT   # the same on the mock
+    python benchmarks/px4/fly.py --table OUT [OUT ...] [--json FILE]   # median [min, max] per mission and tuning
 
 Boots ``--vehicles`` PX4 SIH instances one at a time (``<px4-sitl>/start 1 OUT/px4/iK K``,
 ``--stagger`` s apart: SIH seeds its noise with a constant, so instances booted at the same
@@ -11,10 +12,14 @@ moment share their noise and their estimate errors; see docs/px4_reference.md), 
 every console says "Ready for takeoff", then flies each mission ``--runs`` times on the same
 fleet (``fleetctl run MISSION --connect px4-sitl:N@14540+FIRST --out OUT/<mission>/rK --live
 plain``; the runs arm at different moments, so each sees another noise realisation), and stops
-the fleet. ``--set PATH=VALUE`` (repeatable; VALUE is YAML) flies a variant of each mission
+the fleet. ``--mock`` flies the bundled mock instead (``fleetctl run`` without ``--connect``, the
+mock's ``--estimator`` set to ``--tuning``, mock seed 100 + run number, so the runs differ as PX4's
+do and repeat per seed); its rows say ``tuning: mock-<tuning>``. ``--set PATH=VALUE`` (repeatable; VALUE is YAML) flies a variant of each mission
 (written to ``OUT/missions/``), e.g. the outer loop with one of its choices switched off.
 Every run's summary.json stays in its directory; ``OUT/runs.jsonl`` gets one line
-per run (the figures of :func:`figures`). ``--table`` prints the per-mission distributions.
+per run (the figures of :func:`figures`). ``--table`` prints the per-mission distributions; ``--json FILE``
+also writes them (per mission and tuning: the runs, their outcome classes and each figure's
+values), the reference the mock-vs-PX4 tests compare the mock with.
 
 PX4 instances use fixed UDP ports and ``/tmp/px4-sock-<i>``: run this where nobody else uses
 the instance range (or in a private network and mount namespace). Never imports sitl_mock.
@@ -121,7 +126,8 @@ def fly(args) -> int:
     out = Path(args.out).resolve()
     out.mkdir(parents=True, exist_ok=True)
     params = dict(p.split("=", 1) for p in args.param)
-    dirs = boot(args.vehicles, args.first, args.tuning, out / "px4", args.stagger, params)
+    dirs = [] if args.mock else boot(args.vehicles, args.first, args.tuning, out / "px4", args.stagger, params)
+    tuning = f"mock-{args.tuning}" if args.mock else args.tuning
     env = dict(os.environ)
     env["PYTHONPATH"] = str(REPO) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     try:
@@ -138,9 +144,13 @@ def fly(args) -> int:
                     m = variant(m0, sets, out, label)
                     sub = f"{name}{'-' + label if label else ''}"
                     rd = out / sub / f"r{k + 1}"
-                    cmd = [sys.executable, "-m", "fleetctl", "run", str(m), "--connect",
-                           f"px4-sitl:{args.vehicles}@{14540 + args.first}", "--out", str(rd), "--live", "plain",
-                           "--wait", "30"]
+                    cmd = [sys.executable, "-m", "fleetctl", "run", str(m), "--out", str(rd), "--live", "plain",
+                           "--wait", "60"]
+                    if args.mock:
+                        cmd += [f"--mock-arg={a}" for a in ("--estimator", args.tuning, "--seed", str(100 + k + 1))]
+                        cmd.append("--no-figures")
+                    else:
+                        cmd += ["--connect", f"px4-sitl:{args.vehicles}@{14540 + args.first}"]
                     if args.force:
                         cmd.append("--force")
                     if args.duration:
@@ -154,7 +164,7 @@ def fly(args) -> int:
                         s = json.loads((rd / "summary.json").read_text())
                     except OSError:
                         s = {"exit": f"no summary (exit {r.returncode})", "message": (r.stderr or "").strip()[-300:]}
-                    row = {"mission": name, "tuning": args.tuning, "run": k + 1, "rc": r.returncode,
+                    row = {"mission": name, "tuning": tuning, "run": k + 1, "rc": r.returncode,
                            "wall_s": round(time.monotonic() - t0, 1), "label": label, **figures(s)}
                     with open(out / "runs.jsonl", "a") as f:
                         f.write(json.dumps(row) + "\n")
@@ -175,7 +185,23 @@ def _dist(xs, fmt="{:.2f}"):
     return f"{fmt.format(med)} [{fmt.format(min(xs))}, {fmt.format(max(xs))}]"
 
 
-def table(paths) -> int:
+def outcome(r: dict) -> str:
+    """A run's outcome class: ``clean`` (exit 0) or the kind of abort (``separation``,
+    ``connectivity``, ``form-up``, ``lost``, ...), from its exit message."""
+    if r.get("rc") == 0:
+        return "clean"
+    msg = (r.get("message") or "").lower()
+    for kind in ("separation", "connectivity", "obstacle", "geofence", "input_bound", "form-up", "lost", "interrupted"):
+        if kind in msg:
+            return kind
+    return "other"
+
+
+FIGURES = ("min_sep", "min_sep_true", "edges_lost", "v_spread", "p_spread", "leader_v_err", "ideal_min_sep",
+           "ideal_edges_lost", "ideal_rms", "rate_hz")
+
+
+def table(paths, json_out=None) -> int:
     """Print the per-mission distributions of the runs in ``paths`` (their ``runs.jsonl``; a
     row's figures are re-read from its summary.json when it is there, so older rows get the
     newer figures). Mock runs can be tabulated too: a ``runs.jsonl`` whose rows name
@@ -212,6 +238,15 @@ def table(paths) -> int:
               f"{sum(1 for r in g if r['connected'])}/{len(g)} | {pair('v_spread', 'ideal_v_spread')} | "
               f"{pair('p_spread', 'ideal_p_spread', '{:.1f}')} | {pair('leader_v_err', 'ideal_leader_v_err')} | "
               f"{_dist([r.get('ideal_rms') for r in g])} | {_dist([r.get('rate_hz') for r in g], '{:.1f}')} | {aborts} |")
+    if json_out:
+        ref = {}
+        for (m, t, lab), g in sorted(groups.items()):
+            ref.setdefault(m, {})[t + (f"/{lab}" if lab else "")] = {
+                "runs": len(g), "outcomes": [outcome(r) for r in g],
+                **{k: [round(r[k], 4) if isinstance(r.get(k), float) else r.get(k) for r in g] for k in FIGURES}}
+        lines = [f' "{m}": {{\n' + ",\n".join(f'  "{t}": {json.dumps(g, sort_keys=True)}' for t, g in d.items()) + "\n }"
+                 for m, d in ref.items()]
+        Path(json_out).write_text("{\n" + ",\n".join(lines) + "\n}\n")
     return 0
 
 
@@ -234,10 +269,12 @@ def main(argv=None) -> int:
     ap.add_argument("--variant", action="append", default=[], metavar="LABEL:PATH=VALUE;...",
                     help="fly this variant too, interleaved run by run with the others")
     ap.add_argument("--label", default="", help="label of this batch in runs.jsonl (e.g. the loop variant)")
+    ap.add_argument("--mock", action="store_true", help="fly the bundled mock (estimator = --tuning) instead of PX4")
     ap.add_argument("--table", nargs="+", metavar="OUT", help="tabulate earlier OUT directories")
+    ap.add_argument("--json", metavar="FILE", help="with --table: write the distributions as JSON too")
     a = ap.parse_args(argv)
     if a.table:
-        return table(a.table)
+        return table(a.table, a.json)
     if not a.missions or not a.out:
         ap.error("give MISSION(s) and --out (or --table OUT ...)")
     return fly(a)
