@@ -26,6 +26,11 @@ MISSIONS = REPO / "missions"
 
 _handed_out: set[int] = set()
 
+# A bundled mock started by `fleetctl run` without --connect takes PX4 SITL's fixed ports when
+# they are free; the PX4 tests boot instances on those ports on another worker at any moment, so
+# the suite's mocks always take a random free range (subprocesses inherit this).
+os.environ["FLEETCTL_MOCK_PORTS"] = "any"
+
 
 def free_udp_ports(n: int = 1, consecutive: bool = False) -> list[int]:
     """Return ``n`` free UDP ports on 127.0.0.1 (consecutive if asked).

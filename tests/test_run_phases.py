@@ -474,3 +474,14 @@ def test_summary_before_the_loop_has_every_key_and_no_figures():
     s = flight_summary(m, wall_s=1.0, theorem=None, flown=None, exit="aborted", message="x", ended_by="goal",
                        vehicle_clock=True, links=[], events=[], ideal=None, last_v3=v3)
     assert s["final_velocity_spread"] == pytest.approx(1.0) and s["clock"] == "vehicle" and s["ended_by"] is None
+
+
+def test_the_bundled_mock_leaves_px4s_ports_alone_when_asked(monkeypatch):
+    """FLEETCTL_MOCK_PORTS=any: never PX4 SITL's layout (14540.., 14550), even when it is free."""
+    from fleetctl.runtime.mockproc import choose_ports
+
+    monkeypatch.setenv("FLEETCTL_MOCK_PORTS", "any")
+    for _ in range(20):
+        lay = choose_ports(7)
+        assert lay["api_base"] >= 20000 and lay["gcs"] != 14550, lay
+        assert len({lay["api_base"], lay["gcs"], lay["local_base"], lay["gcs_local_base"]}) == 4

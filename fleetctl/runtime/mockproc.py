@@ -49,9 +49,13 @@ def _free(ports) -> bool:
 
 
 def choose_ports(n: int) -> dict:
-    """Port layout for n vehicles: {api_base, local_base, gcs, gcs_local_base}, all free now."""
+    """Port layout for n vehicles: {api_base, local_base, gcs, gcs_local_base}, all free now.
+
+    PX4 SITL's layout when it is free (so a ground station on 14550 sees the mock as it would
+    PX4), else a random free range. ``FLEETCTL_MOCK_PORTS=any`` skips PX4's layout: for machines
+    where PX4 SITL instances may start at any moment (the test suite flies both side by side)."""
     px4 = {"api_base": 14540, "local_base": 14580, "gcs": 14550, "gcs_local_base": 18570}
-    if n <= 10 and _free(list(range(14540, 14540 + n)) + list(range(14580, 14580 + n))
+    if n <= 10 and os.environ.get("FLEETCTL_MOCK_PORTS", "").lower() != "any" and _free(list(range(14540, 14540 + n)) + list(range(14580, 14580 + n))
                          + [14550] + list(range(18570, 18570 + n))):
         return px4
     for _ in range(300):
