@@ -18,8 +18,8 @@ do and repeat per seed); its rows say ``tuning: mock-<tuning>``. ``--set PATH=VA
 (written to ``OUT/missions/``), e.g. the outer loop with one of its choices switched off.
 Every run's summary.json stays in its directory; ``OUT/runs.jsonl`` gets one line
 per run (the figures of :func:`figures`). ``--table`` prints the per-mission distributions; ``--json FILE``
-also writes them (per mission and tuning: the runs, their outcome classes and each figure's
-values), the reference the mock-vs-PX4 tests compare the mock with.
+also writes them (per mission and tuning, pooling the runs labelled ``--json-labels``: the runs,
+their outcome classes and each figure's values), the reference the mock-vs-PX4 tests compare the mock with.
 
 PX4 instances use fixed UDP ports and ``/tmp/px4-sock-<i>``: run this where nobody else uses
 the instance range (or in a private network and mount namespace). Never imports sitl_mock.
@@ -201,7 +201,7 @@ FIGURES = ("min_sep", "min_sep_true", "edges_lost", "v_spread", "p_spread", "lea
            "ideal_edges_lost", "ideal_rms", "rate_hz")
 
 
-def table(paths, json_out=None) -> int:
+def table(paths, json_out=None, json_labels=("",)) -> int:
     """Print the per-mission distributions of the runs in ``paths`` (their ``runs.jsonl``; a
     row's figures are re-read from its summary.json when it is there, so older rows get the
     newer figures). Mock runs can be tabulated too: a ``runs.jsonl`` whose rows name
@@ -239,9 +239,12 @@ def table(paths, json_out=None) -> int:
               f"{pair('p_spread', 'ideal_p_spread', '{:.1f}')} | {pair('leader_v_err', 'ideal_leader_v_err')} | "
               f"{_dist([r.get('ideal_rms') for r in g])} | {_dist([r.get('rate_hz') for r in g], '{:.1f}')} | {aborts} |")
     if json_out:
-        ref = {}
-        for (m, t, lab), g in sorted(groups.items()):
-            ref.setdefault(m, {})[t + (f"/{lab}" if lab else "")] = {
+        ref, pooled = {}, {}
+        for (m, t, lab), g in sorted(groups.items()):   # the runs of the loop as shipped, pooled per tuning
+            if lab in json_labels:
+                pooled.setdefault((m, t), []).extend(g)
+        for (m, t), g in sorted(pooled.items()):
+            ref.setdefault(m, {})[t] = {
                 "runs": len(g), "outcomes": [outcome(r) for r in g],
                 **{k: [round(r[k], 4) if isinstance(r.get(k), float) else r.get(k) for r in g] for k in FIGURES}}
         lines = [f' "{m}": {{\n' + ",\n".join(f'  "{t}": {json.dumps(g, sort_keys=True)}' for t, g in d.items()) + "\n }"
@@ -272,9 +275,11 @@ def main(argv=None) -> int:
     ap.add_argument("--mock", action="store_true", help="fly the bundled mock (estimator = --tuning) instead of PX4")
     ap.add_argument("--table", nargs="+", metavar="OUT", help="tabulate earlier OUT directories")
     ap.add_argument("--json", metavar="FILE", help="with --table: write the distributions as JSON too")
+    ap.add_argument("--json-labels", nargs="+", default=[""], metavar="LABEL",
+                    help="with --json: the labels of the runs that fly the loop as shipped (default: unlabelled)")
     a = ap.parse_args(argv)
     if a.table:
-        return table(a.table, a.json)
+        return table(a.table, a.json, tuple(a.json_labels))
     if not a.missions or not a.out:
         ap.error("give MISSION(s) and --out (or --table OUT ...)")
     return fly(a)
