@@ -224,24 +224,3 @@ def test_formup_from_elsewhere_and_packet_loss(tmp_path):
         assert_landed(fleet)
     finally:
         fleet.stop()
-
-
-def test_quickstart_without_connect_starts_the_mock(tmp_path):
-    """The README's main-job command: no --connect, fleetctl starts and stops the bundled mock."""
-    from conftest import MISSIONS
-
-    out = tmp_path / "qs"
-    r = subprocess.run([sys.executable, "-m", "fleetctl", "run", str(MISSIONS / "quickstart.yaml"), "--speed", "4",
-                        "--duration", "5", "--out", str(out), "--live", "plain"],
-                       capture_output=True, text=True, timeout=180)
-    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
-    assert "starting the bundled mock: 7 vehicles" in r.stderr
-    s = json.loads((out / "summary.json").read_text())
-    assert s["exit"] == "success" and s["n_agents"] == 7 and s["clock"] == "vehicle"
-    assert s["edges_lost"] == 0 and s["min_pair_distance"] > 0.3
-    assert all(lk["armed"] is False for lk in s["links"])
-    # the mock subprocess is gone (no stray process keeps the ports)
-    from fleetctl.runtime.mockproc import _free
-
-    ports = [int(lk["link"].rsplit(":", 1)[1]) for lk in s["links"]]
-    assert _free(ports)

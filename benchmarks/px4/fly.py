@@ -18,7 +18,7 @@ do and repeat per seed); its rows say ``tuning: mock-<tuning>``. ``--set PATH=VA
 (written to ``OUT/missions/``), e.g. the outer loop with one of its choices switched off.
 Every run's summary.json stays in its directory; ``OUT/runs.jsonl`` gets one line
 per run (the figures of :func:`figures`). ``--table`` prints the per-mission distributions; ``--json FILE``
-also writes them (per mission and tuning, pooling the runs labelled ``--json-labels``: the runs,
+also writes them (per mission and tuning, pooling the runs labelled ``--json-labels`` whose loop held ``--json-min-rate``: the runs,
 their outcome classes and each figure's values), the reference the mock-vs-PX4 tests compare the mock with.
 
 PX4 instances use fixed UDP ports and ``/tmp/px4-sock-<i>``: run this where nobody else uses
@@ -76,8 +76,43 @@ def stop(dirs) -> None:
         subprocess.run([str(PX4_SITL / "stop"), str(d)], capture_output=True)
 
 
-def figures(s: dict) -> dict:
-    """The per-run figures compared across runs (from summary.json)."""
+TAIL_S = 5.0   # s: the spreads' "final" figure is their mean over the flight's last TAIL_S
+
+
+def tail_velocity_spread(run_dir, last_s: float = TAIL_S):
+    """Mean over the flight's last ``last_s`` of the velocity spread 2·max_i ‖v_i − v̄‖ of the
+    loop's states (record.jsonl ticks, alive vehicles) [m/s], or None without ticks. A single
+    final sample of a spread that swings by ±0.15 m/s with the estimates says little; its
+    mean over the last seconds is what runs are compared on."""
+    import numpy as np
+
+    path = Path(run_dir) / "record.jsonl"
+    if not path.exists():
+        return None
+    ticks = []
+    with open(path) as f:
+        for line in f:
+            if '"kind":"tick"' in line.replace(" ", ""):
+                r = json.loads(line)
+                ticks.append((r["t"], r["v"], r.get("alive")))
+    if not ticks:
+        return None
+    t_end = ticks[-1][0]
+    vals = []
+    for t, v, alive in ticks:
+        if t >= t_end - last_s:
+            v = np.asarray(v, float)
+            if alive is not None:
+                v = v[np.asarray(alive, bool)]
+            v = v[np.all(np.isfinite(v), axis=1)]
+            if len(v):
+                vals.append(2.0 * float(np.max(np.linalg.norm(v - v.mean(axis=0), axis=1))))
+    return float(np.mean(vals)) if vals else None
+
+
+def figures(s: dict, run_dir=None) -> dict:
+    """The per-run figures compared across runs (from summary.json, and record.jsonl in
+    ``run_dir`` for the tail means)."""
     ideal = s.get("ideal") or {}
     fl = ideal.get("flown_vs_ideal") or {}
     return {
@@ -87,6 +122,7 @@ def figures(s: dict) -> dict:
         "min_sep_true": s.get("min_true_separation"),
         "edges_lost": s.get("edges_lost"), "connected": s.get("connected_throughout"),
         "v_spread": s.get("final_velocity_spread"), "p_spread": s.get("final_position_spread"),
+        "v_spread_tail": tail_velocity_spread(run_dir) if run_dir is not None else None,
         "leader_v_err": s.get("leader_velocity_error_final"),
         "ideal_rms": ideal.get("distance_rms_m"), "ideal_final": ideal.get("distance_final_m"),
         "ideal_true_rms": ideal.get("true_distance_rms_m"),
@@ -165,7 +201,7 @@ def fly(args) -> int:
                     except OSError:
                         s = {"exit": f"no summary (exit {r.returncode})", "message": (r.stderr or "").strip()[-300:]}
                     row = {"mission": name, "tuning": tuning, "run": k + 1, "rc": r.returncode,
-                           "wall_s": round(time.monotonic() - t0, 1), "label": label, **figures(s)}
+                           "wall_s": round(time.monotonic() - t0, 1), "label": label, **figures(s, rd)}
                     with open(out / "runs.jsonl", "a") as f:
                         f.write(json.dumps(row) + "\n")
                     print(json.dumps(row), flush=True)
@@ -197,11 +233,11 @@ def outcome(r: dict) -> str:
     return "other"
 
 
-FIGURES = ("min_sep", "min_sep_true", "edges_lost", "v_spread", "p_spread", "leader_v_err", "ideal_min_sep",
+FIGURES = ("min_sep", "min_sep_true", "edges_lost", "v_spread", "v_spread_tail", "p_spread", "leader_v_err", "ideal_min_sep",
            "ideal_edges_lost", "ideal_rms", "rate_hz")
 
 
-def table(paths, json_out=None, json_labels=("",)) -> int:
+def table(paths, json_out=None, json_labels=("",), json_min_rate=19.0) -> int:
     """Print the per-mission distributions of the runs in ``paths`` (their ``runs.jsonl``; a
     row's figures are re-read from its summary.json when it is there, so older rows get the
     newer figures). Mock runs can be tabulated too: a ``runs.jsonl`` whose rows name
@@ -216,7 +252,7 @@ def table(paths, json_out=None, json_labels=("",)) -> int:
                 sub = r["mission"] + ("-" + r["label"] if r.get("label") else "")
                 sp = Path(p) / sub / f"r{r['run']}" / "summary.json"
                 if sp.exists():
-                    r.update(figures(json.loads(sp.read_text())))
+                    r.update(figures(json.loads(sp.read_text()), sp.parent))
                 rows.append(r)
     groups: dict = {}
     for r in rows:
@@ -241,8 +277,8 @@ def table(paths, json_out=None, json_labels=("",)) -> int:
     if json_out:
         ref, pooled = {}, {}
         for (m, t, lab), g in sorted(groups.items()):   # the runs of the loop as shipped, pooled per tuning
-            if lab in json_labels:
-                pooled.setdefault((m, t), []).extend(g)
+            if lab in json_labels:   # a run whose loop could not hold its rate measured the machine, not PX4
+                pooled.setdefault((m, t), []).extend(r for r in g if (r.get("rate_hz") or 0) >= json_min_rate)
         for (m, t), g in sorted(pooled.items()):
             ref.setdefault(m, {})[t] = {
                 "runs": len(g), "outcomes": [outcome(r) for r in g],
@@ -277,9 +313,11 @@ def main(argv=None) -> int:
     ap.add_argument("--json", metavar="FILE", help="with --table: write the distributions as JSON too")
     ap.add_argument("--json-labels", nargs="+", default=[""], metavar="LABEL",
                     help="with --json: the labels of the runs that fly the loop as shipped (default: unlabelled)")
+    ap.add_argument("--json-min-rate", type=float, default=19.0, metavar="HZ",
+                    help="with --json: only runs whose outer loop held this mean rate (a starved loop measures the machine)")
     a = ap.parse_args(argv)
     if a.table:
-        return table(a.table, a.json, tuple(a.json_labels))
+        return table(a.table, a.json, tuple(a.json_labels), a.json_min_rate)
     if not a.missions or not a.out:
         ap.error("give MISSION(s) and --out (or --table OUT ...)")
     return fly(a)
