@@ -65,6 +65,11 @@ class Topology:
         skin: candidate-list margin [m].
         fixed: True for a fixed digraph (Section 3.1): updates never change it.
         common: True for a common sensing radius (undirected graph, see ``n_pairs``).
+        received: None (the thesis: every receiver uses its neighbours' true current states), or
+            ``(p_j, v_j, a_j)``, each (E, n) [m, m/s, m/s²] (``a_j`` may be None): the state of
+            edge k's sender as its receiver ``dst[k]`` last received it over the radio (a
+            communication model, :mod:`fleetctl.sim.network`); the laws then use these instead
+            of ``p[src]``, ``v[src]``, ``a[src]``.
     """
 
     neighbours: Neighbours
@@ -78,6 +83,7 @@ class Topology:
     skin: float = 0.0
     fixed: bool = False
     common: bool = False
+    received: tuple | None = None
 
     @property
     def n_pairs(self) -> int | None:

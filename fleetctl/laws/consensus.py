@@ -10,6 +10,10 @@ Shapes and conventions (all functions):
     leader: :class:`fleetctl.state.LeaderState` (p_0, v_0, a_0 = v̇_0 = f(t, p_0, v_0)) or None.
     offsets: (N, n) desired positions δ_i [m] (δ_ij = δ_i − δ_j, δ_i0 = δ_i, i.e. δ_0 = 0).
     returns u: (N, n) inputs [N] (forces: acceleration = u_i / m_i).
+    pj, vj, aj: optional (E, n) per-edge neighbour states: edge k's sender's position, velocity,
+        acceleration as its receiver ``dst[k]`` knows them (e.g. last received over a radio,
+        :mod:`fleetctl.sim.network`), used instead of p[src], v[src], a[src]; None (default):
+        the true current states, as in the thesis.
 
 Every per-agent input is a sum of per-edge terms over the agent's in-neighbours plus, for
 informed agents, a leader term, so agent i's input depends only on its own state, its
@@ -45,7 +49,8 @@ def _leader_diff(p, v, leader, offsets=None):
 # ---------------------------------------------------------------- Section 3.1: fixed digraphs
 
 
-def consensus_digraph(p, v, src, dst, weight, kappa1: float, kappa2: float, offsets=None, h=None, leader=None):
+def consensus_digraph(p, v, src, dst, weight, kappa1: float, kappa2: float, offsets=None, h=None, leader=None,
+                      pj=None, vj=None):
     """Consensus on a fixed digraph: leaderless (3.3) or leader at constant velocity (3.16)-(3.17).
 
     u_i = −κ1 Σ_j a_ij (p_ij − δ_ij) − κ2 Σ_j a_ij v_ij − h_i (κ1 (p_i0 − δ_i0) + κ2 v_i0).
@@ -58,8 +63,12 @@ def consensus_digraph(p, v, src, dst, weight, kappa1: float, kappa2: float, offs
     N = p.shape[0]
     po = p if offsets is None else p - np.asarray(offsets, float)
     w = np.asarray(weight, float)[:, None]
-    dp = po[dst] - po[src]
-    dv = v[dst] - v[src]
+    if pj is None:
+        dp = po[dst] - po[src]
+        dv = v[dst] - v[src]
+    else:
+        dp = po[dst] - (pj if offsets is None else pj - np.asarray(offsets, float)[src])
+        dv = v[dst] - vj
     u = -kappa1 * edge_sum(dst, w * dp, N) - kappa2 * edge_sum(dst, w * dv, N)
     if leader is not None and h is not None:
         ep, ev = _leader_diff(po, v, leader)
@@ -67,7 +76,7 @@ def consensus_digraph(p, v, src, dst, weight, kappa1: float, kappa2: float, offs
     return u
 
 
-def consensus_digraph_accel_terms(p, v, src, dst, weight, mass, kappa1, kappa2, offsets, h, leader):
+def consensus_digraph_accel_terms(p, v, src, dst, weight, mass, kappa1, kappa2, offsets, h, leader, pj=None, vj=None):
     """Explicit part of (3.24)-(3.26): R (N, n) and η (N,) with u_i = (R_i + Σ a_ij v̇_j)/η_i.
 
     R_i = −κ1 Σ a_ij (p_ij − δ_ij) − κ2 Σ a_ij v_ij − h_i (κ1 (p_i0 − δ_i0) + κ2 v_i0 − v̇_0),
@@ -75,7 +84,7 @@ def consensus_digraph_accel_terms(p, v, src, dst, weight, mass, kappa1, kappa2, 
     """
     N = np.asarray(p).shape[0]
     h = np.zeros(N) if h is None else np.asarray(h, float)
-    R = consensus_digraph(p, v, src, dst, weight, kappa1, kappa2, offsets, h, leader)
+    R = consensus_digraph(p, v, src, dst, weight, kappa1, kappa2, offsets, h, leader, pj, vj)
     if leader is not None:
         R = R + h[:, None] * np.asarray(leader.a, float)[None, :]
     eta = (h + np.bincount(dst, weights=np.asarray(weight, float), minlength=N)) / np.asarray(mass, float)
@@ -85,7 +94,8 @@ def consensus_digraph_accel_terms(p, v, src, dst, weight, mass, kappa1, kappa2, 
 # ---------------------------------------------------------------- Section 3.2: proximity graphs
 
 
-def consensus_proximity(p, v, src, dst, weight, apf, h=None, leader=None, kappa1: float = 1.0, kappa2: float = 1.0):
+def consensus_proximity(p, v, src, dst, weight, apf, h=None, leader=None, kappa1: float = 1.0, kappa2: float = 1.0,
+                        pj=None, vj=None):
     """Consensus on a proximity graph with the bounded APF (3.31): leaderless (3.32), or a leader
     at constant velocity (3.42)-(3.43):
 
@@ -98,9 +108,9 @@ def consensus_proximity(p, v, src, dst, weight, apf, h=None, leader=None, kappa1
     p = np.asarray(p, float)
     v = np.asarray(v, float)
     N = p.shape[0]
-    dp = p[dst] - p[src]
+    dp = p[dst] - (p[src] if pj is None else pj)
     grad = apf.phi_over_s(row_norm(dp))[:, None] * dp
-    dv = v[dst] - v[src]
+    dv = v[dst] - (v[src] if vj is None else vj)
     u = -edge_sum(dst, grad, N) - edge_sum(dst, np.asarray(weight, float)[:, None] * dv, N)
     if leader is not None and h is not None:
         ep, ev = _leader_diff(p, v, leader)
@@ -108,7 +118,8 @@ def consensus_proximity(p, v, src, dst, weight, apf, h=None, leader=None, kappa1
     return u
 
 
-def consensus_proximity_accel_terms(p, v, src, dst, weight, mass, apf, h, leader, kappa1=1.0, kappa2=1.0):
+def consensus_proximity_accel_terms(p, v, src, dst, weight, mass, apf, h, leader, kappa1=1.0, kappa2=1.0,
+                                    pj=None, vj=None):
     """Explicit part of (3.47)-(3.49): R (N, n), η (N,) with u_i = (R_i + Σ a_ij v̇_j)/η_i.
 
     R_i = −Σ ∇_{p_i} ψ(‖p_ij‖) − Σ a_ij v_ij − h_i (κ1 p_i0 + κ2 v_i0 − v̇_0),
@@ -116,7 +127,7 @@ def consensus_proximity_accel_terms(p, v, src, dst, weight, mass, apf, h, leader
     """
     N = np.asarray(p).shape[0]
     h = np.zeros(N) if h is None else np.asarray(h, float)
-    R = consensus_proximity(p, v, src, dst, weight, apf, h, leader, kappa1, kappa2)
+    R = consensus_proximity(p, v, src, dst, weight, apf, h, leader, kappa1, kappa2, pj, vj)
     if leader is not None:
         R = R + h[:, None] * np.asarray(leader.a, float)[None, :]
     eta = (h + np.bincount(dst, weights=np.asarray(weight, float), minlength=N)) / np.asarray(mass, float)
@@ -126,13 +137,16 @@ def consensus_proximity_accel_terms(p, v, src, dst, weight, mass, apf, h, leader
 # ---------------------------------------------------------------- the implicit laws
 
 
-def accel_law_shared(R, eta, src, dst, weight, a_shared):
+def accel_law_shared(R, eta, src, dst, weight, a_shared, aj=None):
     """u_i = (R_i + Σ_j a_ij a_j) / η_i with the accelerations a_j (N, n) [m/s²] shared by the
-    neighbours (Assumption 3.1). An agent with η_i = 0 (no neighbour, not informed) gets u_i = 0."""
+    neighbours (Assumption 3.1), or per edge ``aj`` (E, n) as each receiver last received them.
+    An agent with η_i = 0 (no neighbour, not informed) gets u_i = 0."""
     R = np.asarray(R, float)
     N = R.shape[0]
-    a_shared = np.zeros_like(R) if a_shared is None else np.asarray(a_shared, float)
-    S = edge_sum(dst, np.asarray(weight, float)[:, None] * a_shared[src], N)
+    if aj is None:
+        a_shared = np.zeros_like(R) if a_shared is None else np.asarray(a_shared, float)
+        aj = a_shared[src]
+    S = edge_sum(dst, np.asarray(weight, float)[:, None] * np.asarray(aj, float), N)
     safe = np.where(eta > 0, eta, 1.0)
     return np.where((eta > 0)[:, None], (R + S) / safe[:, None], 0.0)
 
@@ -181,7 +195,7 @@ def accel_law_exact(R, eta, src, dst, weight, mass):
 
 
 def proximity_rate(p, src, dst, weight, mass, apf, h=None, kappa1: float = 1.0, kappa2: float = 1.0,
-                   lhat_min: float | None = None) -> float:
+                   lhat_min: float | None = None, pj=None) -> float:
     """Upper bound [1/s] on |λ| over the eigenvalues λ of the Jacobian of the closed loop
     (3.32)/(3.43) (or (3.49) with ``lhat_min``) at positions p (N, n) over the edges (src, dst).
 
@@ -191,12 +205,12 @@ def proximity_rate(p, src, dst, weight, mass, apf, h=None, kappa1: float = 1.0, 
     with α = x*M⁻¹ᐟ²KM⁻¹ᐟ²x, β the same for D, so |λ| ≤ max(√ρ(M⁻¹K), ρ(M⁻¹D)); ρ is bounded by
     Gershgorin's row sums (1/m_i)(2 Σ_j max(|ψ''|, |φ/s|) + κ1 h_i), (1/m_i)(2 Σ_j a_ij + κ2 h_i).
     For (3.49) the "mass" is L̂ = L + H instead of M (v̇ = L̂⁻¹ R), so ``lhat_min`` = λ_min(L̂)
-    replaces every m_i. ``sim`` divides a step h into sub-steps with h·rate ≤ 1 (RK4 is stable
+    replaces every m_i. ``pj``: per-edge neighbour positions (module docstring). ``sim`` divides a step h into sub-steps with h·rate ≤ 1 (RK4 is stable
     for |hλ| < 2.6 in the left half-plane, and accurate well inside it).
     """
     p = np.asarray(p, float)
     N = p.shape[0]
-    s = row_norm(p[dst] - p[src])
+    s = row_norm(p[dst] - (p[src] if pj is None else pj))
     k = np.maximum(np.abs(apf.dphi(s)), np.abs(apf.phi_over_s(s)))
     h = np.zeros(N) if h is None else np.asarray(h, float)
     ksum = np.bincount(dst, weights=2.0 * k, minlength=N) + kappa1 * h

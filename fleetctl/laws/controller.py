@@ -284,26 +284,38 @@ class Controller:
         return update_topology(topo, state.p)
 
     def inputs(self, state: FleetState, topo: Topology, leader: LeaderState | None = None) -> np.ndarray:
-        """Inputs u (N, n) [N] of the mission's law at ``state`` over ``topo`` (pure)."""
+        """Inputs u (N, n) [N] of the mission's law at ``state`` over ``topo`` (pure).
+
+        With ``topo.received`` (a communication model: each receiver's last received copy of
+        its neighbours' states, per edge) the per-edge terms use those copies instead of the
+        true ``state`` rows of the senders (agent i's own state is always ``state``'s), and the
+        implicit laws (3.24)-(3.26), (3.47)-(3.49) take the neighbours' accelerations from the
+        received copies (the shared form, whatever ``accel_mode``)."""
         nb = topo.neighbours
         p, v = np.asarray(state.p), np.asarray(state.v)
+        rec = topo.received
+        pj, vj, aj = (None, None, None) if rec is None else rec
         if self._leader is not None and leader is None:
             leader = self.leader(state.t)
         if self.law == "consensus-digraph":
             if not self.needs_accelerations:
                 return C.consensus_digraph(p, v, nb.src, nb.dst, nb.weight, self.k1, self.k2, self.offsets,
-                                           self.h if leader is not None else None, leader)
+                                           self.h if leader is not None else None, leader, pj, vj)
             R, eta = C.consensus_digraph_accel_terms(p, v, nb.src, nb.dst, nb.weight, self.mass, self.k1, self.k2,
-                                                     self.offsets, self.h, leader)
-            return self._implicit(R, eta, nb, state)
+                                                     self.offsets, self.h, leader, pj, vj)
+            return self._implicit(R, eta, nb, state, aj=aj, received=rec is not None)
         if self.law == "consensus-proximity":
             w = self.a_ij * nb.weight
             if not self.needs_accelerations:
                 return C.consensus_proximity(p, v, nb.src, nb.dst, w, self.apf, self.h if leader is not None else None,
-                                             leader, self.k1, self.k2)
+                                             leader, self.k1, self.k2, pj, vj)
             R, eta = C.consensus_proximity_accel_terms(p, v, nb.src, nb.dst, w, self.mass, self.apf, self.h, leader,
-                                                       self.k1, self.k2)
-            return self._implicit(R, eta, nb, state, w)
+                                                       self.k1, self.k2, pj, vj)
+            return self._implicit(R, eta, nb, state, w, aj=aj, received=rec is not None)
+        if rec is not None:
+            fp = self.fparams
+            S = F.flocking_pair_sum(p, v, nb.src, nb.dst, fp.apf, fp.vel_gain, fp.vel_scale, None, pj=pj, vj=vj)
+            return F.flocking_inputs(p, v, nb.src, nb.dst, fp, leader, pair_sum=S)
         S = None
         use = self.use_kernels if self.use_kernels is not None else self.n_agents >= KERNEL_MIN_AGENTS
         _K = _flocking_kernels() if use else None
@@ -317,8 +329,10 @@ class Controller:
                                     topo.n_pairs)
         return F.flocking_inputs(p, v, nb.src, nb.dst, self.fparams, leader, pair_sum=S)
 
-    def _implicit(self, R, eta, nb, state, w=None):
+    def _implicit(self, R, eta, nb, state, w=None, aj=None, received=False):
         w = nb.weight if w is None else w
+        if received:
+            return C.accel_law_shared(R, eta, nb.src, nb.dst, w, None, aj)
         if self.accel_mode == "exact":
             return C.accel_law_exact(R, eta, nb.src, nb.dst, w, self.mass)
         return C.accel_law_shared(R, eta, nb.src, nb.dst, w, state.a)
@@ -358,7 +372,8 @@ class Controller:
             lmin = self._lhat_cache[1]
         if lmin is not None and not lmin > 1e-12:
             return None  # L̂ singular (a component without an informed agent): no bound
-        return C.proximity_rate(state.p, nb.src, nb.dst, w, self.mass, self.apf, h, self.k1, self.k2, lmin)
+        pj = None if topo.received is None else topo.received[0]
+        return C.proximity_rate(state.p, nb.src, nb.dst, w, self.mass, self.apf, h, self.k1, self.k2, lmin, pj)
 
     def sigma(self, state: FleetState, topo: Topology):
         """Collision indicators σ_i (4.19) (N,) for law flocking; None for the consensus laws."""

@@ -168,19 +168,31 @@ def design_gains(u_hat, dim: int, apf: FlockingAPF, vel_gain: float, *, h=None, 
     }
 
 
-def flocking_pair_sum(p, v, src, dst, apf: FlockingAPF, vel_gain: float, vel_scale: float, n_pairs: int | None = None):
+def flocking_pair_sum(p, v, src, dst, apf: FlockingAPF, vel_gain: float, vel_scale: float, n_pairs: int | None = None,
+                      pj=None, vj=None):
     """Σ_{j∈N_i} (∇_{p_i} ψ(‖p_ij‖) + ϑ(v_ij)) (N, n): the per-edge part of (4.4) before κ_i.
 
     With ``n_pairs`` = P (an undirected edge list whose edges k and k + P are reverses, as
     :attr:`fleetctl.graph.hysteresis.Topology.n_pairs` guarantees) each pair is evaluated once:
-    the term is antisymmetric (p_ji = −p_ij, v_ji = −v_ij, φ even in p_ij, tanh odd)."""
+    the term is antisymmetric (p_ji = −p_ij, v_ji = −v_ij, φ even in p_ij, tanh odd).
+
+    ``pj``, ``vj`` (E, n): per-edge neighbour states (edge k's sender as its receiver knows it,
+    e.g. last received over a radio) used instead of ``p[src]``, ``v[src]``; the pair shortcut
+    does not apply then (``n_pairs`` must be None)."""
     N = p.shape[0]
-    if n_pairs is not None:
-        src, dst = src[:n_pairs], dst[:n_pairs]
-    dp = p[dst] - p[src]
+    if pj is not None:
+        if n_pairs is not None:
+            raise ValueError("per-edge neighbour states need the full edge list (n_pairs None)")
+        dp = p[dst] - pj
+        dv = v[dst] - vj
+    else:
+        if n_pairs is not None:
+            src, dst = src[:n_pairs], dst[:n_pairs]
+        dp = p[dst] - p[src]
+        dv = v[dst] - v[src]
     s = row_norm(dp)
     g = (apf.phi(s) / np.maximum(s, _TINY))[:, None] * dp
-    g += vel_gain * np.tanh((v[dst] - v[src]) / vel_scale)
+    g += vel_gain * np.tanh(dv / vel_scale)
     if n_pairs is None:
         return edge_sum(dst, g, N)
     return edge_sum(dst, g, N) - edge_sum(src, g, N)

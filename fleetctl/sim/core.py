@@ -45,6 +45,7 @@ from fleetctl.goal import goal_reached_time
 from fleetctl.laws import build_controller
 from fleetctl.laws.obstacles import parse_obstacles
 from fleetctl.mission.sampling import initial_state
+from fleetctl.sim.network import CommModel, ideal_summary, network_active
 from fleetctl.sim.stepping import MAX_SUBSTEPS, advance, rk4
 from fleetctl.sim.summary import SummaryAccumulator, build_summary, graph_directed
 from fleetctl.state import FleetState
@@ -240,13 +241,19 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
     obstacles = parse_obstacles(mission.model.obstacles)
     proximity = mission.model.law != "consensus-digraph"
     k_full = max(k_rec, 20)  # all-pairs distance stride for large proximity fleets
+    # the communication model (fleetctl.sim.network) when the mission's network section changes
+    # what the agents know; its neighbour sets are per receiver, so edges count per direction
+    comm = CommModel(mission, ctrl, seed) if network_active(mission) else None
     # the running summary figures (fleetctl.sim.summary: the definitions every engine shares)
-    acc = SummaryAccumulator(directed=graph_directed(mission))
+    acc = SummaryAccumulator(directed=graph_directed(mission) or comm is not None)
 
     p = np.array(state.p, float)
     v = np.array(state.v, float)
     a_prev = np.zeros_like(p) if state.a is None else np.array(state.a, float)
     topo = ctrl.init_topology(FleetState(t=0.0, p=p, v=v, a=a_prev))
+    if comm is not None:
+        topo = comm.start(FleetState(t=0.0, p=p, v=v, a=a_prev),
+                          fixed=topo.neighbours if mission.model.law == "consensus-digraph" else None)
     edges_initial = np.vstack([topo.neighbours.src, topo.neighbours.dst]).astype(np.int64)
     acc.graph(topo.neighbours)
     switch_times: list[float] = []
@@ -307,7 +314,7 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
         L1 = ctrl.leader(t1)
         # energy at the end of the step, still under the step's topology
         E_end = float(ctrl.energy(st1, topo, L1))
-        new = ctrl.update_topology(topo, st1)
+        new = ctrl.update_topology(topo, st1) if comm is None else comm.update(t1, st1, topo)
         if new is not topo and acc.topology(new.neighbours):  # the edge set changed: a switch
             switch_times.append(t1)
             topo = new
@@ -317,7 +324,7 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
             topo = new
             E = E_end
             acc.energy(E)
-        if N <= _DENSE_MAX or not proximity or (k + 1) % k_full == 0 or k + 1 == steps:
+        if N <= _DENSE_MAX or not proximity or comm is not None or (k + 1) % k_full == 0 or k + 1 == steps:
             acc.min_pair(_min_pair(p))
         else:
             # large proximity-graph fleets: every pair closer than r − ε is an edge after the
@@ -347,6 +354,8 @@ def simulate(mission, *, seed: int | None = None, duration: float | None = None,
         extras.update(directed_summary(SimpleNamespace(t=t_rec, p=p_rec, v=v_rec, energy=e_rec), mission))
     summary = build_summary(mission, acc.totals(), wall_s=time.perf_counter() - wall0, **summary_args).to_dict()
     summary.update(extras)
+    if mission.model.network is not None:  # the radio's settings and messages (absent without a section)
+        summary["network"] = comm.summary() if comm is not None else ideal_summary(mission)
     return SimResult(
         t=t_rec, p=p_rec, v=v_rec, u=u_rec, energy=e_rec, sigma=s_rec, n_edges=ne_rec,
         leader_p=lp_rec, leader_v=lv_rec, switch_times=np.asarray(switch_times, float),
