@@ -311,8 +311,15 @@ def new_manifest(spec: CampaignSpec, mission) -> dict:
     if spec.engine not in ("auto", "compiled", "reference"):
         raise UsageError(f"--engine {spec.engine!r}: expected auto, compiled or reference")
     if spec.engine == "compiled" and not compiled_engine().supports(mission):
-        raise UsageError(f"--engine compiled covers law flocking with one sensing radius and no obstacles; "
-                         f"{spec.mission_path} has law {mission.model.law}")
+        raise UsageError(f"--engine compiled covers law flocking with one sensing radius, no obstacles and no "
+                         f"communication model; {spec.mission_path} has law {mission.model.law}"
+                         + (" and a network section" if mission.model.law == "flocking" else ""))
     points = grid(spec.varies) if spec.varies else [{}]
     validate_grid(mission, points)
+    if spec.engine == "compiled":
+        for point in points:
+            if not compiled_engine().supports(mission.with_overrides(point)):
+                shown = ", ".join(f"{k}={v}" for k, v in point.items())
+                raise UsageError(f"--vary {shown}: --engine compiled has no communication model (network "
+                                 f"latency, loss, range, rate); use --engine auto or reference")
     return spec.to_manifest(mission)

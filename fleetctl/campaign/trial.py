@@ -39,6 +39,11 @@ SUMMARY_FIELDS = (
     "energy_increase_max", "leader_tracking_error_final", "n_draws",
 )
 
+#: the communication model's counts copied into each row as ``network.<field>`` (missions with a
+#: ``network`` section only; null where the ideal loop ran)
+NETWORK_FIELDS = ("messages_sent", "messages_delivered", "messages_lost", "lost_fraction", "neighbour_timeouts",
+                  "mean_age_used_s", "max_age_used_s")
+
 
 def _scalar(x):
     if isinstance(x, (np.generic,)):
@@ -112,6 +117,11 @@ def run_trial(mission, trial: int, combo: int, params: dict[str, Any], seed: int
         return row
     for f in SUMMARY_FIELDS:
         row[f] = _scalar(s.get(f))
+    net = s.get("network")
+    if m.model.network is not None:  # the radio's messages (fleetctl.sim.network), null on the ideal path
+        net = net if isinstance(net, dict) else {}
+        for f in NETWORK_FIELDS:
+            row[f"network.{f}"] = _scalar(net.get(f))
     tc = s.get("theorem_conditions") or {}
     row["conditions_hold"] = _scalar(tc.get("all_hold")) if isinstance(tc, dict) else None
     cd = thresholds["collision_distance"]

@@ -1,10 +1,12 @@
 """``fleetctl sim MISSION [--out DIR] [--duration S] [--seed K] [--no-plots] [--record-every K]
-[--export FILE.mcap [--origin LAT,LON,ALT]]``
+[--export FILE.mcap [--origin LAT,LON,ALT]] [--latency-ms L] [--loss P] [--comm-range R]``
 
 Integrates the mission's closed loop on the ideal agent models (:func:`fleetctl.sim.simulate`),
 shows a progress bar on stderr, writes ``DIR/summary.json``, ``DIR/trajectory.npz`` and the
 figures atomically (:func:`fleetctl.sim.write_outputs`) and prints a summary table; ``--export``
 also writes the run for Foxglove (:func:`fleetctl.logs.foxglove.export_sim`).
+``--latency-ms``, ``--loss``, ``--comm-range`` override the mission's ``network`` section (adding
+one if it has none): the communication model of :mod:`fleetctl.sim.network`.
 Exit codes: 0 done; 2 bad mission, bad argument, or preconditions that never held on redraw.
 """
 
@@ -35,6 +37,11 @@ SUMMARY_ROWS = [
     ("leader_tracking_error_final", "leader tracking error [m]"),
     ("goal_reached_t", "goal reached at [s]"),
 ]
+NETWORK_ROWS = [
+    ("latency_ms", "network latency [ms]"), ("loss", "network loss"), ("range", "network range [m]"),
+    ("messages_delivered", "messages delivered"), ("messages_lost", "messages lost"),
+    ("mean_age_used_s", "mean age of neighbour states [s]"),
+]
 
 
 def summary_table(summary: dict, title: str) -> Table:
@@ -48,6 +55,11 @@ def summary_table(summary: dict, title: str) -> Table:
             continue
         if key in summary:
             table.add_row(label, fmt_value(summary[key]))
+    net = summary.get("network")
+    if isinstance(net, dict):
+        for key, label in NETWORK_ROWS:
+            if key in net:
+                table.add_row(label, "unlimited" if key == "range" and net[key] is None else fmt_value(net[key]))
     th = summary.get("theorem_conditions")
     if th is not None:
         table.add_row("theorem conditions hold", fmt_value(bool(th.get("all_hold"))))
@@ -56,7 +68,8 @@ def summary_table(summary: dict, title: str) -> Table:
 
 def run_sim(mission_path: Path, out: Optional[Path], duration: Optional[float], seed: Optional[int],
             plots: bool, record_every: Optional[int], show_progress: bool = True, export: Optional[Path] = None,
-            origin: Optional[str] = None) -> dict:
+            origin: Optional[str] = None, latency_ms: Optional[float] = None, loss: Optional[float] = None,
+            comm_range: Optional[float] = None) -> dict:
     """The body of ``fleetctl sim`` (also used by tests): returns the summary dict."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
@@ -75,6 +88,10 @@ def run_sim(mission_path: Path, out: Optional[Path], duration: Optional[float], 
 
     geo = parse_origin(origin)
     mission = load_mission(mission_path)
+    net = {k: val for k, val in (("network.latency_ms", latency_ms), ("network.loss", loss),
+                                 ("network.range", comm_range)) if val is not None}
+    if net:
+        mission = mission.with_overrides(net)  # validated: a bad value is one line naming network.<field>
     out = Path(out) if out is not None else Path("runs") / Path(mission_path).stem
     from fleetctl.sim.output import _check_target
 
@@ -118,6 +135,10 @@ def register(app: typer.Typer) -> None:
         record_every: Optional[int] = typer.Option(None, "--record-every", help="keep every k-th step in trajectory.npz (default: automatic, bounded memory)"),
         export: Optional[Path] = typer.Option(None, "--export", help="also write the run to FILE.mcap for Foxglove (the channels of fleetctl run --foxglove)"),
         origin: Optional[str] = typer.Option(None, "--origin", help="with --export: LAT,LON,ALT of the mission frame on the map (default: PX4 SITL's home, 47.397742,8.545594,488)"),
+        latency_ms: Optional[float] = typer.Option(None, "--latency-ms", help="network.latency_ms: neighbour states arrive this late [ms] (communication model)"),
+        loss: Optional[float] = typer.Option(None, "--loss", help="network.loss: probability a neighbour-state message is lost, 0 <= P < 1"),
+        comm_range: Optional[float] = typer.Option(None, "--comm-range", help="network.range: radio range [m] (default: unlimited)"),
     ) -> None:
         """Simulate MISSION on the ideal agent models; write summary.json, trajectory.npz and figures."""
-        run_sim(mission, out, duration, seed, not no_plots, record_every, export=export, origin=origin)
+        run_sim(mission, out, duration, seed, not no_plots, record_every, export=export, origin=origin,
+                latency_ms=latency_ms, loss=loss, comm_range=comm_range)

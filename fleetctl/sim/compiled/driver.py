@@ -16,16 +16,20 @@ import time
 import numpy as np
 
 from fleetctl.sim.compiled.loop import run, step_length
+from fleetctl.sim.network import network_active
 from fleetctl.sim.compiled.summary import build_summary
 
 
 def supports(mission) -> bool:
     """True when :func:`simulate_summary` covers the mission (law flocking, common radius, no
-    obstacles; a goal only on the velocity spread, the one series the loop keeps)."""
+    obstacles; a goal only on the velocity spread, the one series the loop keeps; no
+    communication model: a ``network`` section that changes what the agents know
+    (:func:`fleetctl.sim.network.network_active`) runs through ``simulate``)."""
     m = mission.model
     g = m.goal
     goal_ok = g is None or (g.position_spread is None and g.leader_velocity_error is None)
-    return m.law == "flocking" and not mission.directed_sensing and not m.obstacles and goal_ok
+    return (m.law == "flocking" and not mission.directed_sensing and not m.obstacles and goal_ok
+            and not network_active(mission))
 
 
 def _leader_table(ctrl, steps: int, dt: float, T_end: float, n: int, has_leader: bool):
