@@ -42,7 +42,7 @@ SUMMARY_FIELDS = (
 #: the communication model's counts copied into each row as ``network.<field>`` (missions with a
 #: ``network`` section only; null where the ideal loop ran)
 NETWORK_FIELDS = ("messages_sent", "messages_delivered", "messages_lost", "lost_fraction", "neighbour_timeouts",
-                  "mean_age_used_s", "max_age_used_s")
+                  "edges_dropped_by_distance", "mean_age_used_s", "max_age_used_s")
 
 
 def _scalar(x):

@@ -81,7 +81,8 @@ class Counters:
     lost: int = 0
     delivered: int = 0  # arrived by the end of the run
     superseded: int = 0  # arrived after a newer state of the same sender (discarded)
-    timeouts: int = 0  # (receiver, sender) pairs dropped because nothing newer came in time
+    timeouts: int = 0  # (receiver, sender) edges dropped because nothing newer came in time
+    dropped_by_distance: int = 0  # edges dropped because the received position reached r
     age_sum: float = 0.0  # sum over used (edge, step) of the age of the state used [s]
     age_n: int = 0
     age_max: float = 0.0
@@ -196,6 +197,7 @@ class CommModel:
         else:
             on = heard & self._fixed_on
         c.timeouts += int((was & ~heard).sum())
+        c.dropped_by_distance += int((was & heard & ~on).sum())
         self.on = on
         new = self._topology(t)
         if np.array_equal(on, was):
@@ -269,7 +271,7 @@ class CommModel:
             "messages_sent": int(c.sent), "messages_out_of_range": int(c.out_of_range), "messages_lost": int(c.lost),
             "messages_delivered": int(c.delivered), "messages_superseded": int(c.superseded),
             "lost_fraction": (c.lost / (c.sent - c.out_of_range)) if c.sent > c.out_of_range else None,
-            "neighbour_timeouts": int(c.timeouts),
+            "neighbour_timeouts": int(c.timeouts), "edges_dropped_by_distance": int(c.dropped_by_distance),
             "mean_age_used_s": (c.age_sum / c.age_n) if c.age_n else None,
             "max_age_used_s": float(c.age_max) if c.age_n else None,
         }
