@@ -201,3 +201,26 @@ def test_sweep_varies_latency_and_loss_through_the_reference_engine(ex41):
     assert ideal["network.messages_sent"] is None
     assert noisy["network.messages_sent"] == 50 * 42 and noisy["network.lost_fraction"] > 0
     assert noisy["param.network.latency_ms"] == 100
+
+
+def test_engine_compiled_refuses_a_network_grid_point(ex41):
+    from fleetctl.campaign import CampaignSpec, Vary, new_manifest
+    from fleetctl.errors import UsageError
+
+    spec = CampaignSpec(str(EX41), trials=4, varies=[Vary.parse("network.loss=0,0.2")], engine="compiled")
+    with pytest.raises(UsageError, match="network.loss=0.2.*communication model"):
+        new_manifest(spec, ex41)
+    auto = CampaignSpec(str(EX41), trials=4, varies=[Vary.parse("network.loss=0,0.2")])
+    assert new_manifest(auto, ex41)["trials"] == 4
+
+
+def test_sim_flags_set_the_network(tmp_path):
+    import json
+
+    from fleetctl.cli.sim import run_sim
+
+    s = run_sim(EX41, tmp_path / "o", 0.2, None, False, None, show_progress=False, latency_ms=30, loss=0.1,
+                comm_range=3.0)
+    on_disk = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert s["network"]["latency_ms"] == 30 and s["network"]["loss"] == 0.1 and s["network"]["range"] == 3.0
+    assert on_disk["network"]["model"] == "radio" and on_disk["network"]["messages_sent"] == 20 * 42
