@@ -39,6 +39,7 @@ the wall time and the machine, and writes OUT/comm_map.json.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -91,12 +92,12 @@ def consensus(N: int, duration: float) -> dict:
 
 
 def run_one(client, out: Path, name: str, mission_dict: dict, varies, trials: int, rate_hz: float | None,
-            collision: bool) -> list[dict]:
+            collision: bool, timeout_s: float = 0.5) -> list[dict]:
     mdir = out / "missions"
     mdir.mkdir(parents=True, exist_ok=True)
     d = dict(mission_dict)
     if rate_hz is not None:
-        d["network"] = {"rate_hz": rate_hz}
+        d["network"] = {"rate_hz": rate_hz, "neighbour_timeout_s": timeout_s}
     else:
         d.pop("network", None)
     path = mdir / f"{name}.yaml"
@@ -157,7 +158,7 @@ def _mean(xs):
     return sum(xs) / len(xs) if xs else None
 
 
-def figure(results: dict, lat: list, loss: list, path: Path, rate_hz) -> None:
+def figure(results: dict, lat: list, loss: list, path: Path, rate_hz, timeout_s: float = 0.5) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -166,21 +167,28 @@ def figure(results: dict, lat: list, loss: list, path: Path, rate_hz) -> None:
 
     names = [("flock7", "flocking (4.4), N = 7"), ("flock50", "flocking (4.4), N = 50"),
              ("cons7", "consensus (3.32), N = 7"), ("cons50", "consensus (3.32), N = 50")]
-    fig, axes = plt.subplots(2, 2, figsize=(10.5, 8.6), constrained_layout=True)
+    names = [nt for nt in names if nt[0] in results]
+    rows_ = (len(names) + 1) // 2
+    fig, axes = plt.subplots(rows_, 2, figsize=(11, 5 * rows_), constrained_layout=True, squeeze=False)
     cmap = ListedColormap(["#d9534f", "#f0ad4e", "#5cb85c"])
     for ax, (key, title) in zip(axes.ravel(), names):
         res = results[key]
         grid = np.full((len(loss), len(lat)), np.nan)
         for i, lo in enumerate(loss):
             for j, la in enumerate(lat):
-                c = res["cells"][_key(la, lo)]
+                c = res["cells"].get(_key(la, lo))
+                if c is None:
+                    ax.text(j, i, "not run", ha="center", va="center", fontsize=8)
+                    continue
                 frac = c["held"] / c["trials"]
                 grid[i, j] = 2 if frac == 1 else (0 if frac == 0 else 1)
                 if key.startswith("flock"):
                     extra = "" if c["min_pair_distance"] is None else f"\nmin {c['min_pair_distance']:.2f} m"
                 else:
                     t = c["alignment_time_median_s"]
-                    extra = f"\naligned {c['aligned']}/{c['trials']}" + ("" if t is None else f"\n{t:.1f} s")
+                    extra = f"\naligned {c['aligned']}/{c['trials']}" + ("" if t is None else f" {t:.1f} s")
+                if c["edges_lost_max"]:
+                    extra += f"\nt/o {c['timeouts']}, r {c['dropped_by_distance']}"
                 ax.text(j, i, f"{c['held']}/{c['trials']}{extra}", ha="center", va="center", fontsize=8)
         ax.imshow(grid, origin="lower", cmap=cmap, vmin=0, vmax=2, aspect="auto")
         ax.set_xticks(range(len(lat)), [f"{x:g}" for x in lat])
@@ -188,9 +196,12 @@ def figure(results: dict, lat: list, loss: list, path: Path, rate_hz) -> None:
         ax.set_xlabel("latency [ms]")
         ax.set_ylabel("loss [%]")
         base = res["baseline"]
-        ax.set_title(f"{title}\nideal (no network): {base['held']}/{base['trials']} held", fontsize=10)
-    crit = (f"green: every trial kept all links (flocking: and min pair > {COLLISION_M} m); orange: some; red: none. "
-            f"Radio at {rate_hz:g} Hz, timeout 0.5 s.")
+        btxt = "not run" if base is None else f"{base['held']}/{base['trials']} held"
+        ax.set_title(f"{title}, {res['duration_s']:g} s\nideal (no network): {btxt}", fontsize=10)
+    crit = (f"green: every trial kept all links (flocking: and min pair > {COLLISION_M} m); orange: some; red: none.\n"
+            f"held/trials; min pair distance (flocking) or aligned trials and median alignment time (consensus);\n"
+            f"links dropped: t/o = sender unheard for the {timeout_s:g} s timeout, r = received distance reached r. "
+            f"Radio at {rate_hz:g} Hz.")
     fig.suptitle("Where the guarantees survive delay and loss (measured, fleetctl sweep)\n" + crit, fontsize=10)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
@@ -211,8 +222,21 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds-large", type=int, default=2, help="trials per cell at N = 50")
     ap.add_argument("--rate-hz", type=float, default=20.0)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--timeout", type=float, default=0.5, help="network.neighbour_timeout_s [s]")
+    ap.add_argument("--only", default="flock7,cons7,flock50,cons50", help="which of the four to run")
     ap.add_argument("--quick", action="store_true", help="2 x 2 grid, 1 trial per cell, short runs (a smoke run)")
+    ap.add_argument("--replot", action="store_true", help="only redraw the figure from OUT/comm_map.json")
+    ap.add_argument("--collect", action="store_true",
+                    help="run nothing: build comm_map.json and the figure from the campaigns already in OUT "
+                         "(e.g. one stopped early: each cell then has the trials that finished)")
     a = ap.parse_args(argv)
+    if a.replot:
+        saved = json.loads((Path(a.out) / "comm_map.json").read_text())
+        info = saved["info"]
+        figure(saved["results"], info["latency_ms"], info["loss"], Path(a.figure), info["rate_hz"],
+               info.get("neighbour_timeout_s", 0.5))
+        print(f"figure {a.figure}")
+        return 0
     lat = [float(x) for x in a.latency.split(",")]
     loss = [float(x) for x in a.loss.split(",")]
     dur7f, dur50, dur7c = 15.0, 10.0, 10.0
@@ -224,13 +248,28 @@ def main(argv=None) -> int:
     G = len(lat) * len(loss)
     jobs = [("flock7", flocking(7, dur7f), a.seeds, True), ("cons7", consensus(7, dur7c), a.seeds, False),
             ("flock50", flocking(50, dur50), a.seeds_large, True), ("cons50", consensus(50, dur50), a.seeds_large, False)]
+    jobs = [j for j in jobs if j[0] in a.only.split(",")]
     load0 = os.getloadavg()[0]
     t_all = time.perf_counter()
     results = {}
-    with dask_client(None, a.workers) as client:
+    if a.collect:
+        for name, md, seeds, coll in jobs:
+            if not (out / name / "manifest.json").exists() and not (out / name).exists():
+                continue
+            rows = ResultStore(out / name).read().to_pylist()
+            bstore = ResultStore(out / (name + "_ideal"))
+            base = bstore.read().to_pylist() if bstore.exists() and bstore.read() is not None else []
+            results[name] = {
+                "cells": {_key(k[0], k[1]): v for k, v in cells(rows, coll).items()},
+                "baseline": cells(base, coll)[(None, None)] if base else None,
+                "wall_s": None, "trials": len(rows) + len(base), "n_agents": rows[0].get("n_agents"),
+                "duration_s": md["duration"], "collected": True,
+            }
+        jobs = []
+    with dask_client(None, a.workers) if jobs else contextlib.nullcontext() as client:
         for name, md, seeds, coll in jobs:
             t0 = time.perf_counter()
-            rows = run_one(client, out, name, md, varies, G * seeds, a.rate_hz, coll)
+            rows = run_one(client, out, name, md, varies, G * seeds, a.rate_hz, coll, a.timeout)
             base = run_one(client, out, name + "_ideal", md, [], seeds, None, coll)
             results[name] = {
                 "cells": {_key(k[0], k[1]): v for k, v in cells(rows, coll).items()},
@@ -242,12 +281,13 @@ def main(argv=None) -> int:
     info = {"wall_s": wall, "load_before": load0, "load_after": os.getloadavg()[0], "cpus": os.cpu_count(),
             "machine": platform.platform(), "processor": platform.processor() or platform.machine(),
             "python": platform.python_version(), "workers": a.workers, "latency_ms": lat, "loss": loss,
-            "rate_hz": a.rate_hz, "seeds": a.seeds, "seeds_large": a.seeds_large,
+            "rate_hz": a.rate_hz, "neighbour_timeout_s": a.timeout, "seeds": a.seeds, "seeds_large": a.seeds_large,
             "collision_m": COLLISION_M, "alignment_tol": ALIGN_TOL}
     (out / "comm_map.json").write_text(json.dumps({"info": info, "results": results}, indent=1, default=str))
     for name, res in results.items():
-        print(f"{name} (N = {res['n_agents']}, {res['duration_s']:g} s, {res['trials']} trials, {res['wall_s']:.0f} s): "
-              f"ideal {res['baseline']['held']}/{res['baseline']['trials']} held")
+        b = res["baseline"]
+        print(f"{name} (N = {res['n_agents']}, {res['duration_s']:g} s, {res['trials']} trials, "
+              f"{res['wall_s'] or float('nan'):.0f} s): ideal " + ("not run" if b is None else f"{b['held']}/{b['trials']} held"))
         for k, c in res["cells"].items():
             mp = c["min_pair_distance"]
             print(f"  {k:>12}: held {c['held']}/{c['trials']}, links lost max {c['edges_lost_max']}, "
@@ -255,7 +295,7 @@ def main(argv=None) -> int:
                   f"min pair {mp if mp is None else round(mp, 3)}, aligned {c['aligned']}/{c['trials']}, "
                   f"t_align {c['alignment_time_median_s']}, lost {c['lost_fraction_mean']}, age {c['mean_age_s']}, "
                   f"{c['wall_s_mean']:.1f} s/trial {c['engine']}")
-    figure(results, lat, loss, Path(a.figure), a.rate_hz)
+    figure(results, lat, loss, Path(a.figure), a.rate_hz, a.timeout)
     print(f"figure {a.figure}; total {wall:.0f} s on {info['cpus']} CPUs ({info['processor']}, {info['machine']}), "
           f"{a.workers} workers, load {load0:.1f} before, {info['load_after']:.1f} after")
     return 0
