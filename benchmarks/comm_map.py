@@ -208,6 +208,30 @@ def figure(results: dict, lat: list, loss: list, path: Path, rate_hz, timeout_s:
     plt.close(fig)
 
 
+def cost() -> None:
+    """CPU time per step [ms] of the flocking missions (N = 7 and 50) through the reference
+    integrator without and with the model (100 ms, 20 %, 20 Hz) and through the compiled loop,
+    three interleaved repeats (process time: the machine is shared)."""
+    from fleetctl.mission.loader import mission_from_dict
+    from fleetctl.sim import simulate
+    from fleetctl.sim.compiled import simulate_summary
+
+    for N, dur in ((7, 2.0), (50, 0.5)):
+        m = mission_from_dict(flocking(N, dur))
+        mn = m.with_overrides({"network.latency_ms": 100, "network.loss": 0.2, "network.rate_hz": 20})
+        simulate_summary(m)  # compile / load the cache first
+        res = {"reference": [], "reference + radio": [], "compiled": []}
+        for _ in range(3):
+            for name, f in (("reference", lambda: simulate(m, check=False)),
+                            ("reference + radio", lambda: simulate(mn, check=False)),
+                            ("compiled", lambda: simulate_summary(m))):
+                t = time.process_time()
+                f()
+                res[name].append((time.process_time() - t) / (dur / 0.01) * 1e3)
+        print(f"N = {N}: " + ", ".join(f"{k} {min(v):.3f}-{max(v):.3f}" for k, v in res.items())
+              + f" ms CPU per step (load {os.getloadavg()[0]:.1f})")
+
+
 def _key(la, lo):
     return f"{float(la):g}ms/{float(lo):g}"
 
@@ -229,7 +253,11 @@ def main(argv=None) -> int:
     ap.add_argument("--collect", action="store_true",
                     help="run nothing: build comm_map.json and the figure from the campaigns already in OUT "
                          "(e.g. one stopped early: each cell then has the trials that finished)")
+    ap.add_argument("--cost", action="store_true", help="only measure the CPU time per step of the engines")
     a = ap.parse_args(argv)
+    if a.cost:
+        cost()
+        return 0
     if a.replot:
         saved = json.loads((Path(a.out) / "comm_map.json").read_text())
         info = saved["info"]
