@@ -48,6 +48,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--local-base-port", type=int, default=14580)
     p.add_argument("--gcs-port", type=int, default=14550)
     p.add_argument("--gcs-local-base-port", type=int, default=18570)
+    p.add_argument("--sysid-wrap", type=int, default=240, metavar="K",
+                   help="system ids 1..K, then again from 1 (default 240; up to 254: one network of K vehicles with unique ids)")
     p.add_argument("--bind", type=str, default="0.0.0.0", help="local address to bind (default 0.0.0.0, as PX4)")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="any PX4 parameter for every vehicle, as PX4_PARAM_<NAME> at boot, e.g. "
@@ -130,7 +132,8 @@ def config_from_args(args):
         speed=args.speed, physics_hz=args.physics_hz, home=_floats(args.home, 3, "--home"),
         params=params, signing_key=key, loss=args.loss, latency_ms=args.latency_ms,
         jitter_ms=args.jitter_ms, wind_ned=_floats(args.wind, 3, "--wind"), gust_m_s=args.gust,
-        noise_pos_m=args.noise, seed=args.seed, estimator=args.estimator)
+        noise_pos_m=args.noise, seed=args.seed, estimator=args.estimator,
+        sysid_wrap=args.sysid_wrap)
     cfg.validate()
     faults = [_fault(s) for s in args.fault]
     for f in faults:

@@ -8,8 +8,9 @@ with MockFleet(cfg) as fleet:          # start() binds and runs the loop in a th
     fleet.truth(0)  # {'position_ned', 'velocity_ned', 'mode', 'armed', 'landed', ...}
 ```
 
-Addressing (PX4 multi-vehicle SITL): vehicle i has system id ``1 + i`` (wrapping after 240 so
-ids never collide with ground stations 245-255), component 1; the API link sends from
+Addressing (PX4 multi-vehicle SITL): vehicle i has system id ``1 + i`` (wrapping after
+``sysid_wrap`` = 240 so ids never collide with ground stations 245-255; up to 254 for one
+MAVLink network of that many vehicles with unique ids), component 1; the API link sends from
 ``local_base_port + i`` to ``127.0.0.1:api_port(i)`` (``api_base_port + i``, skipping
 ``gcs_port``), the GCS link from ``gcs_local_base_port + i`` to ``127.0.0.1:gcs_port``.
 
@@ -124,6 +125,7 @@ class MockConfig:
     noise_vel_m_s: float = 0.0
     seed: int = 0
     estimator: str = "tuned"
+    sysid_wrap: int = _SYSID_WRAP
 
     @property
     def n(self) -> int:
@@ -149,7 +151,7 @@ class MockConfig:
         return self.api_ports()[i]
 
     def sysid(self, i: int) -> int:
-        return 1 + (i % _SYSID_WRAP)
+        return 1 + (i % int(self.sysid_wrap))
 
     def spawn_ned(self) -> np.ndarray:
         """(n, 3) world NED spawn positions (north, east, down) m."""
@@ -181,6 +183,8 @@ class MockConfig:
             raise ConfigError(f"n_rovers: expected an integer >= 0, got {self.n_rovers!r}")
         if self.n < 1:
             raise ConfigError("vehicles: need at least one vehicle")
+        if not (isinstance(self.sysid_wrap, int) and 1 <= self.sysid_wrap <= 254):
+            raise ConfigError(f"sysid_wrap: expected an integer in 1..254, got {self.sysid_wrap!r}")
         if self.spawn_enu is not None:
             arr = np.asarray(self.spawn_enu, dtype=np.float64)
             if arr.shape != (self.n, 3) or not np.all(np.isfinite(arr)):

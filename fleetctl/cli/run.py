@@ -26,7 +26,8 @@ def _origin(text: str | None):
 def run_command(mission_path: Path, connect: list[str], out: Path | None, speed: float, clock: str,
                 force: bool, duration: float | None, wait: float, signing_key: Path | None,
                 origin: str | None, live: str, formup: str, mock_args: list[str], mirror: list[str] = (),
-                mirror_commands: bool = False, foxglove: str | None = None, figures: bool = True) -> int:
+                mirror_commands: bool = False, foxglove: str | None = None, figures: bool = True,
+                mock_networks: int = 1) -> int:
     """Library entry of the command; returns the exit code (0 success, 3 aborted, 130 interrupted)."""
     from fleetctl.errors import LinkError
     from fleetctl.link.mirror import parse_mirror
@@ -42,6 +43,16 @@ def run_command(mission_path: Path, connect: list[str], out: Path | None, speed:
     if mirror_commands and not mirror:
         raise UsageError("--mirror-commands: give a ground station with --mirror URL")
     fox = None if foxglove is None else parse_address(foxglove)
+    from fleetctl.link.transport import parse_networks
+
+    try:
+        parse_networks(connect)  # bad NET=URL values fail here, before anything starts
+    except LinkError as e:
+        raise UsageError(str(e)) from None
+    if mock_networks < 1:
+        raise UsageError(f"--mock-networks must be >= 1, got {mock_networks}")
+    if mock_networks > 1 and connect:
+        raise UsageError("--mock-networks is for the bundled mock: name the networks of --connect instead (NET=URL)")
 
     if not speed > 0:
         raise UsageError(f"--speed must be > 0, got {speed:g}")
@@ -60,7 +71,8 @@ def run_command(mission_path: Path, connect: list[str], out: Path | None, speed:
                       force=force, duration=duration, wait_s=wait,
                       signing_key=str(signing_key) if signing_key else None, origin=_origin(origin),
                       live=live, formup=formup, mock_args=list(mock_args), mirror=list(mirror),
-                      mirror_commands=mirror_commands, foxglove=fox, figures=figures)
+                      mirror_commands=mirror_commands, foxglove=fox, figures=figures,
+                      mock_networks=mock_networks)
     res = run_mission(mission, opts)
     s = res.summary
     ended = " (goal reached)" if s.get("ended_by") == "goal" else ""
@@ -91,7 +103,7 @@ def register(app: typer.Typer) -> None:
     @handle_errors
     def run(
         mission: Path = typer.Argument(..., help="Mission YAML."),
-        connect: list[str] = typer.Option([], "--connect", "-c", help="Link to vehicles (repeatable): udpin://HOST:PORT, udpout://HOST:PORT, tcp://HOST:PORT, serial://DEV:BAUD, px4-sitl:N. Default: start the bundled mock with the mission's fleet."),
+        connect: list[str] = typer.Option([], "--connect", "-c", help="Link to vehicles (repeatable): udpin://HOST:PORT, udpout://HOST:PORT, tcp://HOST:PORT, serial://DEV:BAUD, px4-sitl:N[@BASE]; NET=URL (or NET+OFFSET=URL) puts it in MAVLink network NET (own system ids, fleet-wide numbers offset+sysid). Default: start the bundled mock with the mission's fleet."),
         out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output directory (flight.tlog, record.jsonl, summary.json). Default runs/<timestamp>."),
         speed: float = typer.Option(1.0, "--speed", help="Simulation speed of the bundled mock (sim s per wall s)."),
         clock: str = typer.Option("auto", "--clock", help="Loop clock: auto (vehicle time on the mock), wall, vehicle."),
@@ -107,8 +119,10 @@ def register(app: typer.Typer) -> None:
         mirror_commands: bool = typer.Option(False, "--mirror-commands", help="Let the mirrored ground stations command the vehicles (see README: the station then competes with the outer loop)."),
         foxglove: Optional[str] = typer.Option(None, "--foxglove", metavar="[HOST:]PORT", help="Serve the flight live to Foxglove over WebSocket (default 127.0.0.1:8765 when given without a value)."),
         no_figures: bool = typer.Option(False, "--no-figures", help="Do not draw the flight's figures into --out at the end."),
+        mock_networks: int = typer.Option(1, "--mock-networks", help="Serve the bundled mock's fleet as this many MAVLink networks (one mock process each, system ids 1..n on each)."),
     ) -> None:
         """Fly a mission over MAVLink: the distributed law as the outer loop, with safety, a live view and logs."""
         code = run_command(mission, connect, out, speed, clock, force, duration, wait, signing_key, origin,
-                           live, formup, mock_arg, mirror, mirror_commands, foxglove, not no_figures)
+                           live, formup, mock_arg, mirror, mirror_commands, foxglove, not no_figures,
+                           mock_networks)
         raise typer.Exit(code)

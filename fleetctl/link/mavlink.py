@@ -45,7 +45,7 @@ from fleetctl.errors import CommandRejected, LinkError
 from fleetctl.link.base import MODES, Telemetry, VehicleKey
 from fleetctl.link.frames import GeoPoint
 from fleetctl.link.mirror import Mirror, MirrorSet
-from fleetctl.link.transport import LinkSpec, make_transport, parse_link
+from fleetctl.link.transport import MAX_SYSID, LinkSpec, NetworkSpec, make_transport, parse_networks
 
 # MAV_CMD
 CMD_ARM = 400
@@ -123,9 +123,11 @@ class _Wall:
 class _Link:
     """One transport + its pymavlink codec."""
 
-    def __init__(self, index: int, spec: LinkSpec, srcsys: int, srccomp: int):
+    def __init__(self, index: int, spec: LinkSpec, srcsys: int, srccomp: int, net: int = 0, tlog=None):
         self.index = index
         self.spec = spec
+        self.net = net       # index of its network in MavlinkFleetLink.networks
+        self.tlog = tlog     # its network's tlog writer or None
         self.transport = make_transport(spec)
         self.mav = mavlink.MAVLink(None, srcSystem=srcsys, srcComponent=srccomp)
         self.mav.robust_parsing = True
@@ -173,12 +175,15 @@ class MavlinkFleetLink:
     """The fleet's MAVLink connections. Constructor opens nothing; :meth:`open` does.
 
     Args:
-        urls: ``--connect`` values (see :func:`fleetctl.link.transport.parse_link`).
+        urls: ``--connect`` values (see :func:`fleetctl.link.transport.parse_networks`: ``URL``
+            or ``NET=URL``), or :class:`~fleetctl.link.transport.NetworkSpec` objects.
         clock: object with ``now() -> s``; telemetry times are stamped with it (default: wall).
         source_system, source_component: our MAVLink identity (MAVSDK GCS: 245/190).
         signing_key: 32-byte MAVLink 2 signing key or None; when set, outgoing packets are signed
             and unsigned incoming packets are rejected.
-        tlog: a :class:`~fleetctl.logs.tlog.TlogWriter` (opened) or None.
+        tlog: a :class:`~fleetctl.logs.tlog.TlogWriter` (opened) or None: every network's
+            packets; or a list of writers, one per network (in :attr:`networks` order), so a
+            network's log holds only its own system ids.
         on_message: optional callback ``(Telemetry, msg)`` for every parsed message.
         fast: use the fast receive/send paths (default); False = pymavlink for everything
             (the benchmark's baseline; always the case on signed links).
@@ -189,17 +194,28 @@ class MavlinkFleetLink:
     def __init__(self, urls: Iterable[str], *, clock=None, source_system: int = 245,
                  source_component: int = 190, signing_key: bytes | None = None, tlog=None,
                  on_message: Callable | None = None, fast: bool = True, mirrors: Iterable[Mirror] = ()):
+        urls = list(urls)
+        nets = urls if urls and all(isinstance(u, NetworkSpec) for u in urls) else parse_networks(urls)
         specs: list[LinkSpec] = []
-        for u in urls:
-            specs.extend(parse_link(u))
+        self.link_net: list[int] = []   # link index -> network index
+        for j, net in enumerate(nets):
+            specs.extend(net.specs)
+            self.link_net.extend([j] * len(net.specs))
         if not specs:
             raise LinkError("no link to open (give --connect or let run start the mock)")
         self.specs = specs
+        #: the MAVLink networks (:class:`~fleetctl.link.transport.NetworkSpec`), ``--connect`` order
+        self.networks: list[NetworkSpec] = list(nets)
+        self.tlogs = list(tlog) if isinstance(tlog, (list, tuple)) else [tlog] * len(nets)
+        if len(self.tlogs) != len(nets):
+            raise LinkError(f"{len(self.tlogs)} tlog writers for {len(nets)} networks")
+        tlog = next((t for t in self.tlogs if t is not None), None)
         self.clock = clock or _Wall()
         self.srcsys = source_system
         self.srccomp = source_component
         self.signing_key = signing_key
-        self.tlog = tlog
+        self.tlog = tlog   # the first writer (None: no tlog at all)
+        self._tlog_set = list({id(t): t for t in self.tlogs if t is not None}.values())
         self.on_message = on_message
         self.fast = bool(fast)
         self.links: list[_Link] = []
@@ -221,7 +237,8 @@ class MavlinkFleetLink:
     def open(self) -> "MavlinkFleetLink":
         try:
             for i, spec in enumerate(self.specs):
-                lk = _Link(i, spec, self.srcsys, self.srccomp)
+                j = self.link_net[i]
+                lk = _Link(i, spec, self.srcsys, self.srccomp, j, self.tlogs[j])
                 lk.transport.open()
                 if self.signing_key is not None:
                     self._setup_signing(lk, i)
@@ -269,8 +286,8 @@ class MavlinkFleetLink:
         lk.mav.seq = (lk.mav.seq + 1) % 256
         lk.transport.send(buf, addr)
         self.tx_packets += 1
-        if self.tlog is not None:
-            self.tlog.write(buf)
+        if lk.tlog is not None:
+            lk.tlog.write(buf)
         if self._mir is not None:
             self._mir.put(lk.index, buf)
 
@@ -326,7 +343,8 @@ class MavlinkFleetLink:
                 self._mir.flush()  # waiting: what the mirrors queued goes out now
             if time.monotonic() >= deadline:
                 if self.tlog is not None:
-                    self.tlog.maybe_flush()
+                    for tl in self._tlog_set:
+                        tl.maybe_flush()
                 return
 
     def drain(self) -> None:
@@ -402,8 +420,8 @@ class MavlinkFleetLink:
                 if plen < 28:
                     body = body + bytes(28 - plen)
                 ms, x, y, z, vx, vy, vz = _LPN_STRUCT.unpack_from(body)
-                if self.tlog is not None:
-                    self.tlog.write(pkt)
+                if lk.tlog is not None:
+                    lk.tlog.write(pkt)
                 if mir is not None:
                     mir.put(li, pkt)
                 tel.pos_ned = (x, y, z)
@@ -414,8 +432,8 @@ class MavlinkFleetLink:
             elif msgid == _HSQ:
                 if _crc(pkt[1:10 + plen] + _HSQ_CRC_EXTRA) != (pkt[10 + plen] | (pkt[11 + plen] << 8)):
                     continue
-                if self.tlog is not None:
-                    self.tlog.write(pkt)
+                if lk.tlog is not None:
+                    lk.tlog.write(pkt)
                 body = pkt[10:10 + plen]
                 if plen < _HSQ_STRUCT.size:
                     body = body + bytes(_HSQ_STRUCT.size - plen)
@@ -424,8 +442,8 @@ class MavlinkFleetLink:
             elif msgid in _HANDLERS:
                 out.append((pkt, True))
             else:
-                if self.tlog is not None:
-                    self.tlog.write(pkt)
+                if lk.tlog is not None:
+                    lk.tlog.write(pkt)
                 if mir is not None:
                     mir.put(li, pkt)
         return out
@@ -436,8 +454,8 @@ class MavlinkFleetLink:
             if m.get_type() == "BAD_DATA" and getattr(m, "reason", "").startswith("Invalid signature"):
                 self.bad_signature += 1
             return
-        if self.tlog is not None:
-            self.tlog.write(m.get_msgbuf())
+        if lk.tlog is not None:
+            lk.tlog.write(m.get_msgbuf())
         if self._mir is not None:
             self._mir.put(lk.index, m.get_msgbuf())
         sysid = m.get_srcSystem()
@@ -484,9 +502,10 @@ class MavlinkFleetLink:
         tel = self.vehicles.get(key)
         if tel is None:
             return
-        self.links[key.link].transport.send(raw, tel.addr)
-        if self.tlog is not None:
-            self.tlog.write(raw)
+        lk = self.links[key.link]
+        lk.transport.send(raw, tel.addr)
+        if lk.tlog is not None:
+            lk.tlog.write(raw)
 
     # handlers ------------------------------------------------------------------
     def _on_heartbeat(self, tel: Telemetry, m, now: float) -> None:
@@ -643,8 +662,49 @@ class MavlinkFleetLink:
             raise CommandRejected(f"{what} refused by " + ", ".join(
                 f"vehicle {self.describe(k)} ({ACK_NAMES.get(r, r)})" for k, r in sorted(bad.items())))
 
+    @property
+    def named_networks(self) -> bool:
+        """The fleet is on named networks (``NET=URL``), not one unnamed network."""
+        return bool(self.networks) and bool(self.networks[0].name)
+
+    def network(self, key: VehicleKey) -> NetworkSpec:
+        """The network vehicle ``key`` is on."""
+        return self.networks[self.link_net[key.link]]
+
+    def vehicle_number(self, key: VehicleKey) -> int:
+        """Fleet-wide vehicle number: its network's id offset + its sysid (the sysid on one
+        unnamed network)."""
+        return self.network(key).offset + key.sysid
+
+    def label(self, key: VehicleKey):
+        """What records and events call a vehicle: its sysid (int) on one unnamed network,
+        ``"NET:sysid"`` on named networks."""
+        return f"{self.network(key).name}:{key.sysid}" if self.named_networks else key.sysid
+
+    def check_networks(self, keys: Iterable[VehicleKey]) -> None:
+        """On named networks: LinkError when a network has more than 254 vehicles, or two
+        vehicles with one system id (on two of its links)."""
+        if not self.named_networks:
+            return
+        seen: dict = {}
+        count = [0] * len(self.networks)
+        for k in sorted(keys):
+            j = self.link_net[k.link]
+            count[j] += 1
+            other = seen.setdefault((j, k.sysid), k)
+            if other != k:
+                raise LinkError(f"network {self.networks[j].name}: two vehicles with system id {k.sysid} "
+                                f"(on {self.specs[other.link].url} and {self.specs[k.link].url}); "
+                                "system ids must be unique on a network")
+        for j, c in enumerate(count):
+            if c > MAX_SYSID:
+                raise LinkError(f"network {self.networks[j].name}: {c} vehicles, at most {MAX_SYSID} per MAVLink network")
+
     def describe(self, key: VehicleKey) -> str:
-        """Human name of a vehicle: ``sysid`` alone for a single link, ``sysid@link-url`` otherwise."""
+        """Human name of a vehicle: ``NET:sysid`` on named networks; ``sysid`` alone for a
+        single link, ``sysid@link-url`` otherwise."""
+        if self.named_networks:
+            return f"{self.network(key).name}:{key.sysid}"
         if len(self.links) <= 1 or all(k.sysid == k.link + 1 for k in self.vehicles) and len({k.sysid for k in self.vehicles}) == len(self.vehicles):
             return str(key.sysid)
         return f"{key.sysid}@{self.links[key.link].spec.url}"
@@ -730,7 +790,6 @@ class MavlinkFleetLink:
         rows = vals.tolist()
         masks = mask.tolist()
         vs = self.vehicles
-        tlog = self.tlog
         mir = self._mir
         t_wall = time.time()
         for i in range(n):
@@ -746,8 +805,8 @@ class MavlinkFleetLink:
             lk.transport.send(buf, t.addr)
             self.tx_packets += 1
             t.tx_packets += 1
-            if tlog is not None:
-                tlog.write(buf, t_wall)
+            if lk.tlog is not None:
+                lk.tlog.write(buf, t_wall)
             if mir is not None:
                 mir.put(k.link, buf)
 

@@ -9,7 +9,14 @@ URLs (MAVSDK style):
 ``tcp://HOST:PORT``                   TCP client (PX4 SITL's TCP port, mavlink-router)
 ``serial:///dev/ttyUSB0:57600``       serial port at a baud rate (pyserial)
 ``px4-sitl:N``                        shorthand for N links ``udpin://0.0.0.0:14540+i``
+``px4-sitl:N@BASE``                   the same from port BASE
 ====================================  ======================================================
+
+Several MAVLink networks: ``NET=URL`` (or ``NET+OFFSET=URL``) puts the links of URL in the
+network NET, which has its own system ids (1-254) and an id offset giving fleet-wide vehicle
+numbers (``offset + sysid``; default 254·k for the k-th network, so numbers never collide).
+:func:`parse_networks` parses the ``--connect`` values into :class:`NetworkSpec` groups: values
+without a name are one unnamed network (a single-network fleet, as before).
 
 A transport is a non-blocking byte pipe with ``fileno()`` for ``select``; ``recv()`` returns a
 list of ``(bytes, addr)`` chunks (``addr`` None for streams) and ``send(buf, addr)`` writes one
@@ -45,6 +52,66 @@ class LinkSpec:
         if self.kind == "serial":
             return f"serial://{self.device}:{self.baud}"
         return f"{self.kind}://{self.host}:{self.port}"
+
+
+#: largest system id of a vehicle on one network (255 is reserved for ground stations)
+MAX_SYSID = 254
+
+_NET = re.compile(r"^(?P<name>[A-Za-z][A-Za-z0-9_-]{0,31})(?:\+(?P<offset>\d{1,6}))?=(?P<url>.*)$")
+
+
+@dataclass(frozen=True)
+class NetworkSpec:
+    """One MAVLink network: a name ("" for the unnamed network of a single-network fleet), the
+    id offset of its fleet-wide vehicle numbers (``offset + sysid``) and its links."""
+
+    name: str
+    offset: int
+    specs: tuple
+
+    @property
+    def label(self) -> str:
+        return self.name or "default"
+
+
+def parse_networks(values) -> list[NetworkSpec]:
+    """``--connect`` values -> networks, in order. ``URL`` values (no name) form one unnamed
+    network; ``NET=URL`` / ``NET+OFFSET=URL`` one network each. Raises LinkError on a duplicate
+    name, named and unnamed values mixed, a bad URL, more than :data:`MAX_SYSID` links of a
+    ``px4-sitl:N`` in a named network, or overlapping fleet-wide number ranges."""
+    named, plain = [], []
+    for v in values:
+        m = _NET.match(v.strip())
+        if m:
+            named.append((m.group("name"), m.group("offset"), m.group("url"), v))
+        elif "=" in v.split("://")[0]:
+            raise LinkError(f"--connect {v}: bad network name (NET=URL, NET a letter then letters, digits, _ or -)")
+        else:
+            plain.append(v)
+    if named and plain:
+        raise LinkError(f"--connect {plain[0]}: name its network (NET=URL) like the other --connect values")
+    if not named:
+        specs = [s for u in plain for s in parse_link(u)]
+        return [NetworkSpec("", 0, tuple(specs))] if specs else []
+    nets, seen = [], set()
+    for k, (name, off, url, raw) in enumerate(named):
+        if name in seen:
+            raise LinkError(f"--connect {raw}: network {name} given twice (one --connect per network)")
+        seen.add(name)
+        try:
+            specs = parse_link(url)
+        except LinkError as e:
+            raise LinkError(f"network {name}: {e}") from None
+        if len(specs) > MAX_SYSID:
+            raise LinkError(f"--connect {raw}: {len(specs)} vehicles on network {name}, at most {MAX_SYSID} "
+                            "per MAVLink network (split the fleet into several networks)")
+        nets.append(NetworkSpec(name, int(off) if off is not None else MAX_SYSID * k, tuple(specs)))
+    rng = sorted((n.offset + 1, n.offset + MAX_SYSID, n.name) for n in nets)
+    for (a0, a1, na), (b0, b1, nb) in zip(rng, rng[1:]):
+        if b0 <= a1:
+            raise LinkError(f"--connect: networks {na} and {nb} overlap in fleet-wide vehicle numbers "
+                            f"({a0}-{a1} and {b0}-{b1}): give offsets at least {MAX_SYSID} apart (NET+OFFSET=URL)")
+    return nets
 
 
 _HOSTPORT = re.compile(r"^(?P<host>[^:/]*):(?P<port>\d{1,5})$")

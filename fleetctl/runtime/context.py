@@ -218,7 +218,12 @@ class FlightContext:
     # -- the vehicles
     @property
     def sysids(self) -> list:
-        return [k.sysid for k in self.keys]
+        """What events, the live view and the Foxglove labels call each vehicle (agent order):
+        its sysid on one network, ``"NET:sysid"`` on named networks (:meth:`MavlinkFleetLink.label`)."""
+        label = getattr(self.link, "label", None)
+        if label is None or not getattr(self.link, "named_networks", False):
+            return [k.sysid for k in self.keys]
+        return [label(k) for k in self.keys]
 
     def name(self, k) -> str:
         return self.link.describe(k)

@@ -4,6 +4,10 @@ fleetctl never imports ``sitl_mock``: it is run as a separate process and reache
 a PX4 SITL would be. Ports: PX4's layout (API 14540+i, GCS 14550, locals 14580+i / 18570+i)
 when all of it is free, otherwise a free range found by binding (so runs and tests can go in
 parallel). Sockets bind 127.0.0.1.
+
+Several MAVLink networks (:func:`start_mock_networks`): one mock process per network, each
+with its own free port range and system ids 1..n (at most 254), as separate PX4 SITL
+networks would be; :class:`MockGroup` stops them together.
 """
 
 from __future__ import annotations
@@ -88,7 +92,7 @@ class MockProcess:
 
 def start_mock(n: int, spawn_enu, *, speed: float = 1.0, home=DEFAULT_HOME, params: dict | None = None,
                extra_args=(), signing_key_file: str | None = None, timeout: float = 30.0,
-               rovers: int = 0) -> MockProcess:
+               rovers: int = 0, sysid_wrap: int | None = None) -> MockProcess:
     """Start the mock with ``n`` quads (+ ``rovers``) spawned at ``spawn_enu`` ((n, 3) ENU m from
     ``home``), wait until every vehicle's sockets are bound, return the handle."""
     lay = choose_ports(n + rovers)
@@ -98,6 +102,8 @@ def start_mock(n: int, spawn_enu, *, speed: float = 1.0, home=DEFAULT_HOME, para
            "--api-base-port", str(lay["api_base"]), "--local-base-port", str(lay["local_base"]),
            "--gcs-port", str(lay["gcs"]), "--gcs-local-base-port", str(lay["gcs_local_base"]),
            "--bind", "127.0.0.1", "--home", ",".join(repr(float(x)) for x in home)]
+    if sysid_wrap is not None:
+        cmd += ["--sysid-wrap", str(int(sysid_wrap))]
     for k, v in (params or {}).items():
         cmd += ["--param", f"{k}={v}"]
     if signing_key_file:
@@ -141,3 +147,63 @@ def start_mock(n: int, spawn_enu, *, speed: float = 1.0, home=DEFAULT_HOME, para
             p += 1
         api.append(f"udpin://127.0.0.1:{p}")
     return MockProcess(proc, api, tuple(home), float(speed), lines)
+
+
+@dataclass
+class MockGroup:
+    """Several mock processes, one per MAVLink network (:func:`start_mock_networks`):
+    ``procs[k]`` serves network ``names[k]``; ``urls[k]`` are its udpin links."""
+
+    procs: list
+    names: list
+    home: tuple
+    speed: float
+
+    @property
+    def urls(self) -> list:
+        return [u for p in self.procs for u in p.urls]
+
+    @property
+    def lines(self):
+        return [l for p in self.procs for l in p.lines]
+
+    def alive(self) -> bool:
+        return all(p.alive() for p in self.procs)
+
+    def stop(self, timeout: float = 5.0) -> None:
+        for p in self.procs:
+            p.stop(timeout)
+
+
+def split_networks(n: int, k: int) -> list[int]:
+    """Sizes of ``k`` near-equal networks of ``n`` vehicles in total (the first ones larger)."""
+    return [n // k + (1 if j < n % k else 0) for j in range(k)]
+
+
+def start_mock_networks(n: int, spawn_enu, networks: int, *, rovers: int = 0, args_for=lambda k: (),
+                        **kw) -> MockGroup:
+    """``networks`` mock processes for ``n`` quads + ``rovers`` (spawned at ``spawn_enu``,
+    quads first, as :func:`start_mock`), split in order into near-equal networks ``net1``,
+    ``net2``, ...; each with system ids 1..size. ``args_for(k)``: the extra arguments of the
+    k-th process (e.g. its estimator seed). Stops what it started if one fails."""
+    import numpy as np
+
+    total = n + rovers
+    sizes = split_networks(total, networks)
+    if min(sizes) < 1:
+        raise LinkError(f"--mock-networks {networks}: more networks than the fleet's {total} vehicles")
+    if max(sizes) > 254:
+        raise LinkError(f"--mock-networks {networks}: {max(sizes)} vehicles on one network, at most 254")
+    spawn = np.asarray(spawn_enu, float).reshape(total, 3)
+    procs, start = [], 0
+    try:
+        for k, size in enumerate(sizes):
+            nq = max(0, min(size, n - start))
+            procs.append(start_mock(nq, spawn[start:start + size], rovers=size - nq, sysid_wrap=254,
+                                    extra_args=list(args_for(k)), **kw))
+            start += size
+    except Exception:
+        for p in procs:
+            p.stop()
+        raise
+    return MockGroup(procs, [f"net{k + 1}" for k in range(networks)], procs[0].home, procs[0].speed)

@@ -38,6 +38,8 @@ class RunOptions:
             to the vehicles (default: dropped and counted).
         foxglove: (host, port) of the live Foxglove server, or None (port 0 = any free port).
         figures: write the flight's figures into ``out`` at the end (:mod:`fleetctl.runtime.figures`).
+        mock_networks: the bundled mock serves the fleet as this many MAVLink networks (one
+            process each, near-equal sizes, system ids 1..n on each; networks ``net1``, ...).
     """
 
     connect: list = field(default_factory=list)
@@ -60,6 +62,7 @@ class RunOptions:
     mirror_commands: bool = False
     foxglove: tuple | None = None
     figures: bool = True
+    mock_networks: int = 1
 
 
 @dataclass

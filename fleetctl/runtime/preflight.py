@@ -250,12 +250,25 @@ def ready(ctx: FlightContext, pre: Preflight):
     """Record header, controller warm-up on the start state, event "vehicles ready".
     Returns the controller."""
     mission, fl, ref = ctx.mission, ctx.flight, ctx.ref
+    link = ctx.link
+    vehicles = [{"index": i, "link": link.specs[k.link].url, "sysid": k.sysid,
+                 "origin_enu": ctx.origin_enu[i].round(4).tolist()} for i, k in enumerate(ctx.keys)]
+    extra = {}
+    if getattr(link, "named_networks", False):
+        # several MAVLink networks: each vehicle is (network, sysid), its fleet-wide number
+        # offset + sysid; each network's packets are in its own tlog
+        from fleetctl.runtime.session import tlog_name
+
+        for v, k in zip(vehicles, ctx.keys):
+            v["network"] = link.network(k).name
+            v["vehicle"] = link.vehicle_number(k)
+        extra["networks"] = [{"name": n.name, "offset": n.offset, "tlog": tlog_name(n.name),
+                              "links": [s.url for s in n.specs]} for n in link.networks]
     ctx.rec.header(mission=mission.to_dict(), mission_path=str(mission.source),
-                   vehicles=[{"index": i, "link": ctx.link.specs[k.link].url, "sysid": k.sysid,
-                              "origin_enu": ctx.origin_enu[i].round(4).tolist()} for i, k in enumerate(ctx.keys)],
+                   vehicles=vehicles,
                    setpoint_mode=fl.setpoint_mode, rate_hz=ctx.rate_hz,
                    reference=None if ref is None else [ref.lat, ref.lon, ref.alt],
-                   clock="vehicle" if isinstance(ctx.clock, VehicleClock) else "wall")
+                   clock="vehicle" if isinstance(ctx.clock, VehicleClock) else "wall", **extra)
     ctrl = warm_up(mission, pre.start)
     ctx.log.event("vehicles ready", detail={"sysids": ctx.sysids, "links": len(ctx.link.specs)})
     return ctrl

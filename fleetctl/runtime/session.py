@@ -33,6 +33,12 @@ def spawn_positions(mission) -> np.ndarray:
     return p3
 
 
+def tlog_name(network: str) -> str:
+    """File name of a network's tlog in the run directory: ``flight.tlog`` for the unnamed
+    network of a single-network fleet, ``flight.NET.tlog`` for network NET."""
+    return f"flight.{network}.tlog" if network else "flight.tlog"
+
+
 def uses_vehicle_clock(clock: str, mock_started: bool, speed: float) -> bool:
     """``--clock``: vehicle time when asked, or (auto) when we run the mock or speed != 1."""
     return clock == "vehicle" or (clock == "auto" and (mock_started or speed != 1.0))
@@ -51,6 +57,7 @@ class Session:
         self.mock = None
         self.clock = None
         self.tlog = None
+        self.tlogs: list = []
         self.rec = None
         self.link: MavlinkFleetLink | None = None
         self.ref = None
@@ -94,19 +101,43 @@ class Session:
             # by the mission's seed so a run repeats; --mock-arg can still override both
             est = mission.model.flight.estimator
             mock_args = (["--estimator", est] if est else []) + ["--seed", str(int(mission.model.seed))]
-            self.mock = start_mock(n - nr, spawn[order], speed=opts.speed, home=opts.origin or DEFAULT_HOME,
-                                   params=params, extra_args=mock_args + list(opts.mock_args),
-                                   signing_key_file=opts.signing_key,
-                                   rovers=nr)
-            connect = self.mock.urls
+            nets = int(getattr(opts, "mock_networks", 1) or 1)
+            if nets <= 1:
+                self.mock = start_mock(n - nr, spawn[order], speed=opts.speed, home=opts.origin or DEFAULT_HOME,
+                                       params=params, extra_args=mock_args + list(opts.mock_args),
+                                       signing_key_file=opts.signing_key,
+                                       rovers=nr)
+                connect = self.mock.urls
+            else:
+                from fleetctl.link.transport import MAX_SYSID, LinkSpec, NetworkSpec
+                from fleetctl.runtime.mockproc import start_mock_networks
+
+                seed = int(mission.model.seed)
+                log.say(f"the mock serves {nets} MAVLink networks, one process each")
+                self.mock = start_mock_networks(
+                    n - nr, spawn[order], nets, rovers=nr, speed=opts.speed, home=opts.origin or DEFAULT_HOME,
+                    params=params, signing_key_file=opts.signing_key,
+                    args_for=lambda k: ((["--estimator", est] if est else []) + ["--seed", str(seed + k)]
+                                        + list(opts.mock_args)))
+                connect = [NetworkSpec(name, MAX_SYSID * k, tuple(
+                    LinkSpec("udpin", "127.0.0.1", int(u.rsplit(":", 1)[1])) for u in p.urls))
+                    for k, (name, p) in enumerate(zip(self.mock.names, self.mock.procs))]
             ref = GeoPoint(*self.mock.home)
         self.ref = ref
         self.clock = (VehicleClock(opts.speed) if uses_vehicle_clock(opts.clock, self.mock is not None, opts.speed)
                       else WallClock())
-        self.tlog = TlogWriter(out / "flight.tlog").open()
+        # one tlog per MAVLink network (a tlog names vehicles by sysid alone): flight.tlog for
+        # one unnamed network, flight.NET.tlog for each named one
+        from fleetctl.link.transport import NetworkSpec, parse_networks
+
+        networks = connect if connect and isinstance(connect[0], NetworkSpec) else parse_networks(connect)
+        self.tlogs = [TlogWriter(out / tlog_name(net.name)) for net in networks]
+        for t in self.tlogs:
+            t.open()
+        self.tlog = self.tlogs[0]
         self.rec = RecordWriter(out / "record.jsonl").open()
         log.attach(self.clock, self.rec)
-        self.link = MavlinkFleetLink(connect, clock=self.clock, signing_key=key, tlog=self.tlog,
+        self.link = MavlinkFleetLink(networks, clock=self.clock, signing_key=key, tlog=self.tlogs,
                                      fast=opts.streams != "naive", mirrors=mirrors)
         rate = float(mission.model.flight.rate_hz)
         self.link.stream_period = 1.0 / (max(rate, 10.0) * max(self.clock.speed, 1.0))
@@ -133,7 +164,7 @@ class Session:
             self.rec.close()
         if self.link is not None:
             self.link.close()
-        if self.tlog is not None:
-            self.tlog.close()
+        for t in self.tlogs:
+            t.close()
         if self.mock is not None:
             self.mock.stop()

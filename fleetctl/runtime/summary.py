@@ -37,7 +37,10 @@ def link_stats(ctx, alive: np.ndarray, watchdog) -> list:
     out = []
     for i in range(len(ctx.keys)):
         t = ctx.tel(i)
-        out.append({"sysid": t.key.sysid, "link": t.link_url, "rx_packets": t.rx_packets, "rx_lost": t.rx_lost,
+        net = {}
+        if getattr(ctx.link, "named_networks", False):
+            net = {"network": ctx.link.network(t.key).name, "vehicle": ctx.link.vehicle_number(t.key)}
+        out.append({"sysid": t.key.sysid, **net, "link": t.link_url, "rx_packets": t.rx_packets, "rx_lost": t.rx_lost,
                     "loss_ratio": round(t.loss_ratio, 4), "tx_packets": t.tx_packets, "alive": bool(alive[i]),
                     "max_telemetry_age_s": None if watchdog is None else round(float(watchdog.max_age[i]), 4),
                     "mode": t.mode, "armed": t.armed, "truth": getattr(t, "truth_geo", None) is not None})
