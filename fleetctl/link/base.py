@@ -2,7 +2,9 @@
 
 A *fleet link* owns every connection of a flight (one process, many links) and identifies a
 vehicle by ``VehicleKey(link, sysid)`` (link = index of the ``--connect`` link), so fleets over
-255 vehicles work across links. Everything here is in the vehicle's own frame (local NED, m);
+255 vehicles work across links. Links are grouped in MAVLink networks
+(:class:`~fleetctl.link.transport.NetworkSpec`, ``--connect NET=URL``): system ids are unique
+per network, and a vehicle's fleet-wide number is its network's offset + its sysid. Everything here is in the vehicle's own frame (local NED, m);
 conversion to the mission frame happens only in :mod:`fleetctl.link.frames`.
 
 Backends: :class:`fleetctl.link.mavlink.MavlinkFleetLink` (pymavlink, real PX4 and sitl_mock).
@@ -18,7 +20,7 @@ import numpy as np
 
 from fleetctl.link.frames import GeoPoint
 from fleetctl.link.mirror import MirrorSet
-from fleetctl.link.transport import LinkSpec
+from fleetctl.link.transport import LinkSpec, NetworkSpec
 
 MAV_AUTOPILOT_PX4 = 12
 
@@ -148,6 +150,8 @@ class FleetLink(Protocol):
 
     Attributes:
         specs: the parsed links, in ``--connect`` order (``VehicleKey.link`` indexes it).
+        networks: the MAVLink networks the links belong to (one unnamed network unless
+            ``--connect NET=URL``); named_networks: whether they are named.
         vehicles: latest :class:`Telemetry` per vehicle heard, mutated in place by ``pump``.
         streamer: callable run every ``stream_period`` during ``pump`` (setpoint streams that
             must not pause while the runtime waits), or None.
@@ -157,6 +161,8 @@ class FleetLink(Protocol):
     """
 
     specs: list[LinkSpec]
+    networks: list[NetworkSpec]
+    named_networks: bool
     vehicles: dict[VehicleKey, Telemetry]
     streamer: Callable[[], None] | None
     stream_period: float
@@ -181,7 +187,16 @@ class FleetLink(Protocol):
         """Wait for ``expected`` vehicles (None: until no new one for a while); sorted keys."""
 
     def describe(self, key: VehicleKey) -> str:
-        """Human name of a vehicle (sysid, with the link when ambiguous)."""
+        """Human name of a vehicle (``NET:sysid`` on named networks; sysid, with the link when ambiguous)."""
+
+    def network(self, key: VehicleKey) -> NetworkSpec:
+        """The network of a vehicle."""
+
+    def vehicle_number(self, key: VehicleKey) -> int:
+        """Fleet-wide vehicle number: its network's id offset + sysid."""
+
+    def label(self, key: VehicleKey):
+        """Record/event name of a vehicle: sysid (one unnamed network) or ``"NET:sysid"``."""
 
     def worst_loss(self, keys: Iterable[VehicleKey]) -> float:
         """Largest measured inbound loss ratio (0..1) among ``keys``."""

@@ -591,7 +591,7 @@ class MavlinkFleetLink:
     def discover(self, expected: int | None, timeout: float) -> list[VehicleKey]:
         """Wait for vehicles' heartbeats: until ``expected`` vehicles are known, or, with
         ``expected=None``, until no new vehicle appeared for 1.5 s. Returns the keys sorted by
-        (link, sysid)."""
+        (link, sysid); LinkError when a named network breaks its rules (:meth:`check_networks`)."""
         if expected is not None:
             self.wait_for(lambda: len(self.vehicles) >= expected, timeout)
         else:
@@ -603,6 +603,7 @@ class MavlinkFleetLink:
                     last_n, last_change = len(self.vehicles), time.monotonic()
                 elif last_n > 0 and time.monotonic() - last_change > 1.5:
                     break
+        self.check_networks(self.vehicles)
         return sorted(self.vehicles)
 
     # ---------------------------------------------------------------- commands
