@@ -174,24 +174,36 @@ def replay(path, *, out=None, mission=None, radius: float | None = None, tick_dt
                      "mission": None if mission is None else mission.model.name}
     reev = None
 
+    nets = None
     if inp.kind == "tlog":
-        from fleetctl.logs.tlog_source import origins_enu, scan_tlog, tlog_telemetry
+        from fleetctl.logs.tlog_networks import NetworkTlogReader, networks_of
+        from fleetctl.logs.tlog_source import SCAN_MESSAGES, origins_enu, scan_tlog, tlog_telemetry
 
+        # a run on several MAVLink networks: one tlog each, vehicles = offset + sysid
+        nets = networks_of(header, inp.path) if inp.path.is_dir() else None
+        if nets is not None:
+            missing = [str(n.path) for n in nets if not n.path.exists()]
+            if missing:
+                raise ReplayError(f"{inp.path}: network tlog(s) missing: {', '.join(missing)}")
+            summary["networks"] = [{"name": n.name, "offset": n.offset, "tlog": str(n.path)} for n in nets]
+            summary["source"]["tlog"] = [str(n.path) for n in nets]
         scan = scan_tlog(inp.tlog, chunk_bytes=chunk_bytes,
-                         progress=None if progress is None else (lambda d, t: progress("scan", d, t)))
+                         progress=None if progress is None else (lambda d, t: progress("scan", d, t)),
+                         reader=None if nets is None else NetworkTlogReader(nets, SCAN_MESSAGES, chunk_bytes))
         if not scan.vehicles:
             raise ReplayError(f"{inp.tlog}: nothing usable: no vehicle found ({scan.stats.line()})")
         sysids = list(scan.vehicles)
         fallback, src = {}, {}
         if header is not None:
             hv = header["vehicles"]
-            order = [int(v.get("sysid", k + 1)) for k, v in enumerate(hv)]
+            vkey = "vehicle" if nets is not None else "sysid"  # fleet-wide numbers on networks
+            order = [int(v.get(vkey, k + 1)) for k, v in enumerate(hv)]
             if len(set(order)) == len(order):
                 sysids = order + [s for s in sysids if s not in order]
                 for v in hv:
                     if v.get("origin_enu") is not None:
-                        fallback[int(v["sysid"])] = np.asarray(v["origin_enu"], float)
-                        src[int(v["sysid"])] = "record_header"
+                        fallback[int(v[vkey])] = np.asarray(v["origin_enu"], float)
+                        src[int(v[vkey])] = "record_header"
         elif mission is not None and mission.model.flight.origins:
             for k, o in enumerate(mission.model.flight.origins[: len(sysids)]):
                 fallback[sysids[k]] = np.pad(np.asarray(o, float), (0, 3 - len(o)))
@@ -227,7 +239,8 @@ def replay(path, *, out=None, mission=None, radius: float | None = None, tick_dt
         stats = None
         from fleetctl.logs.tlog_reader import TlogReader
 
-        reader = TlogReader(inp.tlog, chunk_bytes=chunk_bytes)
+        reader = (TlogReader(inp.tlog, chunk_bytes=chunk_bytes) if nets is None
+                  else NetworkTlogReader(nets, chunk_bytes=chunk_bytes))
         scale = scan.time_scale if time_base == "auto" else 1.0
         summary["time_scale"] = scale
         summary["vehicle_clock_rate"] = {str(k): round(v, 4) for k, v in scan.clock_rate.items()}
@@ -323,6 +336,14 @@ def replay(path, *, out=None, mission=None, radius: float | None = None, tick_dt
         raise ReplayError(f"{inp.path}: nothing usable found ({summary['skipped']['line']})")
 
     vehicles = acc.vehicle_summaries(sysid_of, t0=t0)
+    if nets is not None:
+        # (network, sysid) of each fleet-wide vehicle number
+        for d in vehicles:
+            vid = d["sysid"]
+            net = next((n for n in nets if n.offset < vid <= n.offset + 254), None)
+            d["vehicle"] = vid
+            if net is not None:
+                d["network"], d["sysid"] = net.name, vid - net.offset
     t_last = max((tr.t_last for tr in acc.tracks.values() if tr.samples), default=t0)
     summary.update({"t0": t0, "duration_s": float(t_last - t0), "n_vehicles": len(vehicles),
                     "vehicles": vehicles})

@@ -79,9 +79,11 @@ class TlogScan:
         return fixes[min(fixes)] if fixes else None
 
 
-def scan_tlog(path, chunk_bytes: int = 4 << 20, progress=None) -> TlogScan:
-    """Pass 1 over a tlog (see module docstring). ``progress(bytes_done, bytes_total)``."""
-    reader = TlogReader(path, SCAN_MESSAGES, chunk_bytes=chunk_bytes)
+def scan_tlog(path, chunk_bytes: int = 4 << 20, progress=None, reader=None) -> TlogScan:
+    """Pass 1 over a tlog (see module docstring). ``progress(bytes_done, bytes_total)``;
+    ``reader``: another source of batches decoding at least :data:`SCAN_MESSAGES` (e.g.
+    :class:`~fleetctl.logs.tlog_networks.NetworkTlogReader`), default the file's."""
+    reader = reader or TlogReader(path, SCAN_MESSAGES, chunk_bytes=chunk_bytes)
     autopilot: dict[int, int] = {}
     gcs: set[int] = set()
     lpos_sys: set[int] = set()
