@@ -4,8 +4,10 @@
   pymavlink parser/packer (sequence numbers, optional MAVLink 2 signing); a vehicle is
   ``VehicleKey(link, sysid)``. On UDP-in links each vehicle is answered at its own address.
 - Single-threaded and non-blocking: :meth:`MavlinkFleetLink.pump` waits on all sockets with
-  ``select`` up to a timeout, parses what arrived, updates :class:`~fleetctl.link.base.Telemetry`
-  in place, sends the ground-station HEARTBEAT at 1 Hz and calls the registered ``streamer``
+  one ``selectors`` poller (epoll: registered once, so a 250-link fleet costs nothing per
+  wait) up to a timeout, parses what arrived, updates :class:`~fleetctl.link.base.Telemetry`
+  in place, sends the ground-station HEARTBEAT at 1 Hz to every link (in :data:`HB_SLOTS`
+  slices a second apart, so a large fleet's heartbeats never land in one tick) and calls the registered ``streamer``
   (the setpoint stream) whenever it is due. Blocking helpers (:meth:`command`,
   :meth:`set_mode`, :meth:`wait_for`) are built on ``pump`` so the setpoint stream and the
   heartbeats never stop while waiting for a vehicle.
@@ -34,7 +36,7 @@ are module functions already.
 from __future__ import annotations
 
 import math
-import select
+import selectors
 import time
 from typing import Callable, Iterable
 
@@ -147,6 +149,9 @@ class _Link:
         return p
 
 
+#: heartbeat slices per second (see MavlinkFleetLink._heartbeat_slice)
+HB_SLOTS = 10
+
 # A command, or a mode confirmation, may fail on packet loss alone with at most this probability.
 COMMAND_MISS = 1e-4
 
@@ -225,6 +230,9 @@ class MavlinkFleetLink:
         self._next_stream = 0.0
         self._next_hb = 0.0
         self._fdmap: dict[int, _Link] = {}
+        self._sel: selectors.BaseSelector | None = None
+        self._hb_slot = -1                    # -1: the first round goes to every link at once
+        self._link_keys: dict[int, list] = {}  # link index -> its vehicles' keys
         self._t0 = time.monotonic()
         self.rx_bytes = 0
         self.tx_packets = 0
@@ -248,6 +256,11 @@ class MavlinkFleetLink:
                 self.mirrors.open(len(self.links))
                 self._mirror_fds = dict(self.mirrors.by_fd)
                 self._mir = self.mirrors
+            self._sel = selectors.DefaultSelector()
+            for fd, lk in self._fdmap.items():
+                self._sel.register(fd, selectors.EVENT_READ, lk)
+            for fd, m in self._mirror_fds.items():
+                self._sel.register(fd, selectors.EVENT_READ, m)
         except Exception:
             self.close()
             raise
@@ -266,6 +279,9 @@ class MavlinkFleetLink:
             self._mir.close()
         self._mir = None
         self._mirror_fds = {}
+        if self._sel is not None:
+            self._sel.close()
+            self._sel = None
         for lk in self.links:
             try:
                 lk.transport.close()
@@ -300,28 +316,58 @@ class MavlinkFleetLink:
         if tel is not None:
             tel.tx_packets += 1
 
-    def send_heartbeats(self) -> None:
-        """GCS HEARTBEAT (MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID) on every link, to every vehicle."""
-        for lk in self.links:
-            msg = lk.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE)
-            addrs = {t.addr for k, t in self.vehicles.items() if k.link == lk.index and t.addr is not None}
-            if addrs:
-                for a in addrs:
+    def send_heartbeats(self, links=None) -> None:
+        """GCS HEARTBEAT (MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID) on every link (or the links
+        ``links``), to every vehicle. Unsigned links pack it with :func:`pack_gcs_heartbeat`
+        (what pymavlink packs, one struct call)."""
+        fast = self.fast and self.signing_key is None
+        vs = self.vehicles
+        mir = self._mir
+        if len(self._link_keys.get(-1, ())) != len(vs):  # vehicles came or went: regroup by link
+            self._link_keys = {-1: list(vs)}
+            for k in vs:
+                self._link_keys.setdefault(k.link, []).append(k)
+        for lk in (self.links if links is None else links):
+            addrs = {vs[k].addr for k in self._link_keys.get(lk.index, ()) if vs[k].addr is not None}
+            if not fast:
+                msg = lk.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                                              mavlink.MAV_STATE_ACTIVE)
+                for a in addrs or (None,):  # None: udpout/tcp/serial speak first so the vehicle learns us
                     self._send(lk, msg, a)
-            else:
-                self._send(lk, msg)  # udpout/tcp/serial: speak first so the vehicle learns us
+                continue
+            for a in addrs or (None,):
+                buf = pack_gcs_heartbeat(lk.mav)
+                lk.transport.send(buf, a)
+                self.tx_packets += 1
+                if lk.tlog is not None:
+                    lk.tlog.write(buf)
+                if mir is not None:
+                    mir.put(lk.index, buf)
+
+    def _heartbeat_slice(self, now: float) -> None:
+        """The heartbeats due at ``now``: every link on the first call, then the links
+        ``index % HB_SLOTS == slot``, one slot every 1/HB_SLOTS s (each link at 1 Hz)."""
+        if self._hb_slot < 0:
+            self.send_heartbeats()
+            self._hb_slot = 0
+        else:
+            self.send_heartbeats(self.links[self._hb_slot::HB_SLOTS])
+            self._hb_slot = (self._hb_slot + 1) % HB_SLOTS
+        step = 1.0 / HB_SLOTS
+        self._next_hb = max(self._next_hb + step, now + 0.5 * step)
 
     # ---------------------------------------------------------------- receiving
     def pump(self, timeout: float = 0.0) -> None:
         """Receive and process for up to ``timeout`` seconds (wall); run heartbeats and the
         setpoint streamer when due. Returns at the deadline (never early if timeout > 0)."""
         deadline = time.monotonic() + max(0.0, timeout)
-        fds = list(self._fdmap) + list(self._mirror_fds)
+        sel = self._sel
+        if sel is None:
+            raise LinkError("the link is not open")
         while True:
             now = time.monotonic()
             if now >= self._next_hb:
-                self._next_hb = now + 1.0
-                self.send_heartbeats()
+                self._heartbeat_slice(now)
             if self.streamer is not None and now >= self._next_stream:
                 self._next_stream = now + self.stream_period
                 self.streamer()
@@ -330,15 +376,15 @@ class MavlinkFleetLink:
                 wait = min(wait, self._next_stream - now)
             wait = min(wait, self._next_hb - now)
             try:
-                ready, _, _ = select.select(fds, [], [], max(0.0, wait))
+                ready = sel.select(max(0.0, wait))
             except InterruptedError:  # pragma: no cover - signals
                 ready = []
-            for fd in ready:
-                lk = self._fdmap.get(fd)
-                if lk is not None:
+            for key, _ in ready:
+                lk = key.data
+                if type(lk) is _Link:
                     self._drain(lk)
                 else:
-                    self._from_mirror(self._mirror_fds[fd])
+                    self._from_mirror(lk)
             if self._mir is not None and timeout > 0:
                 self._mir.flush()  # waiting: what the mirrors queued goes out now
             if time.monotonic() >= deadline:
@@ -792,24 +838,36 @@ class MavlinkFleetLink:
         masks = mask.tolist()
         vs = self.vehicles
         mir = self._mir
-        t_wall = time.time()
+        links = self.links
+        if self.signing_key is not None or not self.fast:
+            for i in range(n):
+                k = keys[i]
+                lk = links[k.link]
+                msg = lk.mav.set_position_target_local_ned_encode(
+                    tbm, k.sysid, vs[k].compid, mavlink.MAV_FRAME_LOCAL_NED, masks[i], *rows[i], 0.0)
+                self.send_to(k, msg)
+            return
+        # fast path: pack, send, and log the tick's packets in one write per network's tlog
+        logged: dict = {}
         for i in range(n):
             k = keys[i]
             t = vs[k]
-            lk = self.links[k.link]
-            if self.signing_key is not None or not self.fast:
-                msg = lk.mav.set_position_target_local_ned_encode(
-                    tbm, k.sysid, t.compid, mavlink.MAV_FRAME_LOCAL_NED, masks[i], *rows[i], 0.0)
-                self.send_to(k, msg)
-                continue
+            lk = links[k.link]
             buf = pack_sptln(lk.mav, tbm, rows[i], masks[i], k.sysid, t.compid)
             lk.transport.send(buf, t.addr)
-            self.tx_packets += 1
             t.tx_packets += 1
             if lk.tlog is not None:
-                lk.tlog.write(buf, t_wall)
+                lg = logged.get(lk.net)
+                if lg is None:
+                    lg = logged[lk.net] = (lk.tlog, [])
+                lg[1].append(buf)
             if mir is not None:
                 mir.put(k.link, buf)
+        self.tx_packets += n
+        if logged:
+            t_wall = time.time()
+            for tlog, bufs in logged.values():
+                tlog.write_many(bufs, t_wall)
 
 
 _SPTLN = mavlink.MAVLink_set_position_target_local_ned_message
@@ -835,6 +893,20 @@ def pack_sptln(mav, time_boot_ms: int, row, type_mask: int, target_system: int, 
     mav.seq = (mav.seq + 1) % 256
     crc = _crc(hdr[1:] + payload + _SPTLN_EXTRA)
     return hdr + payload + bytes((crc & 0xFF, crc >> 8))
+
+
+_HB_PAYLOAD = mavlink.MAVLink_heartbeat_message.unpacker.pack(
+    0, mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, mavlink.MAV_STATE_ACTIVE, 3)
+_HB_EXTRA = bytes([mavlink.MAVLink_heartbeat_message.crc_extra])
+
+
+def pack_gcs_heartbeat(mav) -> bytes:
+    """One unsigned MAVLink 2 HEARTBEAT of a ground station (MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID,
+    MAV_STATE_ACTIVE) from ``mav``'s identity and sequence (advanced by one), as pymavlink packs it."""
+    hdr = _HDR.pack(0xFD, len(_HB_PAYLOAD), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, 0, 0)
+    mav.seq = (mav.seq + 1) % 256
+    crc = _crc(hdr[1:] + _HB_PAYLOAD + _HB_EXTRA)
+    return hdr + _HB_PAYLOAD + bytes((crc & 0xFF, crc >> 8))
 
 
 _LPN = mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED

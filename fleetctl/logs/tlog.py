@@ -58,6 +58,22 @@ class TlogWriter:
         if self.packets & 0xFF == 0 and time.monotonic() - self._last_flush >= self.flush_s:
             self.flush()
 
+    def write_many(self, packets, t_wall: float | None = None) -> None:
+        """Log several raw packets with one wall time ``t_wall`` [s since epoch] (default now):
+        the setpoints of one tick."""
+        if self._f is None or not packets:
+            return
+        ts = _TS.pack(int((time.time() if t_wall is None else t_wall) * 1e6))
+        buf = self._buf
+        n0 = self.packets
+        for p in packets:
+            buf.append(ts)
+            buf.append(p)
+            self.bytes += 8 + len(p)
+        self.packets += len(packets)
+        if (n0 >> 8) != (self.packets >> 8) and time.monotonic() - self._last_flush >= self.flush_s:
+            self.flush()
+
     def maybe_flush(self) -> None:
         """Flush if the flush interval has passed (call from idle loops)."""
         if self._f is not None and self._buf and time.monotonic() - self._last_flush >= self.flush_s:
