@@ -5,8 +5,10 @@ sequence of records, each an 8-byte big-endian unsigned integer of microseconds 
 epoch (wall clock) followed by one raw MAVLink packet (v1 or v2, signed or not). pymavlink,
 MAVProxy and QGroundControl read and replay it: ``mavutil.mavlink_connection("flight.tlog")``.
 
-The writer buffers in memory and flushes to the OS at least every ``flush_s`` seconds (default
-0.5 s) and on close, so a crash or SIGKILL loses at most the last flush interval. It is not
+The writer buffers in memory and flushes to the OS every ``flush_s`` seconds (default
+0.5 s) when its owner calls :meth:`TlogWriter.maybe_flush` while idle (the run loop's link does
+between ticks, so no flush lands inside a tick), else from ``write`` after 2·``flush_s``, and
+on close, so a crash or SIGKILL loses at most the last flush interval. It is not
 thread-safe on purpose: the run loop is single-threaded.
 """
 
@@ -55,7 +57,8 @@ class TlogWriter:
         self._buf.append(bytes(packet))
         self.packets += 1
         self.bytes += 8 + len(packet)
-        if self.packets & 0xFF == 0 and time.monotonic() - self._last_flush >= self.flush_s:
+        # the run loop flushes when idle (maybe_flush); this is the fallback when nobody does
+        if self.packets & 0xFF == 0 and time.monotonic() - self._last_flush >= 2.0 * self.flush_s:
             self.flush()
 
     def write_many(self, packets, t_wall: float | None = None) -> None:
@@ -71,7 +74,7 @@ class TlogWriter:
             buf.append(p)
             self.bytes += 8 + len(p)
         self.packets += len(packets)
-        if (n0 >> 8) != (self.packets >> 8) and time.monotonic() - self._last_flush >= self.flush_s:
+        if (n0 >> 8) != (self.packets >> 8) and time.monotonic() - self._last_flush >= 2.0 * self.flush_s:
             self.flush()
 
     def maybe_flush(self) -> None:

@@ -88,27 +88,24 @@ class TelemetryStates:
 
     def read(self, now: float | None = None) -> Snapshot:
         n = len(self.keys)
-        pos = np.empty((n, 3))
-        vel = np.empty((n, 3))
-        hb = np.empty(n)
-        pt = np.empty(n)
-        rx = np.empty(n)
         vs = self.link.vehicles
+        tels = [vs[k] for k in self.keys]
+        # one conversion per array (not n row assignments: 250 vehicles cost ~1 ms that way)
+        pos = np.array([t.pos_ned for t in tels], dtype=float).reshape(n, 3)
+        vel = np.array([t.vel_ned for t in tels], dtype=float).reshape(n, 3)
+        hb = np.fromiter([t.heartbeat_t for t in tels], float, n)
+        pt = np.fromiter([t.pos_t for t in tels], float, n)
+        rx = np.fromiter([t.last_rx_t for t in tels], float, n)
         truth = None
-        for i, k in enumerate(self.keys):
-            t = vs[k]
-            pos[i] = t.pos_ned
-            vel[i] = t.vel_ned
-            hb[i] = t.heartbeat_t
-            pt[i] = t.pos_t
-            rx[i] = t.last_rx_t
-            g = getattr(t, "truth_geo", None)
-            if g is not None and self.ref is not None:
-                if truth is None:
-                    truth = np.full((n, 7), np.nan)
-                truth[i, :3] = g
-                truth[i, 3:6] = t.truth_vel_ned
-                truth[i, 6] = t.truth_t
+        if self.ref is not None:
+            for i, t in enumerate(tels):
+                g = getattr(t, "truth_geo", None)
+                if g is not None:
+                    if truth is None:
+                        truth = np.full((n, 7), np.nan)
+                    truth[i, :3] = g
+                    truth[i, 3:6] = t.truth_vel_ned
+                    truth[i, 6] = t.truth_t
         p3_true = v3_true = None
         if truth is not None:
             p3_true = frames.geo_to_mission(self.ref, truth[:, 0], truth[:, 1], truth[:, 2])
