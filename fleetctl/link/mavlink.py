@@ -347,14 +347,19 @@ class MavlinkFleetLink:
     def _heartbeat_slice(self, now: float) -> None:
         """The heartbeats due at ``now``: every link on the first call, then the links
         ``index % HB_SLOTS == slot``, one slot every 1/HB_SLOTS s (each link at 1 Hz)."""
+        step = 1.0 / HB_SLOTS
         if self._hb_slot < 0:
             self.send_heartbeats()
             self._hb_slot = 0
-        else:
+            self._next_hb = now + step
+            return
+        # every slot due since the last call (a busy process catches up: no link waits > 1 s
+        # longer than the time between two calls)
+        due = min(HB_SLOTS, 1 + int((now - self._next_hb) / step))
+        for _ in range(due):
             self.send_heartbeats(self.links[self._hb_slot::HB_SLOTS])
             self._hb_slot = (self._hb_slot + 1) % HB_SLOTS
-        step = 1.0 / HB_SLOTS
-        self._next_hb = max(self._next_hb + step, now + 0.5 * step)
+        self._next_hb = max(self._next_hb + due * step, now + 0.5 * step)
 
     # ---------------------------------------------------------------- receiving
     def pump(self, timeout: float = 0.0) -> None:
