@@ -796,7 +796,9 @@ class MavlinkFleetLink:
         keys = list(keys)
         rates = rates or default_stream_rates()
         out = {}
-        for mid, hz in rates.items():
+        # the streams to turn off first, then the lowest rates: a large fleet's flood of PX4's
+        # onboard rates (~350 msg/s per vehicle) ends as early as it can
+        for mid, hz in sorted(rates.items(), key=lambda kv: kv[1]):
             interval = -1.0 if hz <= 0 else 1e6 / hz
             out[mid] = self.command(keys, CMD_SET_MESSAGE_INTERVAL, (mid, interval), retries=2, timeout=0.3)
         return out
