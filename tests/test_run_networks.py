@@ -182,3 +182,18 @@ def test_two_networks_with_the_same_sysids_fly_one_mission_and_replay_apart(tmp_
         other = res.acc.tracks[res.sysids[(k + 3) % 6]].pos.data["p"][:, :2]
         assert np.min(np.linalg.norm(d - flown[k], axis=1)) < 0.3, (k, vid, t_mid)
         assert np.min(np.linalg.norm(other - flown[k], axis=1)) > 0.3, (k, vid, t_mid)
+
+
+def test_the_mock_numbers_one_network_of_up_to_254_vehicles_uniquely():
+    from sitl_mock import MockConfig
+    from sitl_mock.fleet import ConfigError
+
+    from fleetctl.runtime.mockproc import split_networks
+
+    assert [MockConfig(n_quads=250).sysid(i) for i in (0, 239, 240, 249)] == [1, 240, 1, 10]  # default: as before
+    cfg = MockConfig(n_quads=250, sysid_wrap=254)
+    cfg.validate()
+    assert len({cfg.sysid(i) for i in range(250)}) == 250
+    with pytest.raises(ConfigError, match="sysid_wrap"):
+        MockConfig(n_quads=3, sysid_wrap=255).validate()
+    assert split_networks(500, 2) == [250, 250] and split_networks(7, 3) == [3, 2, 2]
