@@ -367,8 +367,9 @@ class MavlinkFleetLink:
         setpoint streamer when due. Returns at the deadline (never early if timeout > 0)."""
         deadline = time.monotonic() + max(0.0, timeout)
         sel = self._sel
-        if sel is None:
-            raise LinkError("the link is not open")
+        if sel is None:  # closed (or never opened): nothing to receive, as select on no socket
+            time.sleep(max(0.0, timeout))
+            return
         while True:
             now = time.monotonic()
             if now >= self._next_hb:
