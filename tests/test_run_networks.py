@@ -70,7 +70,7 @@ def test_the_cli_refuses_bad_networks_with_one_line(tmp_path):
                       (["--connect", "a=bogus://h:1"], "unknown link form"),
                       (["--connect", "a=px4-sitl:300"], "at most 254")):
         r = CliRunner().invoke(app, ["run", str(m), "--out", str(tmp_path / "o"), *bad])
-        assert r.exit_code == 2
+        assert r.exit_code == 1  # a link error, as a bad URL without a network name
         err = r.output.strip()
         assert word in err and "Traceback" not in err and len(err.splitlines()) == 1, err
         assert not (tmp_path / "o").exists()  # refused before anything started

@@ -45,10 +45,7 @@ def run_command(mission_path: Path, connect: list[str], out: Path | None, speed:
     fox = None if foxglove is None else parse_address(foxglove)
     from fleetctl.link.transport import parse_networks
 
-    try:
-        parse_networks(connect)  # bad NET=URL values fail here, before anything starts
-    except LinkError as e:
-        raise UsageError(str(e)) from None
+    parse_networks(connect)  # bad --connect values fail here (LinkError, exit 1), before anything starts
     if mock_networks < 1:
         raise UsageError(f"--mock-networks must be >= 1, got {mock_networks}")
     if mock_networks > 1 and connect:
