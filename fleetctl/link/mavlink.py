@@ -4,8 +4,10 @@
   pymavlink parser/packer (sequence numbers, optional MAVLink 2 signing); a vehicle is
   ``VehicleKey(link, sysid)``. On UDP-in links each vehicle is answered at its own address.
 - Single-threaded and non-blocking: :meth:`MavlinkFleetLink.pump` waits on all sockets with
-  ``select`` up to a timeout, parses what arrived, updates :class:`~fleetctl.link.base.Telemetry`
-  in place, sends the ground-station HEARTBEAT at 1 Hz and calls the registered ``streamer``
+  one ``selectors`` poller (epoll: registered once, so a 250-link fleet costs nothing per
+  wait) up to a timeout, parses what arrived, updates :class:`~fleetctl.link.base.Telemetry`
+  in place, sends the ground-station HEARTBEAT at 1 Hz to every link (in :data:`HB_SLOTS`
+  slices a second apart, so a large fleet's heartbeats never land in one tick) and calls the registered ``streamer``
   (the setpoint stream) whenever it is due. Blocking helpers (:meth:`command`,
   :meth:`set_mode`, :meth:`wait_for`) are built on ``pump`` so the setpoint stream and the
   heartbeats never stop while waiting for a vehicle.
@@ -34,7 +36,7 @@ are module functions already.
 from __future__ import annotations
 
 import math
-import select
+import selectors
 import time
 from typing import Callable, Iterable
 
@@ -45,7 +47,7 @@ from fleetctl.errors import CommandRejected, LinkError
 from fleetctl.link.base import MODES, Telemetry, VehicleKey
 from fleetctl.link.frames import GeoPoint
 from fleetctl.link.mirror import Mirror, MirrorSet
-from fleetctl.link.transport import LinkSpec, make_transport, parse_link
+from fleetctl.link.transport import MAX_SYSID, LinkSpec, NetworkSpec, make_transport, parse_networks
 
 # MAV_CMD
 CMD_ARM = 400
@@ -123,9 +125,11 @@ class _Wall:
 class _Link:
     """One transport + its pymavlink codec."""
 
-    def __init__(self, index: int, spec: LinkSpec, srcsys: int, srccomp: int):
+    def __init__(self, index: int, spec: LinkSpec, srcsys: int, srccomp: int, net: int = 0, tlog=None):
         self.index = index
         self.spec = spec
+        self.net = net       # index of its network in MavlinkFleetLink.networks
+        self.tlog = tlog     # its network's tlog writer or None
         self.transport = make_transport(spec)
         self.mav = mavlink.MAVLink(None, srcSystem=srcsys, srcComponent=srccomp)
         self.mav.robust_parsing = True
@@ -144,6 +148,9 @@ class _Link:
             self.stream_mav[addr] = p
         return p
 
+
+#: heartbeat slices per second (see MavlinkFleetLink._heartbeat_slice)
+HB_SLOTS = 10
 
 # A command, or a mode confirmation, may fail on packet loss alone with at most this probability.
 COMMAND_MISS = 1e-4
@@ -173,12 +180,15 @@ class MavlinkFleetLink:
     """The fleet's MAVLink connections. Constructor opens nothing; :meth:`open` does.
 
     Args:
-        urls: ``--connect`` values (see :func:`fleetctl.link.transport.parse_link`).
+        urls: ``--connect`` values (see :func:`fleetctl.link.transport.parse_networks`: ``URL``
+            or ``NET=URL``), or :class:`~fleetctl.link.transport.NetworkSpec` objects.
         clock: object with ``now() -> s``; telemetry times are stamped with it (default: wall).
         source_system, source_component: our MAVLink identity (MAVSDK GCS: 245/190).
         signing_key: 32-byte MAVLink 2 signing key or None; when set, outgoing packets are signed
             and unsigned incoming packets are rejected.
-        tlog: a :class:`~fleetctl.logs.tlog.TlogWriter` (opened) or None.
+        tlog: a :class:`~fleetctl.logs.tlog.TlogWriter` (opened) or None: every network's
+            packets; or a list of writers, one per network (in :attr:`networks` order), so a
+            network's log holds only its own system ids.
         on_message: optional callback ``(Telemetry, msg)`` for every parsed message.
         fast: use the fast receive/send paths (default); False = pymavlink for everything
             (the benchmark's baseline; always the case on signed links).
@@ -189,17 +199,28 @@ class MavlinkFleetLink:
     def __init__(self, urls: Iterable[str], *, clock=None, source_system: int = 245,
                  source_component: int = 190, signing_key: bytes | None = None, tlog=None,
                  on_message: Callable | None = None, fast: bool = True, mirrors: Iterable[Mirror] = ()):
+        urls = list(urls)
+        nets = urls if urls and all(isinstance(u, NetworkSpec) for u in urls) else parse_networks(urls)
         specs: list[LinkSpec] = []
-        for u in urls:
-            specs.extend(parse_link(u))
+        self.link_net: list[int] = []   # link index -> network index
+        for j, net in enumerate(nets):
+            specs.extend(net.specs)
+            self.link_net.extend([j] * len(net.specs))
         if not specs:
             raise LinkError("no link to open (give --connect or let run start the mock)")
         self.specs = specs
+        #: the MAVLink networks (:class:`~fleetctl.link.transport.NetworkSpec`), ``--connect`` order
+        self.networks: list[NetworkSpec] = list(nets)
+        self.tlogs = list(tlog) if isinstance(tlog, (list, tuple)) else [tlog] * len(nets)
+        if len(self.tlogs) != len(nets):
+            raise LinkError(f"{len(self.tlogs)} tlog writers for {len(nets)} networks")
+        tlog = next((t for t in self.tlogs if t is not None), None)
         self.clock = clock or _Wall()
         self.srcsys = source_system
         self.srccomp = source_component
         self.signing_key = signing_key
-        self.tlog = tlog
+        self.tlog = tlog   # the first writer (None: no tlog at all)
+        self._tlog_set = list({id(t): t for t in self.tlogs if t is not None}.values())
         self.on_message = on_message
         self.fast = bool(fast)
         self.links: list[_Link] = []
@@ -209,6 +230,9 @@ class MavlinkFleetLink:
         self._next_stream = 0.0
         self._next_hb = 0.0
         self._fdmap: dict[int, _Link] = {}
+        self._sel: selectors.BaseSelector | None = None
+        self._hb_slot = -1                    # -1: the first round goes to every link at once
+        self._link_keys: dict[int, list] = {}  # link index -> its vehicles' keys
         self._t0 = time.monotonic()
         self.rx_bytes = 0
         self.tx_packets = 0
@@ -221,7 +245,8 @@ class MavlinkFleetLink:
     def open(self) -> "MavlinkFleetLink":
         try:
             for i, spec in enumerate(self.specs):
-                lk = _Link(i, spec, self.srcsys, self.srccomp)
+                j = self.link_net[i]
+                lk = _Link(i, spec, self.srcsys, self.srccomp, j, self.tlogs[j])
                 lk.transport.open()
                 if self.signing_key is not None:
                     self._setup_signing(lk, i)
@@ -231,6 +256,11 @@ class MavlinkFleetLink:
                 self.mirrors.open(len(self.links))
                 self._mirror_fds = dict(self.mirrors.by_fd)
                 self._mir = self.mirrors
+            self._sel = selectors.DefaultSelector()
+            for fd, lk in self._fdmap.items():
+                self._sel.register(fd, selectors.EVENT_READ, lk)
+            for fd, m in self._mirror_fds.items():
+                self._sel.register(fd, selectors.EVENT_READ, m)
         except Exception:
             self.close()
             raise
@@ -249,6 +279,9 @@ class MavlinkFleetLink:
             self._mir.close()
         self._mir = None
         self._mirror_fds = {}
+        if self._sel is not None:
+            self._sel.close()
+            self._sel = None
         for lk in self.links:
             try:
                 lk.transport.close()
@@ -269,8 +302,8 @@ class MavlinkFleetLink:
         lk.mav.seq = (lk.mav.seq + 1) % 256
         lk.transport.send(buf, addr)
         self.tx_packets += 1
-        if self.tlog is not None:
-            self.tlog.write(buf)
+        if lk.tlog is not None:
+            lk.tlog.write(buf)
         if self._mir is not None:
             self._mir.put(lk.index, buf)
 
@@ -283,28 +316,64 @@ class MavlinkFleetLink:
         if tel is not None:
             tel.tx_packets += 1
 
-    def send_heartbeats(self) -> None:
-        """GCS HEARTBEAT (MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID) on every link, to every vehicle."""
-        for lk in self.links:
-            msg = lk.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE)
-            addrs = {t.addr for k, t in self.vehicles.items() if k.link == lk.index and t.addr is not None}
-            if addrs:
-                for a in addrs:
+    def send_heartbeats(self, links=None) -> None:
+        """GCS HEARTBEAT (MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID) on every link (or the links
+        ``links``), to every vehicle. Unsigned links pack it with :func:`pack_gcs_heartbeat`
+        (what pymavlink packs, one struct call)."""
+        fast = self.fast and self.signing_key is None
+        vs = self.vehicles
+        mir = self._mir
+        if len(self._link_keys.get(-1, ())) != len(vs):  # vehicles came or went: regroup by link
+            self._link_keys = {-1: list(vs)}
+            for k in vs:
+                self._link_keys.setdefault(k.link, []).append(k)
+        for lk in (self.links if links is None else links):
+            addrs = {vs[k].addr for k in self._link_keys.get(lk.index, ()) if vs[k].addr is not None}
+            if not fast:
+                msg = lk.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                                              mavlink.MAV_STATE_ACTIVE)
+                for a in addrs or (None,):  # None: udpout/tcp/serial speak first so the vehicle learns us
                     self._send(lk, msg, a)
-            else:
-                self._send(lk, msg)  # udpout/tcp/serial: speak first so the vehicle learns us
+                continue
+            for a in addrs or (None,):
+                buf = pack_gcs_heartbeat(lk.mav)
+                lk.transport.send(buf, a)
+                self.tx_packets += 1
+                if lk.tlog is not None:
+                    lk.tlog.write(buf)
+                if mir is not None:
+                    mir.put(lk.index, buf)
+
+    def _heartbeat_slice(self, now: float) -> None:
+        """The heartbeats due at ``now``: every link on the first call, then the links
+        ``index % HB_SLOTS == slot``, one slot every 1/HB_SLOTS s (each link at 1 Hz)."""
+        step = 1.0 / HB_SLOTS
+        if self._hb_slot < 0:
+            self.send_heartbeats()
+            self._hb_slot = 0
+            self._next_hb = now + step
+            return
+        # every slot due since the last call (a busy process catches up: no link waits > 1 s
+        # longer than the time between two calls)
+        due = min(HB_SLOTS, 1 + int((now - self._next_hb) / step))
+        for _ in range(due):
+            self.send_heartbeats(self.links[self._hb_slot::HB_SLOTS])
+            self._hb_slot = (self._hb_slot + 1) % HB_SLOTS
+        self._next_hb = max(self._next_hb + due * step, now + 0.5 * step)
 
     # ---------------------------------------------------------------- receiving
     def pump(self, timeout: float = 0.0) -> None:
         """Receive and process for up to ``timeout`` seconds (wall); run heartbeats and the
         setpoint streamer when due. Returns at the deadline (never early if timeout > 0)."""
         deadline = time.monotonic() + max(0.0, timeout)
-        fds = list(self._fdmap) + list(self._mirror_fds)
+        sel = self._sel
+        if sel is None:  # closed (or never opened): nothing to receive, as select on no socket
+            time.sleep(max(0.0, timeout))
+            return
         while True:
             now = time.monotonic()
             if now >= self._next_hb:
-                self._next_hb = now + 1.0
-                self.send_heartbeats()
+                self._heartbeat_slice(now)
             if self.streamer is not None and now >= self._next_stream:
                 self._next_stream = now + self.stream_period
                 self.streamer()
@@ -313,20 +382,21 @@ class MavlinkFleetLink:
                 wait = min(wait, self._next_stream - now)
             wait = min(wait, self._next_hb - now)
             try:
-                ready, _, _ = select.select(fds, [], [], max(0.0, wait))
+                ready = sel.select(max(0.0, wait))
             except InterruptedError:  # pragma: no cover - signals
                 ready = []
-            for fd in ready:
-                lk = self._fdmap.get(fd)
-                if lk is not None:
+            for key, _ in ready:
+                lk = key.data
+                if type(lk) is _Link:
                     self._drain(lk)
                 else:
-                    self._from_mirror(self._mirror_fds[fd])
+                    self._from_mirror(lk)
             if self._mir is not None and timeout > 0:
                 self._mir.flush()  # waiting: what the mirrors queued goes out now
             if time.monotonic() >= deadline:
                 if self.tlog is not None:
-                    self.tlog.maybe_flush()
+                    for tl in self._tlog_set:
+                        tl.maybe_flush()
                 return
 
     def drain(self) -> None:
@@ -402,8 +472,8 @@ class MavlinkFleetLink:
                 if plen < 28:
                     body = body + bytes(28 - plen)
                 ms, x, y, z, vx, vy, vz = _LPN_STRUCT.unpack_from(body)
-                if self.tlog is not None:
-                    self.tlog.write(pkt)
+                if lk.tlog is not None:
+                    lk.tlog.write(pkt)
                 if mir is not None:
                     mir.put(li, pkt)
                 tel.pos_ned = (x, y, z)
@@ -414,8 +484,8 @@ class MavlinkFleetLink:
             elif msgid == _HSQ:
                 if _crc(pkt[1:10 + plen] + _HSQ_CRC_EXTRA) != (pkt[10 + plen] | (pkt[11 + plen] << 8)):
                     continue
-                if self.tlog is not None:
-                    self.tlog.write(pkt)
+                if lk.tlog is not None:
+                    lk.tlog.write(pkt)
                 body = pkt[10:10 + plen]
                 if plen < _HSQ_STRUCT.size:
                     body = body + bytes(_HSQ_STRUCT.size - plen)
@@ -424,8 +494,8 @@ class MavlinkFleetLink:
             elif msgid in _HANDLERS:
                 out.append((pkt, True))
             else:
-                if self.tlog is not None:
-                    self.tlog.write(pkt)
+                if lk.tlog is not None:
+                    lk.tlog.write(pkt)
                 if mir is not None:
                     mir.put(li, pkt)
         return out
@@ -436,8 +506,8 @@ class MavlinkFleetLink:
             if m.get_type() == "BAD_DATA" and getattr(m, "reason", "").startswith("Invalid signature"):
                 self.bad_signature += 1
             return
-        if self.tlog is not None:
-            self.tlog.write(m.get_msgbuf())
+        if lk.tlog is not None:
+            lk.tlog.write(m.get_msgbuf())
         if self._mir is not None:
             self._mir.put(lk.index, m.get_msgbuf())
         sysid = m.get_srcSystem()
@@ -484,9 +554,10 @@ class MavlinkFleetLink:
         tel = self.vehicles.get(key)
         if tel is None:
             return
-        self.links[key.link].transport.send(raw, tel.addr)
-        if self.tlog is not None:
-            self.tlog.write(raw)
+        lk = self.links[key.link]
+        lk.transport.send(raw, tel.addr)
+        if lk.tlog is not None:
+            lk.tlog.write(raw)
 
     # handlers ------------------------------------------------------------------
     def _on_heartbeat(self, tel: Telemetry, m, now: float) -> None:
@@ -572,7 +643,7 @@ class MavlinkFleetLink:
     def discover(self, expected: int | None, timeout: float) -> list[VehicleKey]:
         """Wait for vehicles' heartbeats: until ``expected`` vehicles are known, or, with
         ``expected=None``, until no new vehicle appeared for 1.5 s. Returns the keys sorted by
-        (link, sysid)."""
+        (link, sysid); LinkError when a named network breaks its rules (:meth:`check_networks`)."""
         if expected is not None:
             self.wait_for(lambda: len(self.vehicles) >= expected, timeout)
         else:
@@ -584,6 +655,7 @@ class MavlinkFleetLink:
                     last_n, last_change = len(self.vehicles), time.monotonic()
                 elif last_n > 0 and time.monotonic() - last_change > 1.5:
                     break
+        self.check_networks(self.vehicles)
         return sorted(self.vehicles)
 
     # ---------------------------------------------------------------- commands
@@ -643,8 +715,49 @@ class MavlinkFleetLink:
             raise CommandRejected(f"{what} refused by " + ", ".join(
                 f"vehicle {self.describe(k)} ({ACK_NAMES.get(r, r)})" for k, r in sorted(bad.items())))
 
+    @property
+    def named_networks(self) -> bool:
+        """The fleet is on named networks (``NET=URL``), not one unnamed network."""
+        return bool(self.networks) and bool(self.networks[0].name)
+
+    def network(self, key: VehicleKey) -> NetworkSpec:
+        """The network vehicle ``key`` is on."""
+        return self.networks[self.link_net[key.link]]
+
+    def vehicle_number(self, key: VehicleKey) -> int:
+        """Fleet-wide vehicle number: its network's id offset + its sysid (the sysid on one
+        unnamed network)."""
+        return self.network(key).offset + key.sysid
+
+    def label(self, key: VehicleKey):
+        """What records and events call a vehicle: its sysid (int) on one unnamed network,
+        ``"NET:sysid"`` on named networks."""
+        return f"{self.network(key).name}:{key.sysid}" if self.named_networks else key.sysid
+
+    def check_networks(self, keys: Iterable[VehicleKey]) -> None:
+        """On named networks: LinkError when a network has more than 254 vehicles, or two
+        vehicles with one system id (on two of its links)."""
+        if not self.named_networks:
+            return
+        seen: dict = {}
+        count = [0] * len(self.networks)
+        for k in sorted(keys):
+            j = self.link_net[k.link]
+            count[j] += 1
+            other = seen.setdefault((j, k.sysid), k)
+            if other != k:
+                raise LinkError(f"network {self.networks[j].name}: two vehicles with system id {k.sysid} "
+                                f"(on {self.specs[other.link].url} and {self.specs[k.link].url}); "
+                                "system ids must be unique on a network")
+        for j, c in enumerate(count):
+            if c > MAX_SYSID:
+                raise LinkError(f"network {self.networks[j].name}: {c} vehicles, at most {MAX_SYSID} per MAVLink network")
+
     def describe(self, key: VehicleKey) -> str:
-        """Human name of a vehicle: ``sysid`` alone for a single link, ``sysid@link-url`` otherwise."""
+        """Human name of a vehicle: ``NET:sysid`` on named networks; ``sysid`` alone for a
+        single link, ``sysid@link-url`` otherwise."""
+        if self.named_networks:
+            return f"{self.network(key).name}:{key.sysid}"
         if len(self.links) <= 1 or all(k.sysid == k.link + 1 for k in self.vehicles) and len({k.sysid for k in self.vehicles}) == len(self.vehicles):
             return str(key.sysid)
         return f"{key.sysid}@{self.links[key.link].spec.url}"
@@ -684,7 +797,9 @@ class MavlinkFleetLink:
         keys = list(keys)
         rates = rates or default_stream_rates()
         out = {}
-        for mid, hz in rates.items():
+        # the streams to turn off first, then the lowest rates: a large fleet's flood of PX4's
+        # onboard rates (~350 msg/s per vehicle) ends as early as it can
+        for mid, hz in sorted(rates.items(), key=lambda kv: kv[1]):
             interval = -1.0 if hz <= 0 else 1e6 / hz
             out[mid] = self.command(keys, CMD_SET_MESSAGE_INTERVAL, (mid, interval), retries=2, timeout=0.3)
         return out
@@ -730,26 +845,37 @@ class MavlinkFleetLink:
         rows = vals.tolist()
         masks = mask.tolist()
         vs = self.vehicles
-        tlog = self.tlog
         mir = self._mir
-        t_wall = time.time()
+        links = self.links
+        if self.signing_key is not None or not self.fast:
+            for i in range(n):
+                k = keys[i]
+                lk = links[k.link]
+                msg = lk.mav.set_position_target_local_ned_encode(
+                    tbm, k.sysid, vs[k].compid, mavlink.MAV_FRAME_LOCAL_NED, masks[i], *rows[i], 0.0)
+                self.send_to(k, msg)
+            return
+        # fast path: pack, send, and log the tick's packets in one write per network's tlog
+        logged: dict = {}
         for i in range(n):
             k = keys[i]
             t = vs[k]
-            lk = self.links[k.link]
-            if self.signing_key is not None or not self.fast:
-                msg = lk.mav.set_position_target_local_ned_encode(
-                    tbm, k.sysid, t.compid, mavlink.MAV_FRAME_LOCAL_NED, masks[i], *rows[i], 0.0)
-                self.send_to(k, msg)
-                continue
+            lk = links[k.link]
             buf = pack_sptln(lk.mav, tbm, rows[i], masks[i], k.sysid, t.compid)
             lk.transport.send(buf, t.addr)
-            self.tx_packets += 1
             t.tx_packets += 1
-            if tlog is not None:
-                tlog.write(buf, t_wall)
+            if lk.tlog is not None:
+                lg = logged.get(lk.net)
+                if lg is None:
+                    lg = logged[lk.net] = (lk.tlog, [])
+                lg[1].append(buf)
             if mir is not None:
                 mir.put(k.link, buf)
+        self.tx_packets += n
+        if logged:
+            t_wall = time.time()
+            for tlog, bufs in logged.values():
+                tlog.write_many(bufs, t_wall)
 
 
 _SPTLN = mavlink.MAVLink_set_position_target_local_ned_message
@@ -775,6 +901,20 @@ def pack_sptln(mav, time_boot_ms: int, row, type_mask: int, target_system: int, 
     mav.seq = (mav.seq + 1) % 256
     crc = _crc(hdr[1:] + payload + _SPTLN_EXTRA)
     return hdr + payload + bytes((crc & 0xFF, crc >> 8))
+
+
+_HB_PAYLOAD = mavlink.MAVLink_heartbeat_message.unpacker.pack(
+    0, mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, mavlink.MAV_STATE_ACTIVE, 3)
+_HB_EXTRA = bytes([mavlink.MAVLink_heartbeat_message.crc_extra])
+
+
+def pack_gcs_heartbeat(mav) -> bytes:
+    """One unsigned MAVLink 2 HEARTBEAT of a ground station (MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID,
+    MAV_STATE_ACTIVE) from ``mav``'s identity and sequence (advanced by one), as pymavlink packs it."""
+    hdr = _HDR.pack(0xFD, len(_HB_PAYLOAD), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, 0, 0)
+    mav.seq = (mav.seq + 1) % 256
+    crc = _crc(hdr[1:] + _HB_PAYLOAD + _HB_EXTRA)
+    return hdr + _HB_PAYLOAD + bytes((crc & 0xFF, crc >> 8))
 
 
 _LPN = mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED
