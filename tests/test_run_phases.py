@@ -485,3 +485,35 @@ def test_the_bundled_mock_leaves_px4s_ports_alone_when_asked(monkeypatch):
         lay = choose_ports(7)
         assert lay["api_base"] >= 20000 and lay["gcs"] != 14550, lay
         assert len({lay["api_base"], lay["gcs"], lay["local_base"], lay["gcs_local_base"]}) == 4
+
+
+def test_the_bundled_mock_starts_on_new_ports_when_one_is_taken_before_it_binds(monkeypatch):
+    """The ports are checked free, then bound by the mock: another process can take one in
+    between. The first layout here has the mock's first local port (its end of vehicle 1's
+    offboard link) taken by this test; the mock reports it
+    cannot bind and start_mock tries a new layout (a real mock, real sockets)."""
+    import socket
+
+    from fleetctl.runtime import mockproc
+
+    taken = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    taken.bind(("127.0.0.1", 0))
+    base = taken.getsockname()[1]
+    real, calls = mockproc.choose_ports, []
+
+    def choose(n, px4_layout=True):
+        calls.append(px4_layout)
+        if len(calls) == 1:   # a layout whose first local port someone bound after the check
+            return {"api_base": base - n - 2, "gcs": base - 1, "local_base": base, "gcs_local_base": base + n}
+        return real(n, px4_layout=px4_layout)
+
+    monkeypatch.setattr(mockproc, "choose_ports", choose)
+    try:
+        m = mockproc.start_mock(2, [[0.0, 0.0, 0.0], [3.0, 0.0, 0.0]], timeout=60.0)
+        try:
+            assert calls == [True, False] and m.alive()
+            assert all(abs(int(u.rsplit(":", 1)[1]) - base) > 2 for u in m.urls)
+        finally:
+            m.stop()
+    finally:
+        taken.close()

@@ -52,14 +52,14 @@ def _free(ports) -> bool:
             s.close()
 
 
-def choose_ports(n: int) -> dict:
+def choose_ports(n: int, px4_layout: bool = True) -> dict:
     """Port layout for n vehicles: {api_base, local_base, gcs, gcs_local_base}, all free now.
 
     PX4 SITL's layout when it is free (so a ground station on 14550 sees the mock as it would
     PX4), else a random free range. ``FLEETCTL_MOCK_PORTS=any`` skips PX4's layout: for machines
     where PX4 SITL instances may start at any moment (the test suite flies both side by side)."""
     px4 = {"api_base": 14540, "local_base": 14580, "gcs": 14550, "gcs_local_base": 18570}
-    if n <= 10 and os.environ.get("FLEETCTL_MOCK_PORTS", "").lower() != "any" and _free(list(range(14540, 14540 + n)) + list(range(14580, 14580 + n))
+    if px4_layout and n <= 10 and os.environ.get("FLEETCTL_MOCK_PORTS", "").lower() != "any" and _free(list(range(14540, 14540 + n)) + list(range(14580, 14580 + n))
                          + [14550] + list(range(18570, 18570 + n))):
         return px4
     for _ in range(300):
@@ -94,12 +94,32 @@ class MockProcess:
             self.proc.wait(2)
 
 
+BIND_ATTEMPTS = 3   # port layouts tried when another process takes a chosen port first
+
+
 def start_mock(n: int, spawn_enu, *, speed: float = 1.0, home=DEFAULT_HOME, params: dict | None = None,
                extra_args=(), signing_key_file: str | None = None, timeout: float = 30.0,
                rovers: int = 0, sysid_wrap: int | None = None) -> MockProcess:
     """Start the mock with ``n`` quads (+ ``rovers``) spawned at ``spawn_enu`` ((n, 3) ENU m from
-    ``home``), wait until every vehicle's sockets are bound, return the handle."""
-    lay = choose_ports(n + rovers)
+    ``home``), wait until every vehicle's sockets are bound, return the handle.
+
+    The ports are found free and then bound by the mock, so another process can take one in
+    between (the suite starts many mocks at once): when the mock says it cannot bind, a new
+    random layout is tried, :data:`BIND_ATTEMPTS` in all; any other failure is reported at once."""
+    for attempt in range(BIND_ATTEMPTS):
+        try:
+            return _start_once(choose_ports(n + rovers, px4_layout=attempt == 0), n, spawn_enu, speed=speed,
+                               home=home, params=params, extra_args=extra_args,
+                               signing_key_file=signing_key_file, timeout=timeout, rovers=rovers,
+                               sysid_wrap=sysid_wrap)
+        except LinkError as e:
+            if "cannot bind" not in str(e) or attempt == BIND_ATTEMPTS - 1:
+                raise
+    raise AssertionError("unreachable")  # pragma: no cover
+
+
+def _start_once(lay: dict, n: int, spawn_enu, *, speed, home, params, extra_args, signing_key_file, timeout,
+                rovers, sysid_wrap) -> MockProcess:
     spawn = ";".join(",".join(f"{float(c):.4f}" for c in row) for row in spawn_enu)
     cmd = [sys.executable, "-m", "sitl_mock", "--vehicles", str(n), "--rovers", str(rovers),
            "--spawn", spawn, "--speed", repr(float(speed)),
