@@ -62,7 +62,59 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--estimator", choices=("tuned", "px4-default", "ideal"), default="tuned",
                    help="EKF2 estimate-error profile measured on PX4 SIH: tuned (default, matched "
                         "EKF2), px4-default (PX4 out of the box: drifts), ideal (exact states)")
+    r = p.add_argument_group("swarm radio (vehicle-to-vehicle network, sitl_mock.radio)")
+    r.add_argument("--radio-base-port", type=int, default=None,
+                   help="enable the swarm radio: vehicle i's modem is UDP port BASE+i (default: no radio)")
+    r.add_argument("--radio-range", type=float, default=None, help="communication range (m, true positions; default unlimited)")
+    r.add_argument("--radio-latency-ms", type=float, default=0.0, help="one-way delay (ms)")
+    r.add_argument("--radio-jitter-ms", type=float, default=0.0, help="delay spread, uniform +- (ms)")
+    r.add_argument("--radio-loss", type=float, default=0.0, help="loss probability per message and receiver")
+    r.add_argument("--radio-bandwidth-bps", type=float, default=None, help="channel limit per sender (bit/s)")
+    r.add_argument("--radio-monitor-port", type=int, default=None,
+                   help="ground monitor port: hears every broadcast; what it sends reaches every vehicle")
+    r.add_argument("--radio-fault", action="append", default=[], metavar="SPEC",
+                   help='cut a vehicle\'s radio, e.g. "vehicle=2,down_from=20" or "vehicle=0,down_from=5,down_for=3" '
+                        "(vehicle 0-based, sim s)")
     return p
+
+
+def _radio_fault(spec: str, n: int) -> dict:
+    kw = {}
+    for item in spec.split(","):
+        if "=" not in item:
+            raise _UsageError(f"--radio-fault: expected key=value items, got {item!r} in {spec!r}")
+        k, v = (s.strip() for s in item.split("=", 1))
+        if k not in ("vehicle", "down_from", "down_for"):
+            raise _UsageError(f"--radio-fault: unknown key {k!r}")
+        try:
+            kw[k] = int(v) if k == "vehicle" else float(v)
+        except ValueError:
+            raise _UsageError(f"--radio-fault: {k} must be a number, got {v!r}") from None
+    if "vehicle" not in kw:
+        raise _UsageError(f"--radio-fault: missing vehicle= in {spec!r}")
+    if not 0 <= kw["vehicle"] < n:
+        raise _UsageError(f"--radio-fault: vehicle {kw['vehicle']} outside 0..{n - 1}")
+    return kw
+
+
+def radio_from_args(args, cfg):
+    """RadioConfig + fault list, or (None, []) without --radio-base-port (raises _UsageError)."""
+    from .radio import RadioConfig
+
+    if args.radio_base_port is None:
+        if args.radio_fault:
+            raise _UsageError("--radio-fault needs the radio (--radio-base-port)")
+        return None, []
+    rc = RadioConfig(n=cfg.n, base_port=args.radio_base_port, bind_host=args.bind if args.bind != "0.0.0.0" else "127.0.0.1",
+                     range_m=args.radio_range, latency_ms=args.radio_latency_ms, jitter_ms=args.radio_jitter_ms,
+                     loss=args.radio_loss, bandwidth_bps=args.radio_bandwidth_bps,
+                     monitor_port=args.radio_monitor_port, seed=args.seed,
+                     sysids=[cfg.sysid(i) for i in range(cfg.n)])
+    try:
+        rc.validate()
+    except ValueError as e:
+        raise _UsageError(str(e)) from None
+    return rc, [_radio_fault(s, cfg.n) for s in args.radio_fault]
 
 
 def _floats(text: str, k: int, what: str) -> tuple:
@@ -161,6 +213,7 @@ def main(argv=None) -> int:
     try:
         args = build_parser().parse_args(argv)
         cfg, faults = config_from_args(args)
+        rcfg, rfaults = radio_from_args(args, cfg)
     except (_UsageError, ConfigError) as exc:
         print(f"sitl_mock: error: {exc}", file=sys.stderr)
         return 2
@@ -172,6 +225,23 @@ def main(argv=None) -> int:
         return 1
     for f in faults:
         fleet.inject(**f)
+    radio = None
+    if rcfg is not None:
+        from .radio import SwarmRadio
+
+        def _truth():
+            with fleet._lock:
+                return fleet.world_pos().copy()
+
+        radio = SwarmRadio(rcfg, _truth, clock=lambda: fleet.sim_time)
+        try:
+            radio.start()
+        except OSError as exc:
+            fleet.stop()
+            print(f"sitl_mock: error: radio: {exc.strerror or exc}", file=sys.stderr)
+            return 1
+        for f in rfaults:
+            radio.inject(**f)
     names = ["quadrotor"] * cfg.n_quads + ["rover"] * cfg.n_rovers
     for i in range(cfg.n):
         e, nn, u = fleet.spawn[i, 1], fleet.spawn[i, 0], -fleet.spawn[i, 2]
@@ -179,6 +249,11 @@ def main(argv=None) -> int:
               f"127.0.0.1:{cfg.api_port(i)} (MAVSDK udpin://0.0.0.0:{cfg.api_port(i)})  "
               f"gcs udp {cfg.gcs_local_base_port + i} -> 127.0.0.1:{cfg.gcs_port}  "
               f"spawn ENU ({e:.1f}, {nn:.1f}, {u:.1f})", flush=True)
+    if radio is not None:
+        rng = "unlimited" if rcfg.range_m is None else f"{rcfg.range_m:g} m"
+        print(f"radio: vehicle i's modem on udp {rcfg.bind_host}:{rcfg.base_port}+i, range {rng}, latency "
+              f"{rcfg.latency_ms:g}+-{rcfg.jitter_ms:g} ms, loss {rcfg.loss:g}"
+              + (f", monitor udp {rcfg.monitor_port}" if rcfg.monitor_port is not None else ""), flush=True)
     if cfg.signing_key is not None:
         print("signing: on (unsigned commands and setpoints are ignored)", flush=True)
     tty = sys.stdout.isatty()
@@ -209,6 +284,8 @@ def main(argv=None) -> int:
                 last_plain = now
             time.sleep(0.25)
     finally:
+        if radio is not None:
+            radio.stop()
         fleet.stop()
     if tty:
         sys.stdout.write("\n")

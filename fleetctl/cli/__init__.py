@@ -32,7 +32,7 @@ def _root(
 
 
 # command modules, in the order they appear in --help
-COMMANDS = ["sim", "check", "run", "sitl", "replay", "sweep"]
+COMMANDS = ["sim", "check", "run", "agent", "sitl", "replay", "sweep"]
 
 for _name in COMMANDS:
     try:

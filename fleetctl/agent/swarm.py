@@ -1,0 +1,197 @@
+"""The swarm broadcast: what an agent tells its neighbours, in standard MAVLink, over its radio.
+
+Each agent broadcasts, with its vehicle's own system id:
+
+* UTM_GLOBAL_POSITION (#340): ``time`` = the state's time [µs since the Unix epoch, UTC] (the
+  receivers' age of the state), ``lat``/``lon`` [1e-7 deg] and ``alt`` [mm AMSL] of the
+  position in the mission frame placed at the mission's geodetic reference, ``vx``/``vy``/
+  ``vz`` [cm/s, NED], ``uas_id`` = ASCII ``"fleetctl:K"`` (K the 1-based mission agent; the
+  receivers' key, so agent numbers need not equal system ids), ``flags`` = time, position,
+  altitude, horizontal and vertical velocity valid.
+* DEBUG_VECT (#250) named ``"SWARM_ACC"`` (an extension in a standard message): ``time_usec``
+  as above, ``x, y, z`` the acceleration the agent commanded [m/s², NED], which the
+  accelerating-leader laws (3.24)-(3.26), (3.47)-(3.49) share (Assumption 3.1); sent only when
+  the mission's law needs it.
+
+A stop broadcast is COMMAND_LONG MAV_CMD_NAV_LAND (#21) addressed to every system (target 0)
+or to the agent's own: the agent ends its flight and lands. The radio's own RADIO_STATUS (#109)
+tells the agent its radio is alive.
+
+:class:`SwarmLink` is the socket: ``udp://HOST:PORT`` is the agent's radio modem (the agent
+sends to it from a local port and receives on the same one). Frames: the mission frame (ENU)
+in the agent, NED only through :mod:`fleetctl.link.frames`.
+"""
+
+from __future__ import annotations
+
+import socket
+import time
+from dataclasses import dataclass
+from urllib.parse import urlparse
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from fleetctl.errors import UsageError
+from fleetctl.link import frames
+
+MSG_UTM = 340
+MSG_DEBUG_VECT = 250
+MSG_RADIO_STATUS = 109
+MSG_COMMAND_LONG = 76
+MAV_CMD_NAV_LAND = 21
+ACC_NAME = "SWARM_ACC"
+UTM_FLAGS = 1 | 4 | 8 | 32 | 64  # TIME_VALID | POSITION | ALTITUDE | HORIZONTAL_VELO | VERTICAL_VELO
+COMP_ONBOARD = 191  # MAV_COMP_ID_ONBOARD_COMPUTER
+
+
+def parse_swarm_url(url: str) -> tuple[str, int]:
+    """``udp://HOST:PORT`` -> (host, port); UsageError naming the URL otherwise."""
+    u = urlparse(url)
+    if u.scheme not in ("udp", "udpout") or not u.hostname or u.port is None:
+        raise UsageError(f"--swarm {url}: expected udp://HOST:PORT (the vehicle's swarm radio)")
+    return u.hostname, int(u.port)
+
+
+def agent_id(agent: int) -> bytes:
+    """UTM uas_id (18 bytes) of 1-based mission agent ``agent``."""
+    return f"fleetctl:{int(agent)}".encode().ljust(18, b"\0")
+
+
+def parse_agent_id(uas_id) -> int | None:
+    try:
+        s = bytes(uas_id).rstrip(b"\0").decode()
+    except (UnicodeDecodeError, TypeError, ValueError):
+        return None
+    if not s.startswith("fleetctl:"):
+        return None
+    try:
+        return int(s.split(":", 1)[1])
+    except ValueError:
+        return None
+
+
+@dataclass(frozen=True)
+class Heard:
+    """One neighbour state heard: 1-based agent, system id, stamp [s since epoch], p, v (3,)
+    [m, m/s; mission ENU], a (3,) [m/s²] or None (no SWARM_ACC yet)."""
+
+    agent: int
+    sysid: int
+    stamp: float
+    p: np.ndarray
+    v: np.ndarray
+    a: np.ndarray | None = None
+
+
+class SwarmLink:
+    """The agent's radio socket. ``ref`` (GeoPoint) is the mission frame's geodetic origin.
+    Constructors open nothing: :meth:`open`."""
+
+    def __init__(self, url: str, *, agent: int, sysid: int, ref, tlog=None, send_acc: bool = False):
+        self.host, self.port = parse_swarm_url(url)
+        self.url = url
+        self.agent = int(agent)
+        self.sysid = int(sysid)
+        self.ref = ref
+        self.tlog = tlog
+        self.send_acc = send_acc
+        self.sock = None
+        self.mav = mavlink.MAVLink(None, srcSystem=self.sysid, srcComponent=COMP_ONBOARD)
+        self.parser = mavlink.MAVLink(None)
+        self.parser.robust_parsing = True
+        self.radio_t = None   # wall time (time.time) of the last RADIO_STATUS
+        self.rx_t = None      # wall time of the last datagram from the radio
+        self.stop_t = None    # wall time a stop broadcast arrived
+        self.tx = 0
+        self.rx = 0
+        self.acc_of: dict = {}   # sysid -> (stamp, a (3,))
+
+    def open(self) -> "SwarmLink":
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.bind(("127.0.0.1" if self.host in ("127.0.0.1", "localhost") else "0.0.0.0", 0))
+        s.setblocking(False)
+        self.sock = s
+        return self
+
+    def close(self) -> None:
+        if self.sock is not None:
+            self.sock.close()
+            self.sock = None
+
+    def _out(self, msg) -> None:
+        buf = msg.pack(self.mav)
+        try:
+            self.sock.sendto(buf, (self.host, self.port))
+            self.tx += 1
+        except OSError:
+            return
+        if self.tlog is not None:
+            self.tlog.write(buf)
+
+    def broadcast(self, stamp: float, p3, v3, a3=None) -> None:
+        """Own state at ``stamp`` [s since epoch]: p3, v3 (3,) mission ENU [m, m/s], a3 (3,) [m/s²]."""
+        lat, lon, alt = frames.mission_to_geo(self.ref, np.asarray(p3, float)[None, :])
+        vn = frames.enu_to_ned(np.asarray(v3, float))
+        us = int(round(stamp * 1e6))
+        cm = [int(np.clip(round(x * 100.0), -32767, 32767)) for x in vn]
+        self._out(self.mav.utm_global_position_encode(
+            us, agent_id(self.agent), int(round(float(lat[0]) * 1e7)), int(round(float(lon[0]) * 1e7)),
+            int(round(float(alt[0]) * 1000.0)), int(round(float(p3[2]) * 1000.0)), cm[0], cm[1], cm[2],
+            0, 0, 0, 0, 0, 0, 0, 3, UTM_FLAGS))
+        if self.send_acc and a3 is not None:
+            an = frames.enu_to_ned(np.asarray(a3, float))
+            self._out(self.mav.debug_vect_encode(ACC_NAME.encode(), us, float(an[0]), float(an[1]), float(an[2])))
+
+    def poll(self) -> list:
+        """Every datagram waiting -> list of :class:`Heard` (other agents' states, newest last);
+        RADIO_STATUS and stop broadcasts update :attr:`radio_t` / :attr:`stop_t`."""
+        out = []
+        if self.sock is None:
+            return out
+        while True:
+            try:
+                data, _ = self.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                break
+            now = time.time()
+            self.rx_t = now
+            try:
+                msgs = self.parser.parse_buffer(data) or []
+            except Exception:
+                continue
+            for m in msgs:
+                if self.tlog is not None:
+                    self.tlog.write(bytes(m.get_msgbuf()))
+                mid = m.get_msgId()
+                sid = m.get_srcSystem()
+                if mid == MSG_RADIO_STATUS:
+                    self.radio_t = now
+                elif mid == MSG_UTM:
+                    k = parse_agent_id(m.uas_id)
+                    if k is None or k == self.agent:
+                        continue
+                    p = frames.geo_to_mission(self.ref, np.array([m.lat / 1e7]), np.array([m.lon / 1e7]),
+                                              np.array([m.alt / 1000.0]))[0]
+                    v = frames.ned_to_enu(np.array([m.vx, m.vy, m.vz], float) / 100.0)
+                    stamp = m.time / 1e6
+                    acc = self.acc_of.get(sid)
+                    a = acc[1] if acc is not None and abs(acc[0] - stamp) < 1e-3 else (None if acc is None else acc[1])
+                    self.rx += 1
+                    out.append(Heard(k, sid, stamp, p, v, a))
+                elif mid == MSG_DEBUG_VECT:
+                    name = m.name.decode(errors="replace") if isinstance(m.name, bytes) else str(m.name)
+                    if name.rstrip("\0") == ACC_NAME and sid != self.sysid:
+                        self.acc_of[sid] = (m.time_usec / 1e6, frames.ned_to_enu(np.array([m.x, m.y, m.z], float)))
+                elif mid == MSG_COMMAND_LONG:
+                    if m.command == MAV_CMD_NAV_LAND and m.target_system in (0, self.sysid):
+                        self.stop_t = now
+        return out
+
+
+def stop_message(mav) -> bytes:
+    """The stop broadcast (COMMAND_LONG MAV_CMD_NAV_LAND to every system) packed with ``mav``."""
+    return mav.command_long_encode(0, 0, MAV_CMD_NAV_LAND, 0, 0, 0, 0, float("nan"), float("nan"),
+                                   float("nan"), float("nan")).pack(mav)
