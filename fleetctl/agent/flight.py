@@ -40,7 +40,7 @@ import numpy as np
 from fleetctl.agent.neighbours import NeighbourTable, RowHysteresis
 from fleetctl.agent.rowlaw import RowLaw, refuse_reason
 from fleetctl.agent.swarm import Heard, SwarmLink
-from fleetctl.errors import FleetctlError, LinkError, MissionError, SafetyAbort
+from fleetctl.errors import FleetctlError, LinkError, MissionError, SafetyAbort, UsageError
 from fleetctl.jsonutil import json_safe
 from fleetctl.link import frames
 from fleetctl.runtime import preflight
@@ -67,7 +67,9 @@ class AgentOptions:
     Attributes:
         vehicle: the mission agent this process flies (1-based). connect: its autopilot's URL.
         swarm: its radio's ``udp://HOST:PORT``. start_at: the agreed start of the mission
-            (t = 0) [s since the epoch]. out: output directory. origin: (lat, lon, alt) of the
+            (t = 0) [s since the epoch], or None: wait (holding, up to ``start_wait_s``) for a
+            start broadcast on the radio (``run --decentralized`` sends it once every agent is
+            formed up). out: output directory. origin: (lat, lon, alt) of the
             mission frame (the same for every agent). force: fly when the theorem checks fail.
         duration: override of the mission duration [s]. wait_s: how long to wait for the vehicle.
         swarm_timeout_s: the radio is lost when nothing came from it for this long [s] (None:
@@ -79,7 +81,7 @@ class AgentOptions:
     vehicle: int
     connect: str
     swarm: str
-    start_at: float
+    start_at: float | None
     out: str | None = None
     origin: tuple | None = None
     force: bool = False
@@ -92,6 +94,7 @@ class AgentOptions:
     formup: str = "auto"
     signing_key: str | None = None
     network: dict = field(default_factory=dict)
+    start_wait_s: float = 120.0
 
 
 @dataclass
@@ -126,6 +129,16 @@ def network_of(mission, overrides: dict | None = None) -> dict:
     if net is not None:
         d.update(net.model_dump())
     d.update({k: v for k, v in (overrides or {}).items() if v is not None})
+    from pydantic import ValidationError
+
+    from fleetctl.mission.schema import Network
+
+    try:
+        Network(**d)
+    except ValidationError as e:
+        err = e.errors()[0]
+        where = ".".join(str(x) for x in err.get("loc", ())) or "network"
+        raise UsageError(f"radio model: {where}: {err.get('msg')}") from None
     if d["rate_hz"] is None:
         d["rate_hz"] = float(mission.model.flight.rate_hz)
     return d
@@ -424,12 +437,20 @@ def run_agent(mission, opts: AgentOptions) -> AgentResult:
         formup(ctx, hold, target_p[me:me + 1], air.plan.final_z, air.plan.movers, settle_at_target=do_formup)
         ctx.link.streamer = hold_and_broadcast
         log.phase = "waiting"
+        if opts.start_at is None:
+            log.event("formed up, waiting for the start broadcast", vehicle=sysid)
+            if not wait(ctx, lambda: loop.heard() is not None and swarm.start_at is not None, opts.start_wait_s):
+                if interrupt.count:
+                    raise Interrupted()
+                raise Abort(f"no start broadcast within {opts.start_wait_s:g} s")
+            opts.start_at = loop.start_at = swarm.start_at
+            log.event("start time received", detail={"start_at": swarm.start_at, "in_s": round(swarm.start_at - time.time(), 3)})
         if time.time() > opts.start_at:
             log.event("late for the start", detail=f"{time.time() - opts.start_at:.1f} s after it: joining now")
 
         def started():
             loop.heard()
-            return time.time() >= opts.start_at
+            return time.time() >= opts.start_at or swarm.stop_t is not None
 
         wait(ctx, started, max(0.0, opts.start_at - time.time()) + 1.0)
         if interrupt.count:

@@ -14,7 +14,10 @@ Each agent broadcasts, with its vehicle's own system id:
   the mission's law needs it.
 
 A stop broadcast is COMMAND_LONG MAV_CMD_NAV_LAND (#21) addressed to every system (target 0)
-or to the agent's own: the agent ends its flight and lands. The radio's own RADIO_STATUS (#109)
+or to the agent's own: the agent ends its flight and lands. A start broadcast (for agents
+started with ``--start-at radio``) is COMMAND_INT MAV_CMD_MISSION_START (#300) to every system
+with the agreed start time in ``x`` (whole seconds since the epoch) and ``y`` (microseconds):
+an extension of the command's use (its params 1-2, first and last item, are 0). The radio's own RADIO_STATUS (#109)
 tells the agent its radio is alive.
 
 :class:`SwarmLink` is the socket: ``udp://HOST:PORT`` is the agent's radio modem (the agent
@@ -40,6 +43,8 @@ MSG_DEBUG_VECT = 250
 MSG_RADIO_STATUS = 109
 MSG_COMMAND_LONG = 76
 MAV_CMD_NAV_LAND = 21
+MAV_CMD_MISSION_START = 300
+MSG_COMMAND_INT = 75
 ACC_NAME = "SWARM_ACC"
 UTM_FLAGS = 1 | 4 | 8 | 32 | 64  # TIME_VALID | POSITION | ALTITUDE | HORIZONTAL_VELO | VERTICAL_VELO
 COMP_ONBOARD = 191  # MAV_COMP_ID_ONBOARD_COMPUTER
@@ -103,6 +108,7 @@ class SwarmLink:
         self.radio_t = None   # wall time (time.time) of the last RADIO_STATUS
         self.rx_t = None      # wall time of the last datagram from the radio
         self.stop_t = None    # wall time a stop broadcast arrived
+        self.start_at = None  # start time [s since epoch] from a start broadcast
         self.tx = 0
         self.rx = 0
         self.acc_of: dict = {}   # sysid -> (stamp, a (3,))
@@ -185,6 +191,9 @@ class SwarmLink:
                     name = m.name.decode(errors="replace") if isinstance(m.name, bytes) else str(m.name)
                     if name.rstrip("\0") == ACC_NAME and sid != self.sysid:
                         self.acc_of[sid] = (m.time_usec / 1e6, frames.ned_to_enu(np.array([m.x, m.y, m.z], float)))
+                elif mid == MSG_COMMAND_INT:
+                    if m.command == MAV_CMD_MISSION_START and m.target_system in (0, self.sysid):
+                        self.start_at = float(m.x) + float(m.y) / 1e6
                 elif mid == MSG_COMMAND_LONG:
                     if m.command == MAV_CMD_NAV_LAND and m.target_system in (0, self.sysid):
                         self.stop_t = now
@@ -195,3 +204,15 @@ def stop_message(mav) -> bytes:
     """The stop broadcast (COMMAND_LONG MAV_CMD_NAV_LAND to every system) packed with ``mav``."""
     return mav.command_long_encode(0, 0, MAV_CMD_NAV_LAND, 0, 0, 0, 0, float("nan"), float("nan"),
                                    float("nan"), float("nan")).pack(mav)
+
+
+def start_message(mav, start_at: float) -> bytes:
+    """The start broadcast (COMMAND_INT MAV_CMD_MISSION_START, start time in x, y) packed with ``mav``."""
+    sec = int(start_at)
+    return mav.command_int_encode(0, 0, 0, MAV_CMD_MISSION_START, 0, 0, 0, 0, 0, 0, sec,
+                                  int(round((start_at - sec) * 1e6)), 0.0).pack(mav)
+
+
+def heartbeat_message(mav) -> bytes:
+    """A ground station's HEARTBEAT (the monitor's, so the radio knows where it listens)."""
+    return mav.heartbeat_encode(6, 8, 0, 0, 4).pack(mav)  # MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, ACTIVE

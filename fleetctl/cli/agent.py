@@ -13,14 +13,17 @@ from fleetctl.cli.common import console, err_console, handle_errors
 from fleetctl.errors import UsageError
 
 
-def parse_start(text: str) -> float:
-    """``--start-at``: seconds since the epoch, or ``+S`` (S seconds from now)."""
+def parse_start(text: str) -> float | None:
+    """``--start-at``: seconds since the epoch, ``+S`` (S seconds from now), or ``radio`` (None:
+    wait for the start broadcast)."""
+    if text == "radio":
+        return None
     try:
         if text.startswith("+"):
             return time.time() + float(text[1:])
         return float(text)
     except ValueError:
-        raise UsageError(f"--start-at {text}: expected seconds since the epoch or +SECONDS") from None
+        raise UsageError(f"--start-at {text}: expected seconds since the epoch, +SECONDS or radio") from None
 
 
 def agent_command(mission_path: Path, vehicle: int, connect: str, swarm: str, start_at: str, out: Path | None,
@@ -81,7 +84,7 @@ def register(app: typer.Typer) -> None:
         vehicle: int = typer.Option(..., "--vehicle", "-k", help="The mission agent this process flies (1-based)."),
         connect: str = typer.Option(..., "--connect", "-c", help="Link to this agent's autopilot: udpin://HOST:PORT, udpout://HOST:PORT, tcp://HOST:PORT, serial://DEV:BAUD."),
         swarm: str = typer.Option(..., "--swarm", help="This vehicle's swarm radio, udp://HOST:PORT (neighbour states in and out)."),
-        start_at: str = typer.Option(..., "--start-at", help="The agreed mission start (t = 0): seconds since the epoch, or +S from now. Every agent gets the same time."),
+        start_at: str = typer.Option(..., "--start-at", help="The agreed mission start (t = 0): seconds since the epoch, +S from now, or radio (wait for the start broadcast). Every agent gets the same time."),
         out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output directory (flight.tlog, record.jsonl, agent.json)."),
         origin: Optional[str] = typer.Option(None, "--origin", help="LAT,LON,ALT of the mission frame's origin (the same for every agent)."),
         force: bool = typer.Option(False, "--force", help="Fly even if the theorem conditions fail."),

@@ -26,7 +26,8 @@ def _origin(text: str | None):
 def run_command(mission_path: Path, connect: list[str], out: Path | None, speed: float, clock: str,
                 force: bool, duration: float | None, wait: float, signing_key: Path | None,
                 origin: str | None, live: str, formup: str, mock_args: list[str], mirror: list[str] = (),
-                mirror_commands: bool = False, foxglove: str | None = None, figures: bool = True) -> int:
+                mirror_commands: bool = False, foxglove: str | None = None, figures: bool = True,
+                decentralized: bool = False, network: dict | None = None) -> int:
     """Library entry of the command; returns the exit code (0 success, 3 aborted, 130 interrupted)."""
     from fleetctl.errors import LinkError
     from fleetctl.link.mirror import parse_mirror
@@ -61,7 +62,16 @@ def run_command(mission_path: Path, connect: list[str], out: Path | None, speed:
                       signing_key=str(signing_key) if signing_key else None, origin=_origin(origin),
                       live=live, formup=formup, mock_args=list(mock_args), mirror=list(mirror),
                       mirror_commands=mirror_commands, foxglove=fox, figures=figures)
-    res = run_mission(mission, opts)
+    if decentralized:
+        from fleetctl.agent.launch import run_decentralized
+
+        if mirror or foxglove is not None:
+            raise UsageError("--decentralized: --mirror and --foxglove are not available (the ground monitor only listens to the radio)")
+        res = run_decentralized(mission, opts, network=network or {}, mission_path=str(mission_path))
+    else:
+        if network and any(v is not None for v in network.values()):
+            raise UsageError("--radio-* options need --decentralized")
+        res = run_mission(mission, opts)
     s = res.summary
     ended = " (goal reached)" if s.get("ended_by") == "goal" else ""
     line = (f"{res.exit}{ended}: {s.get('steps', 0)} ticks, min separation "
@@ -107,8 +117,18 @@ def register(app: typer.Typer) -> None:
         mirror_commands: bool = typer.Option(False, "--mirror-commands", help="Let the mirrored ground stations command the vehicles (see README: the station then competes with the outer loop)."),
         foxglove: Optional[str] = typer.Option(None, "--foxglove", metavar="[HOST:]PORT", help="Serve the flight live to Foxglove over WebSocket (default 127.0.0.1:8765 when given without a value)."),
         no_figures: bool = typer.Option(False, "--no-figures", help="Do not draw the flight's figures into --out at the end."),
+        decentralized: bool = typer.Option(False, "--decentralized", help="One `fleetctl agent` process per vehicle (the law on each vehicle, neighbours over the swarm radio) and a listen-only ground monitor."),
+        radio_range: Optional[float] = typer.Option(None, "--radio-range", help="--decentralized: communication range [m] (overrides network.range)."),
+        radio_latency: Optional[float] = typer.Option(None, "--radio-latency-ms", help="--decentralized: one-way radio delay [ms] (network.latency_ms)."),
+        radio_jitter: Optional[float] = typer.Option(None, "--radio-jitter-ms", help="--decentralized: delay spread ± [ms] (network.jitter_ms)."),
+        radio_loss: Optional[float] = typer.Option(None, "--radio-loss", help="--decentralized: loss per message and receiver (network.loss)."),
+        radio_rate: Optional[float] = typer.Option(None, "--radio-rate-hz", help="--decentralized: broadcast rate [Hz] (network.rate_hz)."),
+        neighbour_timeout: Optional[float] = typer.Option(None, "--neighbour-timeout", help="--decentralized: a neighbour not heard this long is gone [s] (network.neighbour_timeout_s)."),
     ) -> None:
         """Fly a mission over MAVLink: the distributed law as the outer loop, with safety, a live view and logs."""
+        network = {"range": radio_range, "latency_ms": radio_latency, "jitter_ms": radio_jitter, "loss": radio_loss,
+                   "rate_hz": radio_rate, "neighbour_timeout_s": neighbour_timeout}
         code = run_command(mission, connect, out, speed, clock, force, duration, wait, signing_key, origin,
-                           live, formup, mock_arg, mirror, mirror_commands, foxglove, not no_figures)
+                           live, formup, mock_arg, mirror, mirror_commands, foxglove, not no_figures,
+                           decentralized=decentralized, network=network)
         raise typer.Exit(code)

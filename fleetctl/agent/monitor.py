@@ -1,0 +1,148 @@
+"""The ground monitor of a decentralised flight: it only listens (and can send start and stop).
+
+It hears every agent's broadcast on the radio's monitor port (the ground station's radio:
+unlimited range, no loss in the mock), holds the newest state of each agent (zero-order
+hold), drops an agent whose newest state is older than the neighbour timeout (an event: "agent
+gone"), and at the loop rate from the start on feeds the fleet figures of ``run``'s summary:
+
+* the proximity graph over the agents still heard, with the hysteresis of Definition 3.2 (the
+  mission's controller's ``init_topology`` / ``update_topology`` on the held states; a gone
+  agent's edges are removed), so ``edges_lost`` / ``edges_added`` / ``connected_throughout``
+  mean what they mean in ``run``;
+* the minimum pair distance (dim) and the physical 3-D separation of the agents still heard;
+* the law's energy on the held states.
+
+The inputs are each agent's (its agent.json: the summary takes the largest input ratio and
+the sum of the clamped steps). Nothing it computes is sent to the agents.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from fleetctl.agent.swarm import SwarmLink, heartbeat_message, start_message, stop_message
+from fleetctl.graph.neighbours import Neighbours
+from fleetctl.runtime.law import flight_controller
+from fleetctl.runtime.stats import FleetStats
+from fleetctl.state import FleetState
+
+
+def _mask_edges(nb: Neighbours, alive: np.ndarray) -> Neighbours:
+    k = alive[nb.src] & alive[nb.dst]
+    return Neighbours(nb.n_agents, nb.src[k], nb.dst[k], nb.weight[k])
+
+
+class GroundMonitor:
+    """Listens on ``url`` (the radio's monitor port). ``ref``: the mission frame's geodetic
+    origin. Constructors open nothing: :meth:`open`."""
+
+    def __init__(self, mission, url: str, ref, *, tlog=None, timeout_s: float = 0.5, log=None):
+        self.mission = mission
+        self.N, self.dim = mission.n_agents, int(mission.model.dim)
+        self.swarm = SwarmLink(url, agent=0, sysid=255, ref=ref, tlog=tlog)
+        self.timeout_s = float(timeout_s)
+        self.log = log or (lambda line: None)
+        self.ctrl = flight_controller(mission)
+        self.stats = FleetStats.for_mission(mission)
+        self.p3 = np.full((self.N, 3), np.nan)
+        self.v3 = np.full((self.N, 3), np.nan)
+        self.stamp = np.full(self.N, -np.inf)
+        self.alive = np.zeros(self.N, dtype=bool)
+        self.ever = np.zeros(self.N, dtype=bool)
+        self.gone: list = []
+        self.events: list = []
+        self.topo = None
+        self.last_hb = -np.inf
+        self.hist_t: list = []
+        self.ticks = 0
+        self.min_phys = np.inf
+        self.start_at = None
+        self.p_last = None
+        self.v_last = None
+
+    def open(self) -> "GroundMonitor":
+        self.swarm.open()
+        self.heartbeat(force=True)
+        return self
+
+    def close(self) -> None:
+        self.swarm.close()
+
+    def heartbeat(self, force: bool = False) -> None:
+        now = time.monotonic()
+        if force or now - self.last_hb >= 1.0:
+            self.last_hb = now
+            self._raw(heartbeat_message(self.swarm.mav))
+
+    def _raw(self, buf: bytes) -> None:
+        try:
+            self.swarm.sock.sendto(buf, (self.swarm.host, self.swarm.port))
+        except OSError:
+            pass
+
+    def send_start(self, start_at: float) -> None:
+        self.start_at = start_at
+        for _ in range(3):  # the ground link is lossless in the mock; three copies for a real one
+            self._raw(start_message(self.swarm.mav, start_at))
+
+    def send_stop(self) -> None:
+        for _ in range(3):
+            self._raw(stop_message(self.swarm.mav))
+
+    def event(self, what: str, agent=None, detail=None) -> None:
+        t = None if self.start_at is None else round(time.time() - self.start_at, 3)
+        self.events.append({"t": t, "what": what, "vehicle": agent, "detail": detail})
+        self.log(f"[monitor t={t}] {what}" + (f" agent {agent}" if agent else "") + (f": {detail}" if detail else ""))
+
+    def poll(self) -> None:
+        """Take what arrived; mark agents gone / back."""
+        self.heartbeat()
+        for h in self.swarm.poll():
+            j = h.agent - 1
+            if 0 <= j < self.N and h.stamp > self.stamp[j]:
+                self.stamp[j] = h.stamp
+                self.p3[j], self.v3[j] = h.p, h.v
+                if not self.alive[j] and self.ever[j]:
+                    self.event("agent heard again", j + 1)
+                self.alive[j] = True
+                self.ever[j] = True
+        now = time.time()
+        for j in np.nonzero(self.alive & (now - self.stamp > self.timeout_s))[0]:
+            self.alive[j] = False
+            self.gone.append(int(j) + 1)
+            self.event("agent gone", int(j) + 1, f"not heard for {self.timeout_s:g} s")
+
+    def tick(self, t: float) -> None:
+        """The fleet figures at mission time ``t`` (call at the loop rate once started)."""
+        a = self.alive
+        if a.sum() < 1:
+            return
+        dim = self.dim
+        p = np.where(np.isfinite(self.p3[:, :dim]), self.p3[:, :dim], 0.0)
+        v = np.where(np.isfinite(self.v3[:, :dim]), self.v3[:, :dim], 0.0)
+        st = FleetState(t, p, v, np.zeros_like(p))
+        if self.topo is None:
+            if not a.all():
+                return  # the graph starts once every agent was heard
+            self.topo = self.ctrl.init_topology(st)
+            self.stats.observe_graph(self.topo.neighbours)
+        else:
+            self.topo = self.ctrl.update_topology(self.topo, st)
+            self.stats.observe_topology(_mask_edges(self.topo.neighbours, a))
+        idx = np.nonzero(a)[0]
+        if idx.size >= 2:
+            q = p[idx]
+            d = np.linalg.norm(q[:, None, :] - q[None, :, :], axis=-1)
+            d[np.diag_indices(idx.size)] = np.inf
+            self.stats.observe_min_pair(float(d.min()))
+            q3 = self.p3[idx]
+            d3 = np.linalg.norm(q3[:, None, :] - q3[None, :, :], axis=-1)
+            d3[np.diag_indices(idx.size)] = np.inf
+            self.min_phys = min(self.min_phys, float(d3.min()))
+        if a.all():
+            self.stats.observe_energy(float(self.ctrl.energy(st, self.topo)))
+        self.hist_t.append(t)
+        self.ticks += 1
+        self.p_last, self.v_last = p.copy(), v.copy()
