@@ -255,6 +255,8 @@ def run_decentralized(mission, opts: RunOptions, *, network: dict | None = None,
         tlog = TlogWriter(out / "monitor.tlog").open()
         monitor = GroundMonitor(mission, f"udp://127.0.0.1:{base + N}", GeoPoint(*home), tlog=tlog,
                                 timeout_s=float(net["neighbour_timeout_s"]), log=view.log).open()
+        if opts.duration is not None:
+            monitor.duration = float(opts.duration)
         for k in range(1, N + 1):
             cmd = [sys.executable, "-m", "fleetctl", "agent", path, "--vehicle", str(k), "--connect", urls[k - 1],
                    "--swarm", f"udp://127.0.0.1:{base + k - 1}", "--start-at", "radio",
@@ -272,6 +274,7 @@ def run_decentralized(mission, opts: RunOptions, *, network: dict | None = None,
             procs.append(AgentProcess(k, cmd, out / f"agent-{k}", view.log if opts.live != "off" else (lambda s: None)))
         view.log(f"{N} agent processes started; waiting until every one is formed up")
         period = 1.0 / float(mission.model.flight.rate_hz)
+        duration = float(opts.duration if opts.duration is not None else mission.model.duration)
         t_wait_end = time.monotonic() + start_wait_s
         started = False
         stop_sent = False
@@ -309,7 +312,7 @@ def run_decentralized(mission, opts: RunOptions, *, network: dict | None = None,
                     stop_sent = True
             else:
                 t = time.time() - monitor.start_at
-                if t >= 0:
+                if 0 <= t < duration:
                     monitor.tick(t)
                 if time.monotonic() - last_line > 2.0 and t >= 0:
                     last_line = time.monotonic()

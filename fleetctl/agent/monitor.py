@@ -22,6 +22,7 @@ import time
 
 import numpy as np
 
+from fleetctl.agent.flight import FORMED_UP_TOL_M
 from fleetctl.agent.swarm import SwarmLink, heartbeat_message, start_message, stop_message
 from fleetctl.graph.neighbours import Neighbours
 from fleetctl.runtime.law import flight_controller
@@ -61,6 +62,12 @@ class GroundMonitor:
         self.start_at = None
         self.p_last = None
         self.v_last = None
+        self.duration = float(mission.model.duration)
+        self.target_p = None
+        if mission.model.agents.initial.position is not None:
+            from fleetctl.agent.flight import start_state
+
+            self.target_p = start_state(mission)[0]
 
     def open(self) -> "GroundMonitor":
         self.swarm.open()
@@ -111,7 +118,8 @@ class GroundMonitor:
         now = time.time()
         for j in np.nonzero(self.alive & (now - self.stamp > self.timeout_s))[0]:
             self.alive[j] = False
-            self.gone.append(int(j) + 1)
+            if self.start_at is not None and 0 <= now - self.start_at < self.duration:
+                self.gone.append(int(j) + 1)
             self.event("agent gone", int(j) + 1, f"not heard for {self.timeout_s:g} s")
 
     def tick(self, t: float) -> None:
@@ -126,7 +134,13 @@ class GroundMonitor:
         if self.topo is None:
             if not a.all():
                 return  # the graph starts once every agent was heard
-            self.topo = self.ctrl.init_topology(st)
+            # as run: the initial neighbour sets of the mission's positions when the fleet
+            # formed up there (centimetre errors cannot flip pairs at the sensing radius)
+            tp = self.target_p
+            if tp is not None and float(np.max(np.linalg.norm(p - tp, axis=1))) < FORMED_UP_TOL_M:
+                self.topo = self.ctrl.init_topology(FleetState(t, tp.copy(), v, st.a))
+            else:
+                self.topo = self.ctrl.init_topology(st)
             self.stats.observe_graph(self.topo.neighbours)
         else:
             self.topo = self.ctrl.update_topology(self.topo, st)

@@ -1,0 +1,212 @@
+"""Decentralised flight, the parts: one row of the law, Definition 3.2 for one row, the
+broadcast's encoding, the neighbour timeout, the radio model, refusals and bad input."""
+
+from __future__ import annotations
+
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from fleetctl.agent.neighbours import NeighbourTable, RowHysteresis
+from fleetctl.agent.rowlaw import RowLaw, refuse_reason
+from fleetctl.agent.swarm import Heard, SwarmLink, parse_agent_id, agent_id
+from fleetctl.graph.hysteresis import hysteresis_reference
+from fleetctl.link.frames import GeoPoint
+from fleetctl.mission import load_mission
+from fleetctl.mission.sampling import initial_state
+from fleetctl.runtime.law import flight_controller
+from fleetctl.state import FleetState
+from sitl_mock.radio import RadioConfig, SwarmRadio
+
+MISSIONS = ["missions/quickstart.yaml", "missions/leader_flock_5.yaml", "missions/ex3_7_proximity_accel_leader.yaml",
+            "missions/ex3_4_digraph_accel_leader.yaml", "missions/ex4_3_flocking_obstacles.yaml"]
+REF = GeoPoint(47.397742, 8.545594, 488.0)
+
+
+@pytest.mark.parametrize("path", MISSIONS)
+def test_row_law_is_the_fleet_law_row(path):
+    """Each agent's row from its own state and its in-neighbours' equals the fleet law's row."""
+    m = load_mission(path)
+    ctrl = flight_controller(m)
+    rng = np.random.default_rng(3)
+    N, dim = m.n_agents, int(m.model.dim)
+    st, _ = initial_state(m, rng)
+    p = np.asarray(st.p) + rng.normal(0, 0.3, (N, dim))
+    v, a = rng.normal(0, 0.3, (N, dim)), rng.normal(0, 0.2, (N, dim))
+    S = FleetState(1.5, p, v, a)
+    topo = ctrl.init_topology(S)
+    u = ctrl.inputs(S, topo, ctrl.leader(1.5))
+    nb = topo.neighbours
+    for i in range(N):
+        members = {int(s) for s, d in zip(nb.src, nb.dst) if d == i}
+        heard = {j: Heard(j + 1, j + 1, 0.0, p[j], v[j], a[j]) for j in range(N) if j != i}
+        # agents outside the neighbour set may hold anything: they are not used
+        heard.update({j: Heard(j + 1, j + 1, 0.0, p[j] + 100.0, -v[j], None) for j in heard if j not in members})
+        ui, _, _, _ = RowLaw(m, i, ctrl).inputs(1.5, p[i], v[i], a[i], heard, members)
+        np.testing.assert_allclose(ui, u[i], atol=1e-12)
+
+
+def test_row_hysteresis_is_definition_3_2():
+    rng = np.random.default_rng(0)
+    N, r, eps = 6, 5.0, 1.5
+    p = rng.uniform(0, 8, (N, 2))
+    rows = [RowHysteresis(i, r, eps) for i in range(N)]
+    for i, h in enumerate(rows):
+        h.start(p[i], {j: p[j] for j in range(N) if j != i})
+    prev = hysteresis_reference(None, p, r, eps)
+    for _ in range(60):
+        p = p + rng.normal(0, 0.4, (N, 2))
+        prev = hysteresis_reference(prev, p, r, eps)
+        for i, h in enumerate(rows):
+            members, _, _ = h.update(p[i], {j: p[j] for j in range(N) if j != i})
+            assert members == {s for s, d in prev if d == i}
+
+
+def test_unheard_neighbour_leaves_and_rejoins_only_by_the_addition_rule():
+    h = RowHysteresis(0, 5.0, 1.0)
+    h.start(np.zeros(2), {1: np.array([4.5, 0.0])})
+    assert h.members == {1}
+    assert h.update(np.zeros(2), {})[0] == set()                      # not heard: gone
+    assert h.update(np.zeros(2), {1: np.array([4.5, 0.0])})[0] == set()  # 4.5 >= r - eps
+    assert h.update(np.zeros(2), {1: np.array([3.9, 0.0])})[0] == {1}
+
+
+def test_neighbour_table_holds_newest_and_times_out():
+    t = NeighbourTable(3, 0, timeout_s=0.5)
+    z = np.zeros(2)
+    t.update([Heard(2, 2, 10.0, z + 1, z, None), Heard(2, 2, 9.0, z + 5, z, None), Heard(1, 1, 10.0, z, z, None)])
+    assert set(t.current()) == {1}                      # own broadcast ignored
+    assert t.current()[1].stamp == 10.0 and t.current()[1].p[0] == 1.0  # a late copy never wins
+    assert t.expire(10.4) == [] and t.expire(10.6) == [1] and t.current() == {}
+
+
+def _udp_pair():
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    return s, s.getsockname()[1]
+
+
+def test_broadcast_round_trip_utm_and_acceleration():
+    sock, port = _udp_pair()
+    tx = SwarmLink(f"udp://127.0.0.1:{port}", agent=3, sysid=7, ref=REF, send_acc=True).open()
+    stamp = time.time()
+    tx.broadcast(stamp, np.array([12.34, -5.67, 5.0]), np.array([0.5, -0.25, 0.1]), np.array([0.3, 0.2, 0.0]))
+    rx = SwarmLink(f"udp://127.0.0.1:{port}", agent=1, sysid=1, ref=REF).open()
+    for _ in range(2):
+        data, _ = sock.recvfrom(4096)
+        sock.sendto(data, rx.sock.getsockname())
+    time.sleep(0.1)
+    got = rx.poll()
+    got = rx.poll() if not got else got
+    assert len(got) == 1
+    h = got[0]
+    assert h.agent == 3 and h.sysid == 7 and abs(h.stamp - stamp) < 1e-5
+    np.testing.assert_allclose(h.p, [12.34, -5.67, 5.0], atol=0.02)  # 1e-7 deg, mm
+    np.testing.assert_allclose(h.v, [0.5, -0.25, 0.1], atol=0.006)   # cm/s
+    # the acceleration comes in its own message right after: the next state carries it
+    assert 7 in rx.acc_of
+    np.testing.assert_allclose(rx.acc_of[7][1], [0.3, 0.2, 0.0], atol=1e-6)
+    assert parse_agent_id(agent_id(12)) == 12 and parse_agent_id(b"other") is None
+    tx.close(), rx.close(), sock.close()
+
+
+def test_radio_range_loss_latency_and_cut():
+    pos = np.array([[0.0, 0, 0], [5.0, 0, 0], [20.0, 0, 0]])
+    base = 47000 + int(time.time() * 1000) % 5000
+    cfg = RadioConfig(n=3, base_port=base, range_m=10.0, latency_ms=80.0, jitter_ms=10.0, seed=1)
+    t = {"now": 0.0}
+    radio = SwarmRadio(cfg, lambda: pos, clock=lambda: t["now"]).start()
+    socks = []
+    try:
+        for i in range(3):
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            s.bind(("127.0.0.1", 0))
+            s.settimeout(0.5)
+            s.sendto(b"hello", ("127.0.0.1", cfg.port(i)))  # the radio learns where each modem's peer is
+            socks.append(s)
+        time.sleep(0.2)
+        for s in socks:  # drain the registrations' copies
+            s.settimeout(0.05)
+            try:
+                while True:
+                    s.recvfrom(100)
+            except socket.timeout:
+                pass
+        t0 = time.monotonic()
+        socks[0].sendto(b"\xfe\x00state-of-0", ("127.0.0.1", cfg.port(0)))
+        socks[1].settimeout(1.0)
+        data, _ = socks[1].recvfrom(100)
+        dt = time.monotonic() - t0
+        assert data == b"\xfe\x00state-of-0" and 0.065 <= dt < 0.5  # 80 ± 10 ms (+ scheduling)
+        socks[2].settimeout(0.3)
+        with pytest.raises(socket.timeout):  # 20 m away: out of range
+            socks[2].recvfrom(100)
+        radio.inject(1, down_from=0.0)       # vehicle 1's radio cut from now on
+        socks[0].sendto(b"again", ("127.0.0.1", cfg.port(0)))
+        socks[1].settimeout(0.3)
+        with pytest.raises(socket.timeout):
+            socks[1].recvfrom(100)
+        assert radio.counters["out_of_range"] >= 1 and radio.counters["cut"] >= 1
+    finally:
+        radio.stop()
+        for s in socks:
+            s.close()
+
+
+def test_radio_loss_rate():
+    pos = np.zeros((2, 3))
+    base = 42000 + int(time.time() * 1000) % 5000
+    radio = SwarmRadio(RadioConfig(n=2, base_port=base, loss=0.3, seed=2), lambda: pos)
+    for _ in range(4000):
+        radio._broadcast(0, b"x")  # the routing decision alone (no peer: nothing sent)
+    assert 0.26 < radio.counters["lost"] / 4000 < 0.34
+
+
+def test_directed_flocking_is_refused_with_one_line():
+    m = load_mission("missions/directed_flock_12.yaml")
+    assert "γ" in refuse_reason(m)
+    r = subprocess.run([sys.executable, "-m", "fleetctl", "agent", "missions/directed_flock_12.yaml", "--vehicle", "1",
+                        "--connect", "udpin://127.0.0.1:1", "--swarm", "udp://127.0.0.1:2", "--start-at", "+5"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2, r.stderr
+    lines = [l for l in r.stderr.splitlines() if l.strip()]
+    assert len(lines) == 1 and "flocking-directed" in lines[0] and "Traceback" not in r.stderr
+
+
+@pytest.mark.parametrize("args, what", [
+    (["--vehicle", "9", "--connect", "udpin://127.0.0.1:1", "--swarm", "udp://127.0.0.1:2", "--start-at", "+5"], "--vehicle 9"),
+    (["--vehicle", "1", "--connect", "udpin://127.0.0.1:1", "--swarm", "tcp://x", "--start-at", "+5"], "--swarm"),
+    (["--vehicle", "1", "--connect", "udpin://127.0.0.1:1", "--swarm", "udp://127.0.0.1:2", "--start-at", "soon"], "--start-at"),
+    (["--vehicle", "1", "--connect", "udpin://127.0.0.1:1", "--swarm", "udp://127.0.0.1:2", "--start-at", "+5",
+      "--on-swarm-lost", "fly"], "--on-swarm-lost"),
+])
+def test_agent_bad_input_one_line(args, what):
+    r = subprocess.run([sys.executable, "-m", "fleetctl", "agent", "missions/quickstart.yaml", *args],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2, (r.returncode, r.stderr)
+    lines = [l for l in r.stderr.splitlines() if l.strip()]
+    assert len(lines) == 1 and what in lines[0] and "Traceback" not in r.stderr
+
+
+def test_run_decentralized_bad_radio_one_line():
+    r = subprocess.run([sys.executable, "-m", "fleetctl", "run", "missions/quickstart.yaml", "--decentralized",
+                        "--radio-loss", "1.5"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2, (r.returncode, r.stderr)
+    lines = [l for l in r.stderr.splitlines() if l.strip()]
+    assert len(lines) == 1 and "loss" in lines[0]
+    r = subprocess.run([sys.executable, "-m", "fleetctl", "run", "missions/quickstart.yaml", "--radio-range", "5"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "--decentralized" in r.stderr
+
+
+def test_mock_radio_flags_bad_input():
+    r = subprocess.run([sys.executable, "-m", "sitl_mock", "--vehicles", "2", "--radio-base-port", "45000",
+                        "--radio-loss", "2"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "--radio-loss" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    r = subprocess.run([sys.executable, "-m", "sitl_mock", "--vehicles", "2", "--radio-fault", "vehicle=0"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "--radio-base-port" in r.stderr
