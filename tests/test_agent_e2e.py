@@ -1,0 +1,164 @@
+"""Decentralised flight end to end over real UDP: one ``fleetctl agent`` process per vehicle.
+
+* quickstart (7 agents): ``run --decentralized`` (the mock and its radio as a subprocess, the
+  agents, the ground monitor) against ``run`` on the same mission: ideal radio, same minimum
+  separation within 0.2 m, the same edges lost, every agent success, run's summary keys.
+* leader_flock_5 with the mock in this process (its radio too, so faults are timed on the
+  flight): agent 3's radio is cut mid-flight (it holds, then lands; the others drop it when
+  its states stop, the monitor says so) and agent 4's process is killed (its vehicle's offboard
+  failsafe takes over within COM_OF_LOSS_T; the rest fly on to the end).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fleetctl.agent.launch import AgentProcess, free_udp_range, run_decentralized
+from fleetctl.agent.monitor import GroundMonitor
+from fleetctl.link.frames import GeoPoint
+from fleetctl.mission import load_mission
+from fleetctl.runtime.options import RunOptions
+from fleetctl.sim.summary import RUN_KEYS
+from sitl_mock import MockConfig, MockFleet
+from sitl_mock.radio import RadioConfig, SwarmRadio
+
+HOME = (47.397742, 8.545594, 488.0)
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.slow
+def test_quickstart_decentralized_matches_run(tmp_path):
+    m = load_mission(ROOT / "missions/quickstart.yaml")
+    dur = 20.0
+    dec = run_decentralized(m, RunOptions(out=str(tmp_path / "dec"), duration=dur, live="off", wait_s=60))
+    ref = __import__("fleetctl.runtime.flight", fromlist=["run_mission"]).run_mission(
+        m, RunOptions(out=str(tmp_path / "run"), duration=dur, live="off", figures=False, wait_s=60))
+    s, r = dec.summary, ref.summary
+    assert dec.exit == "success", s["message"]
+    assert ref.exit == "success", r["message"]
+    assert all(a["exit"] == "success" and a["ended_by"] == "duration" for a in s["agents"]), s["agents"]
+    assert set(RUN_KEYS) <= set(s) and s["decentralized"] is True
+    assert s["steps"] > 0.5 * dur * 20
+    assert abs(s["min_pair_distance"] - r["min_pair_distance"]) <= 0.2, (s["min_pair_distance"], r["min_pair_distance"])
+    assert s["edges_lost"] == r["edges_lost"] == 0
+    assert s["connected_throughout"] and s["lost_vehicles"] == []
+    # every agent logged its own tlog; the merged one holds them all, in time order
+    for k in range(1, 8):
+        assert (tmp_path / "dec" / f"agent-{k}" / "flight.tlog").stat().st_size > 0
+    data = (tmp_path / "dec" / "flight.tlog").read_bytes()
+    assert s["tlog_packets"] > 7 * dur * 20
+    from pymavlink import mavutil
+
+    mlog = mavutil.mavlink_connection(str(tmp_path / "dec" / "flight.tlog"))
+    seen, last = set(), 0.0
+    for _ in range(5000):
+        msg = mlog.recv_match()
+        if msg is None:
+            break
+        if msg.get_type() == "UTM_GLOBAL_POSITION":
+            seen.add(msg.get_srcSystem())
+        assert msg._timestamp >= last - 1e-6
+        last = msg._timestamp
+    assert seen == set(range(1, 8)) and len(data) > 0
+
+
+def _free_port_base(n: int) -> int:
+    return free_udp_range(n)
+
+
+@pytest.mark.slow
+def test_leader_flock_radio_cut_and_killed_agent(tmp_path):
+    path = ROOT / "missions/leader_flock_5.yaml"
+    m = load_mission(path)
+    N = m.n_agents
+    p0 = np.asarray(m.model.agents.initial.position, float)
+    cfg = MockConfig(n_quads=N, spawn_enu=[(float(x), float(y), 0.0) for x, y in p0],
+                     params={"COM_OF_LOSS_T": 1.0}, seed=5).with_free_ports()
+    fleet = MockFleet(cfg).start()
+    base = _free_port_base(N + 1)
+
+    def truth():
+        with fleet._lock:
+            return fleet.world_pos().copy()
+
+    radio = SwarmRadio(RadioConfig(n=N, base_port=base, monitor_port=base + N, sysids=[cfg.sysid(i) for i in range(N)]),
+                       truth, clock=lambda: fleet.sim_time).start()
+    lines: list = []
+    procs = []
+    monitor = GroundMonitor(m, f"udp://127.0.0.1:{base + N}", GeoPoint(*HOME), timeout_s=0.5, log=lines.append).open()
+    dur = 22.0
+    monitor.duration = dur
+    try:
+        for k in range(1, N + 1):
+            cmd = [sys.executable, "-m", "fleetctl", "agent", str(path), "--vehicle", str(k),
+                   "--connect", f"udpin://127.0.0.1:{cfg.api_port(k - 1)}", "--swarm", f"udp://127.0.0.1:{base + k - 1}",
+                   "--start-at", "radio", "--origin", ",".join(map(str, HOME)), "--out", str(tmp_path / f"agent-{k}"),
+                   "--force", "--duration", str(dur), "--live", "plain", "--wait", "60"]
+            procs.append(AgentProcess(k, cmd, tmp_path / f"agent-{k}", lines.append))
+        t_end = time.monotonic() + 150
+        while not all(a.ready for a in procs):
+            assert all(a.alive() for a in procs), [a.last_line() for a in procs]
+            assert time.monotonic() < t_end, [a.last_line() for a in procs]
+            monitor.poll()
+            time.sleep(0.05)
+        t0 = time.time() + 2.0
+        monitor.send_start(t0)
+        cut_at = kill_at = failsafe_after = None
+        while any(a.alive() for a in procs):
+            assert time.monotonic() < t_end + 90, [a.last_line() for a in procs]
+            monitor.poll()
+            t = time.time() - t0
+            if 0 <= t < dur:
+                monitor.tick(t)
+            if cut_at is None and t >= 6.0:
+                radio.inject(2, down_from=fleet.sim_time)   # agent 3's radio: gone for good
+                cut_at = t
+            if kill_at is None and t >= 9.0:
+                os.kill(procs[3].proc.pid, signal.SIGKILL)   # agent 4's process dies
+                kill_at = time.monotonic()
+            if kill_at is not None and failsafe_after is None and fleet.truth(3)["failsafe"]:
+                failsafe_after = time.monotonic() - kill_at
+            time.sleep(0.02)
+        sums = {a.k: a.summary() for a in procs}
+        # agent 4: killed; its vehicle's offboard failsafe took over within COM_OF_LOSS_T (+ margin)
+        assert procs[3].proc.returncode == -signal.SIGKILL and sums[4] is None  # no summary: it died
+        assert failsafe_after is not None and failsafe_after < 1.0 + 1.0, failsafe_after
+        print(f"offboard failsafe {failsafe_after:.2f} s after the kill (COM_OF_LOSS_T 1.0 s)")
+        # agent 3: its radio went silent -> it held, then landed; never flew on blind
+        s3 = sums[3]
+        assert s3["exit"] == "aborted" and s3["ended_by"] == "swarm_lost", s3["message"]
+        assert s3["mission_time_end"] < cut_at + 4.0
+        tr = fleet.truth(2)
+        assert not tr["armed"] and tr["landed"], tr
+        ev = [e["what"] for e in s3["events"]]
+        assert "swarm link lost" in ev and "landed and disarmed" in ev
+        # the others flew on to the end and treated 3 and 4 as gone
+        for k in (1, 2, 5):
+            s = sums[k]
+            assert s["exit"] == "success" and s["ended_by"] == "duration", (k, s["message"])
+            assert s["mission_time_end"] >= dur - 0.5
+            assert {3, 4} <= set(s["neighbours_gone"]), (k, s["neighbours_gone"])
+            assert not ({3, 4} & set(s["neighbours_final"]))
+            assert fleet.truth(k - 1)["landed"]
+        assert {3, 4} <= set(monitor.gone)
+        assert any("agent gone agent 3" in l for l in lines) and any("agent gone agent 4" in l for l in lines)
+    finally:
+        for a in procs:
+            a.signal(signal.SIGTERM)
+        for a in procs:
+            try:
+                a.proc.wait(10)
+            except Exception:
+                a.proc.kill()
+        monitor.close()
+        radio.stop()
+        fleet.stop()
