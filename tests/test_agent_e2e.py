@@ -117,6 +117,8 @@ def test_leader_flock_radio_cut_and_killed_agent(tmp_path):
             assert time.monotonic() < t_end + 90, [a.last_line() for a in procs]
             monitor.poll()
             t = time.time() - t0
+            if t < 0:
+                monitor.send_start(t0)  # repeated until t0, as the launcher does
             if 0 <= t < dur:
                 monitor.tick(t)
             if cut_at is None and t >= 6.0:

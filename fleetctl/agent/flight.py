@@ -58,6 +58,7 @@ from fleetctl.state import FleetState
 EXIT_CODES = {"success": 0, "aborted": 3, "interrupted": 130}
 FORMED_UP_TOL_M = 0.5   # as run's LoopParams.formed_up_tol_m
 LATE_SETPOINT_S = 0.5
+READY_FILE = "ready"    # written into --out when formed up and waiting for the start broadcast
 
 
 @dataclass
@@ -432,6 +433,7 @@ def run_agent(mission, opts: AgentOptions) -> AgentResult:
             inner()
             snap = ctx.states.read()
             loop.broadcast(snap.p3[0], snap.v3[0])
+            loop.heard()  # keep the radio's socket drained (and the neighbour table fresh)
 
         ctx.link.streamer = hold_and_broadcast
         formup(ctx, hold, target_p[me:me + 1], air.plan.final_z, air.plan.movers, settle_at_target=do_formup)
@@ -439,6 +441,8 @@ def run_agent(mission, opts: AgentOptions) -> AgentResult:
         log.phase = "waiting"
         if opts.start_at is None:
             log.event("formed up, waiting for the start broadcast", vehicle=sysid)
+            if session.out is not None:  # what the launcher waits for (READY_FILE)
+                (session.out / READY_FILE).write_text(f"{time.time():.6f}\n")
             if not wait(ctx, lambda: loop.heard() is not None and swarm.start_at is not None, opts.start_wait_s):
                 if interrupt.count:
                     raise Interrupted()

@@ -11,7 +11,7 @@ agent`` process per vehicle, a ground monitor that only listens.
    ``OUT/agent-K``), each in its own session (a terminal Ctrl-C reaches the launcher only) and
    ended with the launcher (PR_SET_PDEATHSIG).
 4. The ground monitor (:class:`~fleetctl.agent.monitor.GroundMonitor`) listens; once every
-   agent said it is formed up (its "waiting for the start broadcast" line), the launcher
+   agent said it is formed up (it wrote ``OUT/agent-K/ready``), the launcher
    broadcasts the start time (now + :data:`START_MARGIN_S`) and is out of the loop from then
    on: each agent flies, ends (duration, stop broadcast, lost radio) and lands by itself.
    An agent that fails before the start makes the launcher broadcast a stop (the others land).
@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fleetctl.agent.flight import check_agent_mission, network_of
+from fleetctl.agent.flight import READY_FILE, check_agent_mission, network_of
 from fleetctl.agent.monitor import GroundMonitor
 from fleetctl.errors import LinkError, UsageError
 from fleetctl.jsonutil import json_safe
@@ -47,7 +47,7 @@ from fleetctl.runtime.live import LiveView
 from fleetctl.runtime.options import EXIT_CODES, RunOptions, RunResult
 
 START_MARGIN_S = 2.0
-READY_LINE = "waiting for the start broadcast"
+START_REPEAT_S = 0.25
 
 
 def _die_with_parent() -> None:  # pragma: no cover - runs in the child
@@ -98,10 +98,10 @@ class AgentProcess:
     def __init__(self, k: int, cmd: list, out: Path, say):
         self.k, self.cmd, self.out = k, cmd, out
         self.lines: deque = deque(maxlen=400)
-        self.ready = False
         out.mkdir(parents=True, exist_ok=True)
+        (out / READY_FILE).unlink(missing_ok=True)
         self.logf = open(out / "agent.log", "w")
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        env = dict(os.environ, PYTHONUNBUFFERED="1", COLUMNS="250")
         try:
             self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
                                          start_new_session=True, preexec_fn=_die_with_parent)
@@ -116,9 +116,12 @@ class AgentProcess:
             self.lines.append(line)
             self.logf.write(line + "\n")
             self.logf.flush()
-            if READY_LINE in line:
-                self.ready = True
             self.say(f"agent {self.k} | {line}")
+
+    @property
+    def ready(self) -> bool:
+        """The agent is formed up and waits for the start broadcast (it wrote READY_FILE)."""
+        return (self.out / READY_FILE).exists()
 
     def alive(self) -> bool:
         return self.proc.poll() is None
@@ -279,7 +282,7 @@ def run_decentralized(mission, opts: RunOptions, *, network: dict | None = None,
         started = False
         stop_sent = False
         seen_int = 0
-        last_line = 0.0
+        last_line = last_start = 0.0
         while True:
             monitor.poll()
             if interrupt.count > seen_int:
@@ -304,6 +307,7 @@ def run_decentralized(mission, opts: RunOptions, *, network: dict | None = None,
                 elif all(a.ready for a in live) and len(live) == len(procs) and not stop_sent:
                     t0 = time.time() + START_MARGIN_S
                     monitor.send_start(t0)
+                    last_start = time.monotonic()
                     started = True
                     view.log(f"every agent formed up: start broadcast for t0 = now + {START_MARGIN_S:g} s")
                 elif time.monotonic() > t_wait_end and not stop_sent:
@@ -312,6 +316,9 @@ def run_decentralized(mission, opts: RunOptions, *, network: dict | None = None,
                     stop_sent = True
             else:
                 t = time.time() - monitor.start_at
+                if t < 0 and time.monotonic() - last_start >= START_REPEAT_S and not stop_sent:
+                    monitor.send_start(monitor.start_at)  # again until t0: a copy may be lost
+                    last_start = time.monotonic()
                 if 0 <= t < duration:
                     monitor.tick(t)
                 if time.monotonic() - last_line > 2.0 and t >= 0:

@@ -91,8 +91,7 @@ class GroundMonitor:
 
     def send_start(self, start_at: float) -> None:
         self.start_at = start_at
-        for _ in range(3):  # the ground link is lossless in the mock; three copies for a real one
-            self._raw(start_message(self.swarm.mav, start_at))
+        self._raw(start_message(self.swarm.mav, start_at))
 
     def send_stop(self) -> None:
         for _ in range(3):

@@ -48,6 +48,7 @@ MSG_COMMAND_INT = 75
 ACC_NAME = "SWARM_ACC"
 UTM_FLAGS = 1 | 4 | 8 | 32 | 64  # TIME_VALID | POSITION | ALTITUDE | HORIZONTAL_VELO | VERTICAL_VELO
 COMP_ONBOARD = 191  # MAV_COMP_ID_ONBOARD_COMPUTER
+RCVBUF_BYTES = 4 << 20
 
 
 def parse_swarm_url(url: str) -> tuple[str, int]:
@@ -117,6 +118,10 @@ class SwarmLink:
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         s.bind(("127.0.0.1" if self.host in ("127.0.0.1", "localhost") else "0.0.0.0", 0))
         s.setblocking(False)
+        try:  # room for a few seconds of a large fleet's broadcasts between two polls
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
+        except OSError:
+            pass
         self.sock = s
         return self
 
