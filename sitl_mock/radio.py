@@ -22,6 +22,11 @@ broadcast). Datagrams are forwarded as they came (one or more MAVLink packets ea
 
 Time: delays are wall time (the radio runs beside a mock at speed 1); fault times are on
 ``clock()`` (the mock's sim time when run with it). This module never imports fleetctl.
+
+Stand-alone (``python -m sitl_mock.radio --vehicles N --radio-base-port B ...``, beside real
+PX4 SITL, which has no swarm radio): without a simulator's truth the range is measured on the
+positions the vehicles themselves broadcast (the last UTM_GLOBAL_POSITION heard from each
+modem; :class:`ReportedPositions`); a vehicle not heard yet is out of everybody's range.
 """
 
 from __future__ import annotations
@@ -35,7 +40,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["RadioConfig", "SwarmRadio"]
+__all__ = ["RadioConfig", "SwarmRadio", "ReportedPositions", "main"]
 
 MSG_RADIO_STATUS = 109
 COMP_RADIO = 68  # MAV_COMP_ID_TELEMETRY_RADIO
@@ -107,6 +112,7 @@ class SwarmRadio:
         self._pos_t = -1.0
         self._stop = threading.Event()
         self._thread = None
+        self.on_packet = getattr(positions, "observe", None)  # ReportedPositions hears every packet
         self.counters = {"rx": 0, "delivered": 0, "out_of_range": 0, "lost": 0, "over_bandwidth": 0,
                          "cut": 0, "monitor_rx": 0}
         from pymavlink.dialects.v20 import common as mavlink
@@ -231,6 +237,8 @@ class SwarmRadio:
     def _broadcast(self, i: int, data: bytes) -> None:
         c = self.cfg
         self.counters["rx"] += 1
+        if self.on_packet is not None:
+            self.on_packet(i, data)
         if self.monitor is not None and self.monitor_peer is not None:
             try:
                 self.monitor.sendto(data, self.monitor_peer)
@@ -283,3 +291,86 @@ class SwarmRadio:
                 self.socks[j].sendto(msg.pack(self._mav[j]), self.peers[j])
             except OSError:
                 pass
+
+
+class ReportedPositions:
+    """Positions (n, 3) [m, NED about the first fix] from the UTM_GLOBAL_POSITION each
+    vehicle broadcasts (stand-alone radio); NaN (out of every range) until heard."""
+
+    def __init__(self, n: int):
+        from pymavlink.dialects.v20 import common as mavlink
+
+        self.p = np.full((n, 3), np.nan)
+        self.ref = None
+        self._parsers = [mavlink.MAVLink(None) for _ in range(n)]
+        for m in self._parsers:
+            m.robust_parsing = True
+
+    def observe(self, i: int, data: bytes) -> None:
+        try:
+            msgs = self._parsers[i].parse_buffer(data) or []
+        except Exception:
+            return
+        for m in msgs:
+            if m.get_msgId() != 340:
+                continue
+            lat, lon, alt = m.lat / 1e7, m.lon / 1e7, m.alt / 1000.0
+            if self.ref is None:
+                self.ref = (lat, lon, alt)
+            r = 6371000.0
+            la0, lo0, al0 = self.ref
+            self.p[i] = (np.radians(lat - la0) * r, np.radians(lon - lo0) * r * np.cos(np.radians(la0)), al0 - alt)
+
+    def __call__(self) -> np.ndarray:
+        return self.p
+
+
+def main(argv=None) -> int:
+    """``python -m sitl_mock.radio``: the swarm radio alone (see the module docstring)."""
+    import argparse
+    import signal
+    import sys
+
+    p = argparse.ArgumentParser(prog="python -m sitl_mock.radio", description="The swarm radio alone (no mock).")
+    p.add_argument("--vehicles", type=int, required=True)
+    p.add_argument("--radio-base-port", type=int, required=True)
+    p.add_argument("--radio-range", type=float, default=None)
+    p.add_argument("--radio-latency-ms", type=float, default=0.0)
+    p.add_argument("--radio-jitter-ms", type=float, default=0.0)
+    p.add_argument("--radio-loss", type=float, default=0.0)
+    p.add_argument("--radio-bandwidth-bps", type=float, default=None)
+    p.add_argument("--radio-monitor-port", type=int, default=None)
+    p.add_argument("--bind", default="127.0.0.1")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--duration", type=float, default=None)
+    try:
+        a = p.parse_args(argv)
+    except SystemExit as e:
+        return int(e.code or 0)
+    cfg = RadioConfig(n=a.vehicles, base_port=a.radio_base_port, bind_host=a.bind, range_m=a.radio_range,
+                      latency_ms=a.radio_latency_ms, jitter_ms=a.radio_jitter_ms, loss=a.radio_loss,
+                      bandwidth_bps=a.radio_bandwidth_bps, monitor_port=a.radio_monitor_port, seed=a.seed)
+    try:
+        radio = SwarmRadio(cfg, ReportedPositions(a.vehicles)).start()
+    except ValueError as e:
+        print(f"sitl_mock.radio: error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:
+        print(f"sitl_mock.radio: error: {e.strerror or e}", file=sys.stderr)
+        return 1
+    print(f"radio: {a.vehicles} modems on udp {a.bind}:{a.radio_base_port}+i (positions as broadcast)", flush=True)
+    stop = {"flag": False}
+    signal.signal(signal.SIGINT, lambda *_: stop.update(flag=True))
+    signal.signal(signal.SIGTERM, lambda *_: stop.update(flag=True))
+    t_end = None if a.duration is None else time.monotonic() + a.duration
+    while not stop["flag"] and (t_end is None or time.monotonic() < t_end):
+        time.sleep(0.2)
+    radio.stop()
+    print(f"radio stopped: {radio.counters}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())
