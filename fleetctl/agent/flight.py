@@ -200,6 +200,7 @@ class AgentLoop:
         self.edges_added = 0
         self.gone: list = []  # neighbours dropped by the timeout
         self.t_last = 0.0
+        self.cpu0 = self.wall0 = None   # process CPU and wall time at the loop's start
 
     # -- broadcasting (also while waiting for the start)
     def broadcast(self, p3, v3, force: bool = False) -> None:
@@ -226,6 +227,13 @@ class AgentLoop:
 
     # -- the loop
     def run(self) -> None:
+        try:
+            self._run()
+        finally:
+            if self.cpu0 is not None:
+                self.cpu1, self.wall1 = time.process_time(), time.monotonic()
+
+    def _run(self) -> None:
         ctx, log, clock, link = self.ctx, self.ctx.log, self.ctx.clock, self.ctx.link
         log.phase = "flying"
         period = 1.0 / self.rate
@@ -253,6 +261,7 @@ class AgentLoop:
         last_send = clock.now()
         last_t = time.time() - self.start_at
         idx = np.array([0])
+        self.cpu0, self.wall0 = time.process_time(), time.monotonic()
         while True:
             wait_s = t_next - clock.now()
             if wait_s > 0:
@@ -333,6 +342,10 @@ def agent_summary(opts: AgentOptions, loop: AgentLoop | None, *, exit: str, mess
     """agent.json: how this agent's flight went (its own row; the fleet's figures are the
     ground monitor's)."""
     lat = np.asarray(loop.latency if loop else [], float) * 1000.0
+    cpu = None
+    if loop is not None and loop.cpu0 is not None and getattr(loop, "cpu1", None) is not None:
+        w, c = loop.wall1 - loop.wall0, loop.cpu1 - loop.cpu0
+        cpu = {"cpu_s": round(c, 3), "wall_s": round(w, 3), "fraction": round(c / w, 4) if w > 0 else None}
     return {
         "agent": opts.vehicle, "sysid": sysid, "exit": exit, "message": message,
         "ended_by": None if loop is None else loop.ended_by,
@@ -340,6 +353,8 @@ def agent_summary(opts: AgentOptions, loop: AgentLoop | None, *, exit: str, mess
         "ticks": 0 if loop is None else loop.ticks,
         "late_setpoints": 0 if loop is None else loop.late,
         "tick_latency_ms_p99": float(np.percentile(lat, 99)) if lat.size else None,
+        "rate_hz_flown": None if loop is None or not loop.ticks or not loop.t_last else round(loop.ticks / max(loop.t_last, 1e-9), 3),
+        "cpu_loop": cpu,
         "max_input_ratio": None if loop is None else loop.max_ratio,
         "clamp_engaged_steps": 0 if loop is None else loop.clamped_steps,
         "min_neighbour_distance": None if loop is None or not np.isfinite(loop.min_nb_dist) else loop.min_nb_dist,
@@ -357,6 +372,8 @@ def agent_summary(opts: AgentOptions, loop: AgentLoop | None, *, exit: str, mess
 def run_agent(mission, opts: AgentOptions) -> AgentResult:
     """Fly agent ``opts.vehicle`` of ``mission`` (see the module docstring)."""
     check_agent_mission(mission, opts.vehicle)
+    if opts.origin is None:
+        raise UsageError("--origin LAT,LON,ALT is needed: the mission frame every agent shares")
     if opts.on_swarm_lost not in ("hold-land", "land"):
         raise FleetctlError(f"--on-swarm-lost must be hold-land or land, got {opts.on_swarm_lost}")
     me = int(opts.vehicle) - 1
@@ -385,8 +402,6 @@ def run_agent(mission, opts: AgentOptions) -> AgentResult:
         ctx = session.open(one, ropts, log, interrupt, is_rover)
         ctx = ctx.with_vehicles(preflight.discover(ctx))
         ctx = ctx.with_origins(*preflight.locate(ctx))
-        if ctx.ref is None:
-            raise LinkError("no mission-frame reference: give --origin LAT,LON,ALT (the same for every agent)")
         target_p, target_v, N, dim = start_state(mission)
         fl = mission.model.flight
         do_formup = mission.model.agents.initial.position is not None and opts.formup != "skip"
