@@ -436,7 +436,13 @@ def run_agent(mission, opts: AgentOptions) -> AgentResult:
         log.event("vehicle ready", vehicle=sysid, detail={"agent": opts.vehicle, "swarm": opts.swarm})
         if interrupt.count:
             raise Interrupted()
-        air = takeoff(ctx, target_p[me:me + 1], alt[me:me + 1], do_formup, status)
+        # a mover's layer: the one its agent number gives it above the whole fleet's altitudes
+        # (every agent plans alone, so the layers are distinct without talking)
+        gap = float(fl.layer_gap) + float(fl.min_separation)
+        fleet_top = float(alt.max()) if dim < 3 else float(target_p[:, 2].max())
+        own_top = float(alt[me]) if dim < 3 else float(target_p[me, 2])
+        air = takeoff(ctx, target_p[me:me + 1], alt[me:me + 1], do_formup, status,
+                      layer_offset=fleet_top - own_top + gap * me)
         loop = AgentLoop(ctx, mission, me, law, swarm, table, hyst, opts.start_at, duration, net, opts,
                          air.plan.final_z, target_p, target_v)
         loop.opened_t = time.time()

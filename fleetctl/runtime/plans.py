@@ -40,14 +40,16 @@ class TakeoffPlan:
 
 
 def takeoff_plan(p3: np.ndarray, target_p: np.ndarray, dim: int, alt: np.ndarray, is_rover: np.ndarray,
-                 formup: bool, layer_gap: float, min_separation: float) -> TakeoffPlan:
+                 formup: bool, layer_gap: float, min_separation: float, layer_offset: float = 0.0) -> TakeoffPlan:
     """Plan take-off from the measured positions ``p3`` (N, 3) to the mission positions
     ``target_p`` (N, dim) with the 2-D layer altitudes ``alt`` (N,).
 
     Movers (more than :data:`MOVE_TOL_M` from their mission (x, y), only when ``formup``)
     that fly take layers ``base + k·gap``, k = 0, 1, ... in agent order, with
     ``gap = layer_gap + min_separation`` and ``base`` = the highest mission altitude + gap:
-    their level legs are then at distinct altitudes, above every vertical leg.
+    their level legs are then at distinct altitudes, above every vertical leg. ``layer_offset``
+    [m] raises every mover's layer (a decentralised agent plans alone: it passes the offset that
+    puts it in the layer its agent number gives it within the fleet's plan).
     """
     final_z = alt.copy() if dim < 3 else target_p[:, 2].copy()
     final_z[is_rover] = p3[is_rover, 2]
@@ -58,7 +60,7 @@ def takeoff_plan(p3: np.ndarray, target_p: np.ndarray, dim: int, alt: np.ndarray
     base = float(final_z[air].max()) + gap if len(air) else 0.0
     layer = final_z.copy()
     for j, i in enumerate(i for i in movers if not is_rover[i]):  # rovers form up on the ground
-        layer[i] = base + gap * j
+        layer[i] = base + gap * j + layer_offset
     return TakeoffPlan(final_z, movers, layer)
 
 

@@ -33,7 +33,8 @@ class Airborne:
     hold: RampedHold
 
 
-def takeoff(ctx: FlightContext, target_p: np.ndarray, alt: np.ndarray, formup: bool, status: FleetStatus) -> Airborne:
+def takeoff(ctx: FlightContext, target_p: np.ndarray, alt: np.ndarray, formup: bool, status: FleetStatus,
+            layer_offset: float = 0.0) -> Airborne:
     """Take the fleet up (see the module docstring). ``target_p`` (N, dim) mission positions,
     ``alt`` (N,) 2-D layer altitudes, ``formup``: whether movers fly to their positions.
     Writes ``status.arm_sent`` / ``status.in_offboard``. Raises CommandRejected / LinkError
@@ -41,7 +42,7 @@ def takeoff(ctx: FlightContext, target_p: np.ndarray, alt: np.ndarray, formup: b
     ctx.log.phase = "takeoff"
     N, link, fl, keys, rover = ctx.n, ctx.link, ctx.flight, ctx.keys, ctx.is_rover
     p3 = ctx.states.read().p3
-    plan = takeoff_plan(p3, target_p, ctx.dim, alt, rover, formup, fl.layer_gap, fl.min_separation)
+    plan = takeoff_plan(p3, target_p, ctx.dim, alt, rover, formup, fl.layer_gap, fl.min_separation, layer_offset)
     final_z, layer = plan.final_z, plan.layer
     air = np.nonzero(~rover)[0]
     nrm = int(np.sum(~rover[plan.movers]))
