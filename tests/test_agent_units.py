@@ -210,3 +210,16 @@ def test_mock_radio_flags_bad_input():
     r = subprocess.run([sys.executable, "-m", "sitl_mock", "--vehicles", "2", "--radio-fault", "vehicle=0"],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "--radio-base-port" in r.stderr
+
+
+def test_agents_planning_alone_get_distinct_form_up_layers():
+    """Each agent plans its take-off alone; movers still get distinct layers above the fleet."""
+    from fleetctl.runtime.plans import takeoff_plan
+
+    alt = np.array([5.0, 5.5, 6.0])
+    layers = []
+    for k in range(3):
+        plan = takeoff_plan(np.zeros((1, 3)), np.array([[10.0 * (k + 1), 0.0]]), 2, alt[k:k + 1],
+                            np.zeros(1, dtype=bool), True, 0.5, 1.0, layer_offset=alt.max() - alt[k] + 1.5 * k)
+        layers.append(float(plan.layer[0]))
+    assert layers == [6.0 + 1.5, 6.0 + 3.0, 6.0 + 4.5]

@@ -306,7 +306,7 @@ class AgentLoop:
                 self.edges_added += 1
                 log.event("neighbour joined", vehicle=j + 1, show=False)
             for j in sorted(left):
-                if (j + 1) not in self.gone[-len(left):] or j in heard:
+                if j in heard:  # left by the proximity rule (a timed-out one is "gone")
                     self.edges_lost += 1
                 log.event("neighbour left", vehicle=j + 1,
                           detail="not heard" if j not in heard else "beyond the sensing radius", show=False)
