@@ -227,8 +227,20 @@ class AgentLoop:
 
     # -- the loop
     def run(self) -> None:
+        import os
+
+        prof_dir = os.environ.get("FLEETCTL_PROFILE_AGENT")  # a directory: agent-K.prof per agent
         try:
-            self._run()
+            if prof_dir:
+                import cProfile
+
+                prof = cProfile.Profile()
+                try:
+                    prof.runcall(self._run)
+                finally:
+                    prof.dump_stats(os.path.join(prof_dir, f"agent-{self.me + 1}.prof"))
+            else:
+                self._run()
         finally:
             if self.cpu0 is not None:
                 self.cpu1, self.wall1 = time.process_time(), time.monotonic()

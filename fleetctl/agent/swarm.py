@@ -49,6 +49,7 @@ ACC_NAME = "SWARM_ACC"
 UTM_FLAGS = 1 | 4 | 8 | 32 | 64  # TIME_VALID | POSITION | ALTITUDE | HORIZONTAL_VELO | VERTICAL_VELO
 COMP_ONBOARD = 191  # MAV_COMP_ID_ONBOARD_COMPUTER
 RCVBUF_BYTES = 4 << 20
+_UTM = mavlink.MAVLink_utm_global_position_message.unpacker  # its wire layout (struct), 70 bytes
 
 
 def parse_swarm_url(url: str) -> tuple[str, int]:
@@ -155,11 +156,17 @@ class SwarmLink:
             self._out(self.mav.debug_vect_encode(ACC_NAME.encode(), us, float(an[0]), float(an[1]), float(an[2])))
 
     def poll(self) -> list:
-        """Every datagram waiting -> list of :class:`Heard` (other agents' states, newest last);
-        RADIO_STATUS and stop broadcasts update :attr:`radio_t` / :attr:`stop_t`."""
-        out = []
+        """Every datagram waiting -> list of :class:`Heard` (other agents' states, in arrival
+        order); RADIO_STATUS and the start / stop broadcasts update :attr:`radio_t`,
+        :attr:`start_at`, :attr:`stop_t`.
+
+        Speed (a 50-agent fleet at 10 Hz is 490 states a second per agent): a datagram that is
+        one MAVLink 2 UTM_GLOBAL_POSITION is unpacked with its struct directly (UDP carries its
+        own checksum; the MAVLink CRC is not re-checked on this path), everything else through
+        pymavlink; the geodetic conversion runs once per poll for all states."""
         if self.sock is None:
-            return out
+            return []
+        rows = []  # (agent, sysid, stamp, lat, lon, alt, vn, ve, vd)
         while True:
             try:
                 data, _ = self.sock.recvfrom(65535)
@@ -169,6 +176,18 @@ class SwarmLink:
                 break
             now = time.time()
             self.rx_t = now
+            if len(data) >= 12 and data[0] == 0xFD and data[7] | (data[8] << 8) | (data[9] << 16) == MSG_UTM \
+                    and len(data) == 12 + data[1] + (13 if data[2] & 1 else 0):
+                if self.tlog is not None:
+                    self.tlog.write(data)
+                pl = data[10:10 + data[1]]
+                f = _UTM.unpack(pl + bytes(_UTM.size - len(pl)))
+                k = parse_agent_id(bytes(f[15:33]))
+                if k is None or k == self.agent:
+                    continue
+                rows.append((k, data[5], f[0] / 1e6, f[1] / 1e7, f[2] / 1e7, f[3] / 1000.0,
+                             f[8] / 100.0, f[9] / 100.0, f[10] / 100.0))
+                continue
             try:
                 msgs = self.parser.parse_buffer(data) or []
             except Exception:
@@ -184,14 +203,8 @@ class SwarmLink:
                     k = parse_agent_id(m.uas_id)
                     if k is None or k == self.agent:
                         continue
-                    p = frames.geo_to_mission(self.ref, np.array([m.lat / 1e7]), np.array([m.lon / 1e7]),
-                                              np.array([m.alt / 1000.0]))[0]
-                    v = frames.ned_to_enu(np.array([m.vx, m.vy, m.vz], float) / 100.0)
-                    stamp = m.time / 1e6
-                    acc = self.acc_of.get(sid)
-                    a = acc[1] if acc is not None and abs(acc[0] - stamp) < 1e-3 else (None if acc is None else acc[1])
-                    self.rx += 1
-                    out.append(Heard(k, sid, stamp, p, v, a))
+                    rows.append((k, sid, m.time / 1e6, m.lat / 1e7, m.lon / 1e7, m.alt / 1000.0,
+                                 m.vx / 100.0, m.vy / 100.0, m.vz / 100.0))
                 elif mid == MSG_DEBUG_VECT:
                     name = m.name.decode(errors="replace") if isinstance(m.name, bytes) else str(m.name)
                     if name.rstrip("\0") == ACC_NAME and sid != self.sysid:
@@ -202,6 +215,16 @@ class SwarmLink:
                 elif mid == MSG_COMMAND_LONG:
                     if m.command == MAV_CMD_NAV_LAND and m.target_system in (0, self.sysid):
                         self.stop_t = now
+        if not rows:
+            return []
+        a = np.array([r[2:] for r in rows], float)
+        p = np.atleast_2d(frames.geo_to_mission(self.ref, a[:, 1], a[:, 2], a[:, 3]))
+        v = frames.ned_to_enu(a[:, 4:7])
+        out = []
+        for r, pi, vi in zip(rows, p, v):
+            acc = self.acc_of.get(r[1])
+            out.append(Heard(r[0], r[1], r[2], pi, vi, None if acc is None else acc[1]))
+        self.rx += len(out)
         return out
 
 
