@@ -104,7 +104,7 @@ def test_leader_flock_radio_cut_and_killed_agent(tmp_path):
                    "--start-at", "radio", "--origin", ",".join(map(str, HOME)), "--out", str(tmp_path / f"agent-{k}"),
                    "--force", "--duration", str(dur), "--live", "plain", "--wait", "60"]
             procs.append(AgentProcess(k, cmd, tmp_path / f"agent-{k}", lines.append))
-        t_end = time.monotonic() + 150
+        t_end = time.monotonic() + 240
         while not all(a.ready for a in procs):
             assert all(a.alive() for a in procs), [a.last_line() for a in procs]
             assert time.monotonic() < t_end, [a.last_line() for a in procs]

@@ -236,9 +236,18 @@ def run_decentralized(mission, opts: RunOptions, *, network: dict | None = None,
             params.update(opts.mock_params)
             nr = int(is_rover.sum())
             view.log(f"starting the bundled mock with its swarm radio: {N} vehicles, radio {net}")
-            mock = start_mock(N - nr, spawn[order], speed=1.0, home=opts.origin or DEFAULT_HOME, params=params,
-                              extra_args=(["--estimator", est] if est else []) + ["--seed", str(int(mission.model.seed))]
-                              + rargs + list(opts.mock_args), signing_key_file=opts.signing_key, rovers=nr)
+            for attempt in range(3):  # a port found free can be taken by another process before the mock binds it
+                try:
+                    mock = start_mock(N - nr, spawn[order], speed=1.0, home=opts.origin or DEFAULT_HOME, params=params,
+                                      extra_args=(["--estimator", est] if est else [])
+                                      + ["--seed", str(int(mission.model.seed))] + rargs + list(opts.mock_args),
+                                      signing_key_file=opts.signing_key, rovers=nr)
+                    break
+                except LinkError as e:
+                    if "in use" not in str(e) or attempt == 2:
+                        raise
+                    base = free_udp_range(N + 1)
+                    rargs = radio_args(net, base, base + N)
             pos = {int(a): i for i, a in enumerate(order)}
             urls = [mock.urls[pos[j]] for j in range(N)]
             home = mock.home
