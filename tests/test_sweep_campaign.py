@@ -229,6 +229,12 @@ def test_interrupted_and_resumed_campaign_equals_the_uninterrupted_one(uninterru
     total = LONG if chunk is None else 120
     out = tmp_path / "interrupted"
     code, text = _interrupt(out, total, chunk, sig)
+    if sig == signal.SIGINT and code == 0 and len(ResultStore(out).finished_trials()) == total:
+        # the campaign was done before the Ctrl-C was taken (seen once in a full-suite run, with the
+        # other worker busy): that interruption did not happen, so interrupt a fresh one; a sweep
+        # that ignored Ctrl-C would finish this one too and fail below
+        out = tmp_path / "interrupted-again"
+        code, text = _interrupt(out, total, chunk, sig)
     if sig == signal.SIGINT:
         assert code == 130 and "interrupted" in text and "Traceback" not in text, (code, text)
     done = ResultStore(out).finished_trials()
