@@ -9,7 +9,7 @@ from typing import Optional
 
 import typer
 
-from fleetctl.cli.common import console, err_console, handle_errors
+from fleetctl.cli.common import check_flight_options, console, err_console, handle_errors
 from fleetctl.errors import UsageError
 
 
@@ -44,12 +44,7 @@ def agent_command(mission_path: Path, vehicle: int, connect: str, swarm: str, st
         raise UsageError(f"--connect {connect}: {e}") from None
     if on_swarm_lost not in ("hold-land", "land"):
         raise UsageError(f"--on-swarm-lost must be hold-land or land, got {on_swarm_lost}")
-    if live not in ("auto", "rich", "plain", "off"):
-        raise UsageError(f"--live must be auto, rich, plain or off, got {live}")
-    if formup not in ("auto", "skip"):
-        raise UsageError(f"--formup must be auto or skip, got {formup}")
-    if duration is not None and not duration > 0:
-        raise UsageError(f"--duration must be > 0, got {duration:g}")
+    check_flight_options(live, formup, duration)
     if swarm_timeout is not None and not swarm_timeout > 0:
         raise UsageError(f"--swarm-timeout must be > 0, got {swarm_timeout:g}")
     if not swarm_hold >= 0:

@@ -8,7 +8,7 @@ import sys
 import typer
 from rich.console import Console
 
-from fleetctl.errors import FleetctlError
+from fleetctl.errors import FleetctlError, UsageError
 
 console = Console()
 err_console = Console(stderr=True, highlight=False, soft_wrap=True)
@@ -23,6 +23,16 @@ def fmt_value(x) -> str:
     if isinstance(x, float):
         return f"{x:.4g}"
     return str(x)
+
+
+def check_flight_options(live: str, formup: str, duration: float | None) -> None:
+    """The options every flying command shares (``run``, ``agent``): one-line UsageError if bad."""
+    if live not in ("auto", "rich", "plain", "off"):
+        raise UsageError(f"--live must be auto, rich, plain or off, got {live}")
+    if formup not in ("auto", "skip"):
+        raise UsageError(f"--formup must be auto or skip, got {formup}")
+    if duration is not None and not duration > 0:
+        raise UsageError(f"--duration must be > 0, got {duration:g}")
 
 
 def fail(message: str, code: int = 1) -> "typer.Exit":

@@ -7,7 +7,7 @@ from typing import Optional
 
 import typer
 
-from fleetctl.cli.common import console, err_console, handle_errors
+from fleetctl.cli.common import check_flight_options, console, err_console, handle_errors
 from fleetctl.errors import UsageError
 
 
@@ -55,12 +55,7 @@ def run_command(mission_path: Path, connect: list[str], out: Path | None, speed:
         raise UsageError(f"--speed must be > 0, got {speed:g}")
     if clock not in ("auto", "wall", "vehicle"):
         raise UsageError(f"--clock must be auto, wall or vehicle, got {clock}")
-    if live not in ("auto", "rich", "plain", "off"):
-        raise UsageError(f"--live must be auto, rich, plain or off, got {live}")
-    if formup not in ("auto", "skip"):
-        raise UsageError(f"--formup must be auto or skip, got {formup}")
-    if duration is not None and not duration > 0:
-        raise UsageError(f"--duration must be > 0, got {duration:g}")
+    check_flight_options(live, formup, duration)
     if signing_key is not None and not signing_key.is_file():
         raise UsageError(f"--signing-key {signing_key}: no such file")
     mission = load_mission(mission_path)
