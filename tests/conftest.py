@@ -105,6 +105,24 @@ def mission_dict():
     return copy.deepcopy(_MISSION)
 
 
+@pytest.fixture(autouse=True)
+def _sigint_restored(request):
+    """Every test leaves this process's SIGINT as Python starts it (KeyboardInterrupt, not
+    ignored, not blocked): children inherit an ignored or blocked SIGINT across exec, and a
+    subprocess started by a later test would then ignore Ctrl-C. A test that changes it is
+    named in a warning, and the disposition restored."""
+    import signal
+    import warnings
+
+    yield
+    h = signal.getsignal(signal.SIGINT)
+    blocked = signal.SIGINT in signal.pthread_sigmask(signal.SIG_BLOCK, [])
+    if h is not signal.default_int_handler or blocked:
+        warnings.warn(f"{request.node.nodeid} left SIGINT {'blocked' if blocked else h}; restored")
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, [signal.SIGINT])
+
+
 def worker_id() -> str:
     return os.environ.get("PYTEST_XDIST_WORKER", "gw0")
 

@@ -196,7 +196,9 @@ def _interrupt(out: Path, total: int, chunk: int | None, sig: int) -> tuple[int,
     cmd += ["--chunk", str(chunk)] if chunk else []
     log = out.parent / "sweep.log"
     with open(log, "w") as fh:
-        proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, start_new_session=True)
+        # the CLI starts as from a shell: SIGINT at its default, whatever this test process inherited
+        proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, start_new_session=True,
+                                preexec_fn=_sigint_default)
     try:
         deadline = time.monotonic() + 240
         while time.monotonic() < deadline:
@@ -214,6 +216,11 @@ def _interrupt(out: Path, total: int, chunk: int | None, sig: int) -> tuple[int,
         with contextlib.suppress(ProcessLookupError):  # leftovers of the group after a SIGINT
             os.killpg(proc.pid, signal.SIGKILL)
     return proc.returncode, log.read_text()
+
+
+def _sigint_default() -> None:  # runs in the child before exec
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, [signal.SIGINT])
 
 
 @pytest.mark.parametrize("chunk,sig", [(None, signal.SIGKILL), (1, signal.SIGKILL), (None, signal.SIGINT)],
