@@ -223,3 +223,38 @@ def test_agents_planning_alone_get_distinct_form_up_layers():
                             np.zeros(1, dtype=bool), True, 0.5, 1.0, layer_offset=alt.max() - alt[k] + 1.5 * k)
         layers.append(float(plan.layer[0]))
     assert layers == [6.0 + 1.5, 6.0 + 3.0, 6.0 + 4.5]
+
+
+def test_merge_tlogs_orders_by_time_and_skips_damage(tmp_path):
+    """The merged tlog holds every agent's packets in time order; a damaged stretch in one file
+    costs only that stretch, a missing file (an agent that never started) nothing."""
+    from pymavlink.dialects.v20 import common as mav
+
+    from fleetctl.agent.launch import merge_tlogs
+    from fleetctl.logs.tlog import TlogWriter
+    from fleetctl.logs.tlog_reader import TlogReader
+
+    def packet(sysid, i):
+        m = mav.MAVLink(None, srcSystem=sysid, srcComponent=1)
+        return m.heartbeat_encode(6, 8, 0, i, 4).pack(m)
+
+    t0 = 1.8e9
+    paths = []
+    for sysid in (1, 2, 3):
+        w = TlogWriter(tmp_path / f"a{sysid}.tlog").open()
+        for i in range(50):
+            w.write(packet(sysid, i), t_wall=t0 + 0.01 * i + 0.003 * sysid)
+        w.close()
+        paths.append(tmp_path / f"a{sysid}.tlog")
+    raw = bytearray(paths[1].read_bytes())
+    raw[200:230] = b"\x00" * 30  # damage a stretch of agent 2's log
+    paths[1].write_bytes(bytes(raw))
+    n = merge_tlogs(paths + [tmp_path / "never-started.tlog"], tmp_path / "merged.tlog")
+    ts, sys_ = [], []
+    for b in TlogReader(tmp_path / "merged.tlog", messages=()).batches():
+        ts.extend(b.ts_us.tolist())
+        sys_.extend(b.sysid.tolist())
+    assert n == len(ts)
+    assert ts == sorted(ts)
+    assert sys_.count(1) == 50 and sys_.count(3) == 50
+    assert 45 <= sys_.count(2) < 50

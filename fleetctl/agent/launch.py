@@ -42,6 +42,7 @@ from fleetctl.agent.monitor import GroundMonitor
 from fleetctl.errors import LinkError, UsageError
 from fleetctl.jsonutil import json_safe
 from fleetctl.link.frames import GeoPoint
+from fleetctl.logs.tlog_reader import TlogReader
 from fleetctl.runtime.context import Interrupt, agent_kinds
 from fleetctl.runtime.live import LiveView
 from fleetctl.runtime.options import EXIT_CODES, RunOptions, RunResult
@@ -143,49 +144,24 @@ class AgentProcess:
             return None
 
 
-def _split_packets(data: bytes):
-    """MAVLink packets of a byte string (v1 / v2, signed or not)."""
-    i, n = 0, len(data)
-    while i < n:
-        b = data[i]
-        if b == 0xFD and i + 10 <= n:
-            ln = 12 + data[i + 1] + (13 if data[i + 2] & 1 else 0)
-        elif b == 0xFE and i + 6 <= n:
-            ln = 8 + data[i + 1]
-        else:
-            i += 1
-            continue
-        yield data[i:i + ln]
-        i += ln
-
-
 def merge_tlogs(paths, dest: Path) -> int:
-    """Merge tlogs (8-byte big-endian µs + one packet each) in time order into ``dest``;
-    returns the number of packets."""
-    recs = []
+    """Merge tlogs in time order into ``dest`` (read with :class:`~fleetctl.logs.tlog_reader.TlogReader`:
+    framed and CRC-checked, damage skipped); returns the number of packets. A missing file is
+    left out (an agent that never started writes none)."""
+    ts_parts, pk_parts = [], []
     for p in paths:
-        try:
-            data = Path(p).read_bytes()
-        except OSError:
+        if not Path(p).is_file():
             continue
-        i, n = 0, len(data)
-        while i + 8 < n:
-            ts = int.from_bytes(data[i:i + 8], "big")
-            j = i + 8
-            b = data[j]
-            if b == 0xFD and j + 3 <= n:
-                ln = 12 + data[j + 1] + (13 if data[j + 2] & 1 else 0)
-            elif b == 0xFE and j + 2 <= n:
-                ln = 8 + data[j + 1]
-            else:
-                break  # not a tlog we wrote: stop at the damage
-            recs.append((ts, data[i:j + ln]))
-            i = j + ln
-    recs.sort(key=lambda r: r[0])
+        for b in TlogReader(p, messages=()).batches():
+            ts_parts.append(b.ts_us)
+            pk_parts.extend(b.packet(k) for k in range(len(b)))
+    ts = np.concatenate(ts_parts) if ts_parts else np.zeros(0, np.int64)
+    order = np.argsort(ts, kind="stable")
     with open(dest, "wb") as f:
-        for _, r in recs:
-            f.write(r)
-    return len(recs)
+        for k in order:
+            f.write(int(ts[k]).to_bytes(8, "big"))
+            f.write(pk_parts[k])
+    return int(order.size)
 
 
 def _stop_children(procs, mock, radio_proc) -> None:
@@ -219,7 +195,6 @@ def run_decentralized(mission, opts: RunOptions, *, network: dict | None = None,
     procs: list = []
     exit, message, ended_by = None, "", None
     tlog = None
-    events: list = []
     view.start()
     try:
         base = free_udp_range(N + 1)
