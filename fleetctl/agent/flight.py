@@ -40,13 +40,13 @@ import numpy as np
 from fleetctl.agent.neighbours import NeighbourTable, RowHysteresis
 from fleetctl.agent.rowlaw import RowLaw, refuse_reason
 from fleetctl.agent.swarm import Heard, SwarmLink
-from fleetctl.errors import FleetctlError, LinkError, MissionError, SafetyAbort, UsageError
+from fleetctl.errors import FleetctlError, MissionError, SafetyAbort, UsageError
 from fleetctl.jsonutil import json_safe
 from fleetctl.link import frames
 from fleetctl.runtime import preflight
 from fleetctl.runtime.context import Abort, EventLog, FleetStatus, Interrupt, Interrupted, agent_kinds, check_mock, wait
 from fleetctl.runtime.formup import formup
-from fleetctl.runtime.landing import end_flight
+from fleetctl.runtime.landing import end_after, end_flight, join_messages
 from fleetctl.runtime.live import LiveView
 from fleetctl.runtime.options import RunOptions
 from fleetctl.runtime.session import Session
@@ -508,32 +508,9 @@ def run_agent(mission, opts: AgentOptions) -> AgentResult:
         if loop.ended_by == "swarm_lost" and opts.on_swarm_lost == "hold-land":
             message += "; " + (end_flight(ctx, status, hold_s=opts.swarm_hold_s) or "landed")
         else:
-            message = _join(message, end_flight(ctx, status))
-    except Interrupted:
-        exit, message = "interrupted", f"interrupted by {interrupt.signame}"
-        if in_the_air():
-            message = _join(message, end_flight(ctx, status))
-    except Abort as e:
-        exit, message = "aborted", str(e)
-        log.event("abort", detail=str(e))
-        if in_the_air():
-            message = _join(message, end_flight(ctx, status))
-    except FleetctlError as e:
-        err = e
-        exit, message = "aborted", str(e)
-        try:
-            if in_the_air():
-                end_flight(ctx, status)
-        except Exception:
-            pass
-    except BaseException as e:
-        err = e
-        exit, message = "aborted", f"{type(e).__name__}: {e}"
-        try:
-            if in_the_air():
-                message = _join(message, end_flight(ctx, status))
-        except Exception:
-            pass
+            message = join_messages(message, end_flight(ctx, status))
+    except BaseException as e:  # a signal, an abort, a failure or a bug: land what flies, then report
+        exit, message, err = end_after(e, lambda: end_flight(ctx, status), in_the_air, interrupt.signame, log)
     finally:
         view.stop()
         summ = agent_summary(opts, loop, exit=exit or "aborted", message=message, theorem=theorem,
@@ -557,5 +534,3 @@ class _CheckCtx:
         self.mission, self.log = mission, log
 
 
-def _join(message: str, more: str) -> str:
-    return (message + "; " if message else "") + more if more else message

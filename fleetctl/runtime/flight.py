@@ -34,13 +34,12 @@ import json
 import os
 import time
 
-from fleetctl.errors import FleetctlError
 from fleetctl.jsonutil import json_safe
 from fleetctl.runtime import preflight
-from fleetctl.runtime.context import Abort, EventLog, FleetStatus, Interrupt, Interrupted, agent_kinds
+from fleetctl.runtime.context import EventLog, FleetStatus, Interrupt, Interrupted, agent_kinds
 from fleetctl.runtime.figures import flight_figures
 from fleetctl.runtime.formup import formup
-from fleetctl.runtime.landing import end_flight
+from fleetctl.runtime.landing import end_after, end_flight, join_messages
 from fleetctl.runtime.live import LiveView
 from fleetctl.runtime.loop import OuterLoop
 from fleetctl.runtime.options import EXIT_CODES, RunOptions, RunResult
@@ -79,10 +78,6 @@ def watch_summary(session: Session, figures: dict | None) -> dict:
             "figures": figures}
 
 
-def _join(message: str, more: str) -> str:
-    return (message + "; " if message else "") + more if more else message
-
-
 def run_mission(mission, opts: RunOptions | None = None) -> RunResult:
     """Fly ``mission`` (see the module docstring). Returns a :class:`RunResult`; raises
     FleetctlError subclasses (one-line messages) for failures before or during take-off, after
@@ -117,27 +112,10 @@ def run_mission(mission, opts: RunOptions | None = None) -> RunResult:
         flown = _fly(loop)
         exit, message, ended_by = flown.exit, flown.message, flown.ended_by
         hold = HOLD_ALL_S if exit == "aborted" and flown.policy == "hold-all" else 0.0
-        message = _join(message, end_flight(ctx, status, hold_s=hold))
-    except Interrupted:
-        exit, message = "interrupted", f"interrupted by {interrupt.signame}"
-        if in_the_air():
-            message = _join(message, end_flight(ctx, status))
-    except Abort as e:
-        exit, message = "aborted", str(e)
-        log.event("abort", detail=str(e))
-        message = _join(message, end_flight(ctx, status))
-    except FleetctlError as e:
-        err = e
-        exit, message = "aborted", str(e)
-    except BaseException as e:
-        # a bug or an unexpected error mid-flight: land what is flying, then report
-        err = e
-        exit, message = "aborted", f"{type(e).__name__}: {e}"
-        try:
-            if in_the_air():
-                message = _join(message, end_flight(ctx, status))
-        except Exception:
-            pass
+        message = join_messages(message, end_flight(ctx, status, hold_s=hold))
+    except BaseException as e:  # a signal, an abort, a failure or a bug: land what flies, then report
+        exit, message, err = end_after(e, lambda: end_flight(ctx, status), in_the_air, interrupt.signame, log,
+                                       land_on_error=False)
     finally:
         view.stop()
         try:

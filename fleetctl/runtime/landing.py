@@ -8,6 +8,8 @@
   LAND and are not waited for. A second Ctrl-C skips the wait.
 - :func:`land_all`: the short path when take-off fails half way.
 - :func:`disarm_all`: everybody on the ground disarmed, confirmed from heartbeats.
+- :func:`end_after`: what a flight that raised means (exit, message, error to re-raise), after
+  landing what is in the air: the one ending shared by ``run`` and ``agent``.
 
 Only the vehicles still alive (:class:`~fleetctl.runtime.context.FleetStatus`) are waited
 for; the phases that fail call these after making nothing worse.
@@ -19,8 +21,9 @@ import time
 
 import numpy as np
 
+from fleetctl.errors import FleetctlError
 from fleetctl.link.mavlink import CMD_ARM, CMD_LAND, CMD_RTL
-from fleetctl.runtime.context import FleetStatus, FlightContext, wait
+from fleetctl.runtime.context import Abort, FleetStatus, FlightContext, Interrupted, wait
 from fleetctl.runtime.formup import RampedHold, fly_to
 from fleetctl.runtime.plans import landing_spots
 
@@ -150,3 +153,51 @@ def disarm_all(ctx: FlightContext) -> None:
                                    for k in keys), 5.0)
     if not ok:
         ctx.log.event("disarm not confirmed", detail=[ctx.name(k) for k in keys if link.vehicles[k].armed])
+
+
+def end_after(e: BaseException, land, in_the_air, signame: str | None, log,
+              land_on_error: bool = True) -> tuple[str, str, BaseException | None]:
+    """The end of a flight whose phases raised ``e``: lands what is in the air and says how the
+    flight ended. Returns ``(exit, message, err)``; ``err`` is the exception the caller re-raises
+    after writing its summary (None for a signal or an abort, which are outcomes, not errors).
+
+    Args:
+        e: what the phases raised: :class:`Interrupted` (a signal, ``signame``), :class:`Abort`
+            (a phase could not go on safely; logged as an "abort" event), a FleetctlError (a
+            one-line failure; landed only with ``land_on_error``: ``run``'s take-off already made
+            its vehicles safe), anything else (a bug: landed, never hidden).
+        land: ``() -> str``, ends the flight (:func:`end_flight` bound to its context); its
+            message is appended.
+        in_the_air: ``() -> bool``, whether anything may be flying (armed or arming).
+    """
+    if isinstance(e, Interrupted):
+        exit, message, err = "interrupted", f"interrupted by {signame}", None
+    elif isinstance(e, Abort):
+        exit, message, err = "aborted", str(e), None
+        log.event("abort", detail=str(e))
+    elif isinstance(e, FleetctlError):
+        exit, message, err = "aborted", str(e), e
+        if land_on_error:
+            try:
+                if in_the_air():
+                    land()
+            except Exception:
+                pass
+        return exit, message, err
+    else:
+        exit, message, err = "aborted", f"{type(e).__name__}: {e}", e
+    if err is None:  # a signal or an abort: a landing that fails is the error to report
+        if in_the_air():
+            message = join_messages(message, land())
+        return exit, message, err
+    try:
+        if in_the_air():
+            message = join_messages(message, land())
+    except Exception:
+        pass
+    return exit, message, err
+
+
+def join_messages(message: str, more: str) -> str:
+    """``message; more`` (either may be empty)."""
+    return "; ".join(x for x in (message, more) if x)
