@@ -151,6 +151,21 @@ def quad_step_kernel(dt, P, pos, vel, acc, quat, omega, act, vel_int, veld, yaw_
                 yaw_hold[i] = wrap_pi(yaw_hold[i] + yaw_rate_ff * dt)
             if landed[i]:
                 yaw_hold[i] = yaw_now
+            # PX4's take-off gate (FlightTask::_checkTakeoff, TakeoffHandling): on the ground the
+            # thrust stays idle until a setpoint asks to climb (position 0.2 m above the estimate
+            # or an upward velocity above 0.3 m/s), so an estimate that drifts under a Hold
+            # setpoint does not lift an armed vehicle off
+            grounded = False
+            if landed[i]:
+                want = False
+                if math.isfinite(sp_pos[i, 2]) and sp_pos[i, 2] < pos[i, 2] + epos[i, 2] - 0.2:
+                    want = True
+                if math.isfinite(sp_vel[i, 2]) and sp_vel[i, 2] < -0.3:
+                    want = True
+                if math.isfinite(sp_acc[i, 2]) and sp_acc[i, 2] < -0.5 and math.isnan(sp_pos[i, 2]) \
+                        and math.isnan(sp_vel[i, 2]):
+                    want = True
+                grounded = not want
             # ---------------- position loop ----------------
             for k in range(3):
                 vpos[k] = 0.0
@@ -251,6 +266,13 @@ def quad_step_kernel(dt, P, pos, vel, acc, quat, omega, act, vel_int, veld, yaw_
                 vel_int[i, 2] += verr[2] * P[ZVI, i] * dt
             elif verr[2] < 0.0:
                 vel_int[i, 2] += verr[2] * P[ZVI, i] * dt
+            if grounded:  # idle thrust, level, integrators reset (PX4 while ready_for_takeoff)
+                t0 = 0.0
+                t1 = 0.0
+                t2 = -P[THRMIN, i]
+                vel_int[i, 0] = 0.0
+                vel_int[i, 1] = 0.0
+                vel_int[i, 2] = 0.0
             # ---------------- thrust vector -> attitude setpoint (bodyzToAttitude) ----------------
             tn = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
             thr_norm_sp = tn
