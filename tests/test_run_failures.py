@@ -106,6 +106,48 @@ class FlyingPeer(Peer):
         super().handle(m)
 
 
+class DisarmingPeer(FlyingPeer):
+    """Accepts the take-off, then disarms on the ground with PX4's STATUSTEXT (as PX4 does when
+    COM_DISARM_PRFLT runs out before the vehicle leaves the ground)."""
+
+    def handle(self, m):
+        if m.get_type() == "COMMAND_LONG" and m.command == 22 and self.armed:
+            self.commands.append((m.command, m.confirmation, m.param1, m.param2, m.param3))
+            self.send(self.mav.command_ack_encode(22, 0))
+            self.armed = False
+            self.send(self.mav.statustext_encode(6, b"Disarmed by auto preflight disarming"))
+            return
+        super().handle(m)
+
+
+def test_vehicle_disarming_during_take_off_stops_at_once(tmp_path):
+    """A vehicle that disarms on its way up ends the take-off within seconds (not the 120 s
+    take-off timeout), one line naming it and PX4's reason; the fleet is landed."""
+    ports = free_udp_ports(2)
+    peers = [FlyingPeer(1, ports[0], pos=(0, 0, 0)), DisarmingPeer(2, ports[1], pos=(0, 3, 0))]
+    for p in peers:
+        p.start()
+    try:
+        d = {"name": "two", "law": "flocking", "dim": 2, "duration": 3, "agents": {
+            "count": 2, "input_bound": 1.0, "sensing_radius": 4.0,
+            "initial": {"position": [[0, 0], [3, 0]]}}, "flight": {"altitude": 2.5}}
+        m = write_mission(tmp_path, d)
+        t0 = time.monotonic()
+        r = cli(m, "--connect", f"udpin://127.0.0.1:{ports[0]}", "--connect", f"udpin://127.0.0.1:{ports[1]}",
+                "--origin", ",".join(map(str, HOME)), "--live", "off", "--out", tmp_path / "o", "--wait", "10")
+        took = time.monotonic() - t0
+        assert r.returncode == 1, r.stderr
+        line = one_error_line(r)
+        assert "take-off: vehicle(s) 2 disarmed before reaching altitude" in line, line
+        assert "auto preflight disarming" in line and "the fleet was landed" in line
+        assert took < 60, took
+        assert not peers[0].armed and peers[0].pos[2] == 0
+        assert [c for c in peers[0].commands if c[0] == 22] and [c for c in peers[1].commands if c[0] == 22]
+    finally:
+        for p in peers:
+            p.stop()
+
+
 def test_offboard_rejected_lands_the_fleet(tmp_path):
     ports = free_udp_ports(2)
     peers = [FlyingPeer(1, ports[0], pos=(0, 0, 0)), FlyingPeer(2, ports[1], pos=(0, 3, 0), reject_modes={(6, 0)})]

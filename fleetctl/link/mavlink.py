@@ -668,11 +668,18 @@ class MavlinkFleetLink:
         """COMMAND_LONG to every vehicle in ``keys`` at once, re-sent up to ``retries`` times
         ``timeout`` [s, wall] apart to those that have not answered (``confirmation`` counts up as
         MAVLink asks). ``retries=None``: from the worst measured loss of ``keys``
-        (:func:`command_attempts`). Returns ``{key: MAV_RESULT or None (no answer)}``."""
+        (:func:`command_attempts`). ``params``: the 1-7 parameters for every vehicle, or a dict
+        ``{key: params}`` when they differ (e.g. each vehicle's take-off altitude): one round for
+        the fleet either way. Returns ``{key: MAV_RESULT or None (no answer)}``."""
         keys = list(keys)
         if retries is None:
             retries = command_attempts(self.worst_loss(keys)) - 1
-        p = [float(x) for x in params] + [0.0] * (7 - len(params))
+
+        def full(ps):
+            return [float(x) for x in ps] + [0.0] * (7 - len(ps))
+
+        per_key = {k: full(params[k]) for k in keys} if isinstance(params, dict) else None
+        p = None if per_key is not None else full(params)
         start = time.monotonic()
         for k in keys:
             self.vehicles[k].acks.pop(command, None)
@@ -688,7 +695,8 @@ class MavlinkFleetLink:
                 for k in pending:
                     t = self.vehicles[k]
                     lk = self.links[k.link]
-                    msg = lk.mav.command_long_encode(k.sysid, t.compid, command, attempt, *p)
+                    msg = lk.mav.command_long_encode(k.sysid, t.compid, command, attempt,
+                                                     *(p if per_key is None else per_key[k]))
                     self.send_to(k, msg)
                 attempt += 1
                 next_send = now + timeout

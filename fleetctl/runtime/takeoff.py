@@ -9,6 +9,7 @@ and confirm it from its HEARTBEAT. A refusal or timeout after the ARM lands the 
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -66,11 +67,12 @@ def takeoff(ctx: FlightContext, target_p: np.ndarray, alt: np.ndarray, formup: b
     for i in range(N):
         og = ctx.tel(i).origin()
         alt_amsl.append(float("nan") if og is None else og.alt + (layer[i] - ctx.origin_enu[i, 2]))
-    pending: dict[int, int | None] = {}
-    for i in air:
-        r = link.command([keys[i]], CMD_TAKEOFF, (0, 0, 0, float("nan"), float("nan"), float("nan"), alt_amsl[i]))
-        if r[keys[i]] != 0:
-            pending[i] = r[keys[i]]
+    # one round for the fleet: sent one vehicle after another, a large fleet's last vehicles
+    # got theirs seconds after arming (250 mock vehicles: 5 s), past PX4's auto-disarm
+    nan = float("nan")
+    res = link.command([keys[i] for i in air], CMD_TAKEOFF,
+                       {keys[i]: (0, 0, 0, nan, nan, nan, alt_amsl[i]) for i in air})
+    pending: dict[int, int | None] = {int(i): res[keys[i]] for i in air if res[keys[i]] != 0}
     if pending:
         landing.land_all(ctx, "takeoff refused")
         raise CommandRejected("take-off refused by " + ", ".join(
@@ -78,14 +80,25 @@ def takeoff(ctx: FlightContext, target_p: np.ndarray, alt: np.ndarray, formup: b
             + "; the fleet was landed")
     last = [p3]
 
+    disarmed: list = []
+    acked = time.monotonic()
+
     def up():
         last[0] = ctx.states.read().p3
-        return bool(np.all(np.abs(last[0][air, 2] - layer[air]) < ALTITUDE_TOL_M))
+        # a vehicle that disarms on its way up (auto-disarm, a failsafe) will never get there:
+        # a heartbeat received after the take-off was accepted (so sent after the ARM) says so
+        disarmed[:] = [i for i in air if not link.vehicles[keys[i]].armed
+                       and (link.vehicles[keys[i]].heartbeat_wall or 0.0) > acked]
+        return bool(disarmed) or bool(np.all(np.abs(last[0][air, 2] - layer[air]) < ALTITUDE_TOL_M))
 
     ok = wait(ctx, up, ctx.opts.takeoff_timeout_s)
     if ctx.interrupt.count:
         raise Interrupted()
     p3 = last[0]
+    if disarmed:
+        landing.land_all(ctx, "disarmed during take-off")
+        raise LinkError(f"take-off: vehicle(s) {', '.join(ctx.name(keys[i]) for i in disarmed)} disarmed before "
+                        f"reaching altitude{ctx.why(keys[disarmed[0]])}; the fleet was landed")
     if not ok:
         low = [ctx.name(keys[i]) for i in air if abs(p3[i, 2] - layer[i]) >= ALTITUDE_TOL_M]
         landing.land_all(ctx, "takeoff timeout")
