@@ -306,6 +306,7 @@ class MockFleet:
             self.origin[:self.nq] += self.quads.estimator.origin_offset
         self.ap.origin_ned = self.origin.copy()
         self.ap.hold_ned = self.origin.copy()
+        self.ap.arm_ned = self.origin.copy()
         hl, ho, ha = reproject(self.origin, self.home)
         self.home_lat, self.home_lon, self.home_alt = hl, ho, ha
         self.streams = {"api": Streams(n, ONBOARD_RATES), "gcs": Streams(n, NORMAL_RATES)}

@@ -70,6 +70,9 @@ class Autopilot:
         self.failsafe = np.zeros(n, dtype=bool)
         self.dead = np.zeros(n, dtype=bool)
         self.hold_ned = self.origin_ned.copy()
+        # PX4 sets home at arming to the position estimate of that moment; take-off altitudes
+        # (MIS_TAKEOFF_ALT, the minimum of NAV_TAKEOFF) count from there, not from the EKF origin
+        self.arm_ned = self.origin_ned.copy()
         self.hold_yaw = np.full(n, np.nan)
         self.off_pos = np.full((n, 3), np.nan)
         self.off_vel = np.full((n, 3), np.nan)
@@ -122,7 +125,7 @@ class Autopilot:
             self.hold_yaw[i] = yaw
         elif mode == TAKEOFF:
             self.hold_ned[i, :2] = pos_ned[i, :2]
-            self.hold_ned[i, 2] = self.origin_ned[i, 2] - self.takeoff_alt[i]
+            self.hold_ned[i, 2] = self.arm_ned[i, 2] - self.takeoff_alt[i]
             self.hold_yaw[i] = yaw
         elif mode == LAND:
             self.hold_ned[i] = pos_ned[i]
@@ -175,6 +178,7 @@ class Autopilot:
             self.armed[i] = True
             self.dirty = True
             self.armed_t[i] = t
+            self.arm_ned[i] = pos_ned[i]
             self.took_off[i] = False
             self.touchdown_t[i] = np.nan
             if self.mode[i] == HOLD:
@@ -196,8 +200,9 @@ class Autopilot:
         self._event(i, why)
 
     def takeoff(self, i: int, alt_amsl: float, home_alt: float, t: float, pos_ned, yaw) -> int:
-        """NAV_TAKEOFF: altitude param7 (m AMSL) if finite, at least home + MIS_TAKEOFF_ALT
-        (MAVSDK sends NaN: MIS_TAKEOFF_ALT); ``home_alt`` is this vehicle's home altitude AMSL."""
+        """NAV_TAKEOFF: altitude param7 (m AMSL) if finite, at least MIS_TAKEOFF_ALT above where
+        it armed (MAVSDK sends NaN: MIS_TAKEOFF_ALT); ``home_alt`` is the altitude AMSL of this
+        vehicle's EKF origin (what converts AMSL to its frame)."""
         if self.dead[i]:
             return px4.FAILED
         if self.is_rover[i]:
