@@ -22,6 +22,10 @@ from fleetctl.runtime.formup import RampedHold
 from fleetctl.runtime.plans import TakeoffPlan, takeoff_plan
 
 ALTITUDE_TOL_M = 0.35   # airborne: within this of the take-off altitude [m]
+#: PX4's MIS_TAKEOFF_ALT default [m]: NAV_TAKEOFF never goes lower than this above where the
+#: vehicle armed ("Using minimum takeoff altitude"); a vehicle whose EKF origin sits high gets a
+#: mission altitude that is less above its home, and PX4 takes it to this instead
+PX4_MIN_TAKEOFF_ALT_M = 2.5
 HOLD_BEFORE_OFFBOARD_S = 0.6  # setpoints stream this long (run clock) before the OFFBOARD switch
 
 
@@ -79,6 +83,10 @@ def takeoff(ctx: FlightContext, target_p: np.ndarray, alt: np.ndarray, formup: b
             f"vehicle {ctx.name(keys[i])} ({ACK_NAMES.get(r, r)}{ctx.why(keys[i])})" for i, r in sorted(pending.items()))
             + "; the fleet was landed")
     last = [p3]
+    # where PX4 will take each one: its layer, or MIS_TAKEOFF_ALT above where it armed if that is
+    # higher (the hold after take-off brings it to its layer)
+    expect = layer.copy()
+    expect[air] = np.maximum(layer[air], p3[air, 2] + PX4_MIN_TAKEOFF_ALT_M)
 
     disarmed: list = []
     acked = time.monotonic()
@@ -89,7 +97,7 @@ def takeoff(ctx: FlightContext, target_p: np.ndarray, alt: np.ndarray, formup: b
         # a heartbeat received after the take-off was accepted (so sent after the ARM) says so
         disarmed[:] = [i for i in air if not link.vehicles[keys[i]].armed
                        and (link.vehicles[keys[i]].heartbeat_wall or 0.0) > acked]
-        return bool(disarmed) or bool(np.all(np.abs(last[0][air, 2] - layer[air]) < ALTITUDE_TOL_M))
+        return bool(disarmed) or bool(np.all(_up(last[0][air, 2], layer[air], expect[air])))
 
     ok = wait(ctx, up, ctx.opts.takeoff_timeout_s)
     if ctx.interrupt.count:
@@ -100,7 +108,8 @@ def takeoff(ctx: FlightContext, target_p: np.ndarray, alt: np.ndarray, formup: b
         raise LinkError(f"take-off: vehicle(s) {', '.join(ctx.name(keys[i]) for i in disarmed)} disarmed before "
                         f"reaching altitude{ctx.why(keys[disarmed[0]])}; the fleet was landed")
     if not ok:
-        low = [ctx.name(keys[i]) for i in air if abs(p3[i, 2] - layer[i]) >= ALTITUDE_TOL_M]
+        low = [f"{ctx.name(keys[i])} ({p3[i, 2]:.2f} m of {layer[i]:.2f})" for i in air
+               if not _up(p3[i, 2], layer[i], expect[i])]
         landing.land_all(ctx, "takeoff timeout")
         raise LinkError(f"take-off: vehicle(s) {', '.join(low)} did not reach altitude within "
                         f"{ctx.opts.takeoff_timeout_s:g} s; the fleet was landed")
@@ -122,3 +131,9 @@ def takeoff(ctx: FlightContext, target_p: np.ndarray, alt: np.ndarray, formup: b
     status.in_offboard = True
     ctx.log.event("offboard")
     return Airborne(plan, hold)
+
+
+def _up(z, layer, expect):
+    """Airborne: altitude ``z`` [m] within ALTITUDE_TOL_M of the ``layer`` or between it and the
+    altitude PX4's minimum take-off gives (``expect``)."""
+    return (z > layer - ALTITUDE_TOL_M) & (z < np.maximum(layer, expect) + ALTITUDE_TOL_M)
