@@ -805,9 +805,22 @@ class MavlinkFleetLink:
         keys = list(keys)
         rates = rates or default_stream_rates()
         out = {}
-        # the streams to turn off first, then the lowest rates: a large fleet's flood of PX4's
-        # onboard rates (~350 msg/s per vehicle) ends as early as it can
-        for mid, hz in sorted(rates.items(), key=lambda kv: kv[1]):
+        order = sorted(rates.items(), key=lambda kv: kv[1])
+        # first every request to every vehicle in one burst, unconfirmed: a large fleet's flood
+        # of PX4's onboard rates (~350 msg/s per vehicle; 87,000 msg/s from 250 vehicles) ends
+        # within one round trip, instead of after one confirmed round per stream, each slowed by
+        # the flood (250 mock vehicles: minutes in preflight)
+        if len(keys) > 1:
+            for mid, hz in order:
+                interval = -1.0 if hz <= 0 else 1e6 / hz
+                for k in keys:
+                    t = self.vehicles[k]
+                    self.send_to(k, self.links[k.link].mav.command_long_encode(
+                        k.sysid, t.compid, CMD_SET_MESSAGE_INTERVAL, 0, mid, interval, 0, 0, 0, 0, 0))
+                self.pump(0.0)
+            self.pump(0.3)
+        # then confirmed, the streams to turn off first, then the lowest rates
+        for mid, hz in order:
             interval = -1.0 if hz <= 0 else 1e6 / hz
             out[mid] = self.command(keys, CMD_SET_MESSAGE_INTERVAL, (mid, interval), retries=2, timeout=0.3)
         return out
