@@ -93,8 +93,9 @@ class RecordWriter:
     def tick(self, *, t: float, p, v, u, setpoint, alive, telemetry_age_s, **extra) -> None:
         """One control tick; arrays (N, n) in the mission frame, ``alive`` (N,) bool.
 
-        Encoding is deferred to :meth:`maybe_flush` (called by the run loop when idle), so the
-        control tick only stores the arrays; pass arrays the caller will not modify."""
+        Encoding is deferred to :meth:`maybe_flush` (called by the run loop after the tick's
+        setpoints are out), so the control tick only stores the arrays; pass arrays the caller
+        will not modify."""
         if self._f is None:
             return
         self.ticks += 1
@@ -115,7 +116,13 @@ class RecordWriter:
         self._line({"kind": "end", "t": t, "exit": exit}, force_flush=True)
 
     def maybe_flush(self) -> None:
-        if self._f is not None and time.monotonic() - self._last_flush >= self.flush_s:
+        """Encode the ticks stored since the last call (the run loop calls this after every
+        tick's setpoints are sent, so one tick's line at a time: 2.5 ms for 250 vehicles,
+        instead of a 25 ms burst of ten when the flush falls due), and flush when due."""
+        if self._f is None:
+            return
+        self._drain_pending()
+        if time.monotonic() - self._last_flush >= self.flush_s:
             self.flush()
 
     def flush(self) -> None:
