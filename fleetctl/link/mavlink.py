@@ -370,6 +370,12 @@ class MavlinkFleetLink:
         if sel is None:  # closed (or never opened): nothing to receive, as select on no socket
             time.sleep(max(0.0, timeout))
             return
+        if timeout > 0 and self.tlog is not None:
+            # flush the tlogs when a wait starts (the run loop's wait follows a tick), not when
+            # it ends: a flush (up to 17 ms at 250 vehicles) just before a tick made that tick's
+            # drain find its telemetry piled up
+            for tl in self._tlog_set:
+                tl.maybe_flush()
         while True:
             now = time.monotonic()
             if now >= self._next_hb:
@@ -394,9 +400,6 @@ class MavlinkFleetLink:
             if self._mir is not None and timeout > 0:
                 self._mir.flush()  # waiting: what the mirrors queued goes out now
             if time.monotonic() >= deadline:
-                if self.tlog is not None:
-                    for tl in self._tlog_set:
-                        tl.maybe_flush()
                 return
 
     def drain(self) -> None:
