@@ -258,3 +258,108 @@ def test_merge_tlogs_orders_by_time_and_skips_damage(tmp_path):
     assert ts == sorted(ts)
     assert sys_.count(1) == 50 and sys_.count(3) == 50
     assert 45 <= sys_.count(2) < 50
+
+
+@pytest.mark.parametrize("goal", [False, True])
+def test_stop_broadcast_says_whether_the_goal_ended_the_flight(goal):
+    from fleetctl.agent.swarm import stop_message
+
+    rx = SwarmLink("udp://127.0.0.1:9", agent=2, sysid=2, ref=REF).open()
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    tx.sendto(stop_message(rx.mav, goal=goal), rx.sock.getsockname())
+    end = time.monotonic() + 2.0
+    while rx.stop_t is None and time.monotonic() < end:
+        rx.poll()
+        time.sleep(0.01)
+    assert rx.stop_t is not None and rx.stop_goal is goal
+    tx.close(), rx.close()
+
+
+def _formation_monitor():
+    from fleetctl.agent.monitor import GroundMonitor
+
+    m = load_mission("missions/formation_6.yaml")
+    return m, GroundMonitor(m, "udp://127.0.0.1:9", REF, timeout_s=0.5)
+
+
+def _hear(mon, p, v):
+    mon.p3[:, :2], mon.p3[:, 2] = p, 5.0
+    mon.v3[:, :2], mon.v3[:, 2] = v, 0.0
+    mon.alive[:] = mon.ever[:] = True
+
+
+def test_monitor_decides_the_fleet_goal_on_every_heard_agent_with_the_hold():
+    """formation_6's goal (p_i − δ_i within 0.6 m, velocities within 0.5 m/s, held 3 s) on the
+    heard states: reached once it held 3 s, as run's tracker; one agent off its corner resets it."""
+    m, mon = _formation_monitor()
+    off = np.asarray(m.model.offsets, float)
+    centre = np.array([2.0, 1.0])
+    at = off + centre
+    z = np.zeros((6, 2))
+    _hear(mon, np.asarray(m.model.agents.initial.position, float), z)
+    for k in range(20):   # 1 s on the loose start ring: not met
+        mon.tick(0.05 * k)
+    assert mon.goal.since is None and not mon.goal_reached
+    _hear(mon, at, z)
+    t = 1.0
+    while t < 3.9:   # 2.9 s in formation: not yet
+        mon.tick(t)
+        t += 0.05
+    assert not mon.goal_reached
+    far = at.copy()
+    far[4] += [1.0, 0.0]   # one agent 1 m off its corner: spread 2·max ‖·‖ > 0.6 m
+    _hear(mon, far, z)
+    mon.tick(t)
+    assert mon.goal.since is None and not mon.goal_reached
+    _hear(mon, at, z)
+    t0 = t + 0.05
+    t = t0
+    while not mon.goal_reached and t < t0 + 5.0:
+        mon.tick(t)
+        t += 0.05
+    assert mon.goal_reached and mon.goal.reached_t == pytest.approx(t0 + 3.0, abs=0.06)
+    assert [e["what"] for e in mon.events] == ["goal reached"]
+
+
+def test_monitor_goal_leaves_out_an_agent_no_longer_heard():
+    m, mon = _formation_monitor()
+    off = np.asarray(m.model.offsets, float)
+    p = off + [2.0, 1.0]
+    p[2] += [3.0, 0.0]   # agent 3 far off its corner ...
+    _hear(mon, p, np.zeros((6, 2)))
+    mon.tick(0.0)
+    mon.alive[2] = False   # ... and gone: the goal is the rest's, as run leaves out a lost vehicle
+    t = 0.05
+    while not mon.goal_reached and t < 5.0:
+        mon.tick(t)
+        t += 0.05
+    assert mon.goal_reached and mon.goal.reached_t == pytest.approx(3.05, abs=0.06)
+
+
+def test_agent_local_goal_is_on_its_own_and_heard_states_only():
+    """An agent's view: itself and who it hears. Two agents agreeing on p − δ meet formation_6's
+    goal locally while the unheard rest does not; reported, with who was heard."""
+    from types import SimpleNamespace
+
+    from fleetctl.agent.flight import AgentLoop
+    from fleetctl.goal import GoalTracker
+
+    m = load_mission("missions/formation_6.yaml")
+    off = np.asarray(m.model.offsets, float)
+    events = []
+    loop = SimpleNamespace(goal_local=GoalTracker(m.model.goal), goal_local_heard=None, me=0,
+                           offsets=off, ctx=SimpleNamespace(log=SimpleNamespace(event=lambda *a, **k: events.append((a, k)))))
+    c = np.array([1.0, -1.0])
+    nb = {1: Heard(2, 2, 0.0, off[1] + c, np.zeros(2))}
+    t = 0.0
+    while loop.goal_local.reached_t is None and t < 5.0:
+        AgentLoop.local_goal(loop, t, off[0] + c, np.zeros(2), nb, None)
+        t += 0.05
+    assert loop.goal_local.reached_t == pytest.approx(3.0, abs=0.06) and loop.goal_local_heard == [2]
+    assert events and events[0][0][0] == "goal met on the local view"
+    # a heard neighbour off its corner: the local view does not meet it
+    g2 = SimpleNamespace(**{**vars(loop), "goal_local": GoalTracker(m.model.goal)})
+    nb_off = {1: Heard(2, 2, 0.0, off[1] + c + [1.0, 0.0], np.zeros(2))}
+    for k in range(100):
+        AgentLoop.local_goal(g2, 0.05 * k, off[0] + c, np.zeros(2), nb_off, None)
+    assert g2.goal_local.reached_t is None

@@ -20,10 +20,19 @@ law uses the whole mission):
    radio (newest state per agent, neighbour timeout, Definition 3.2 on the own row) -> the law's
    row (:class:`~fleetctl.agent.rowlaw.RowLaw`) -> ‖u_i‖ ≤ û_i -> shaping -> setpoint ->
    broadcast of the own state (at ``network.rate_hz``, default the loop rate).
-6. end: the mission duration, a stop broadcast (COMMAND_LONG MAV_CMD_NAV_LAND), a signal, the
+6. end: the mission duration, a stop broadcast (COMMAND_LONG MAV_CMD_NAV_LAND; ended_by
+   ``goal`` when it says the mission's goal was reached, ``stop`` otherwise), a signal, the
    own vehicle's telemetry lost, or the swarm radio silent for ``swarm_timeout_s`` (then
    ``on_swarm_lost``: ``hold-land`` holds ``swarm_hold_s`` and lands, ``land`` lands at once:
    the agent never flies the law blind); then :func:`~fleetctl.runtime.landing.end_flight`.
+
+The mission's ``goal:`` is the fleet's (spreads over every agent): the agent evaluates the same
+goal functions (:class:`~fleetctl.goal.GoalTracker`) on what it knows, its own state and the
+states it hears (offsets and the leader's velocity from the mission), and reports when that
+local view met it (agent.json ``goal_local``), but never ends on it: a subset can meet the
+tolerances while the fleet does not. The fleet goal is decided by the ground monitor, which
+hears every agent (:mod:`~fleetctl.agent.monitor`), and reaches the agents as a stop broadcast
+marked "goal". Agents started without a monitor end on the duration.
 
 Outputs in ``--out``: flight.tlog (autopilot and radio traffic), record.jsonl (the run's record
 format, one agent), agent.json (:func:`agent_summary`).
@@ -41,6 +50,7 @@ from fleetctl.agent.neighbours import NeighbourTable, RowHysteresis
 from fleetctl.agent.rowlaw import RowLaw, refuse_reason
 from fleetctl.agent.swarm import Heard, SwarmLink
 from fleetctl.errors import FleetctlError, MissionError, SafetyAbort, UsageError
+from fleetctl.goal import GoalTracker
 from fleetctl.jsonutil import json_safe
 from fleetctl.link import frames
 from fleetctl.runtime import preflight
@@ -200,6 +210,10 @@ class AgentLoop:
         self.edges_added = 0
         self.gone: list = []  # neighbours dropped by the timeout
         self.t_last = 0.0
+        goal = mission.model.goal
+        self.goal_local = None if goal is None else GoalTracker(goal)   # on own + heard states
+        self.goal_local_heard = None   # the agents (1-based) that view held when it met the goal
+        self.offsets = None if mission.model.offsets is None else np.asarray(mission.model.offsets, float)
         self.cpu0 = self.wall0 = None   # process CPU and wall time at the loop's start
 
     # -- broadcasting (also while waiting for the start)
@@ -224,6 +238,23 @@ class AgentLoop:
         last = self.swarm.radio_t if self.swarm.radio_t is not None else self.swarm.rx_t
         ref = last if last is not None else self.opened_t
         return time.time() - ref > self.swarm_timeout
+
+    def local_goal(self, t: float, p, v, heard: dict, leader) -> None:
+        """The mission's goal on what this agent knows at mission time ``t`` [s]: its own
+        p, v (dim,) [m, m/s] and the heard states ``heard`` {j: Heard}; an event once met
+        (reported only: the fleet's goal is the monitor's to decide)."""
+        g = self.goal_local
+        if g is None or g.reached_t is not None:
+            return
+        js = [self.me] + sorted(heard)
+        P = np.array([p] + [heard[j].p for j in js[1:]], float)
+        V = np.array([v] + [heard[j].v for j in js[1:]], float)
+        if g.update(t, P, V, offsets=None if self.offsets is None else self.offsets[js],
+                    leader_v=None if leader is None else leader.v):
+            self.goal_local_heard = [j + 1 for j in js[1:]]
+            self.ctx.log.event("goal met on the local view",
+                               detail={"values": {k: round(x, 4) for k, x in g.values.items()},
+                                       "heard": self.goal_local_heard})
 
     # -- the loop
     def run(self) -> None:
@@ -291,8 +322,8 @@ class AgentLoop:
                 self.exit, self.ended_by = "success", "duration"
                 return
             if self.swarm.stop_t is not None:
-                self.exit, self.ended_by = "success", "stop"
-                log.event("stop broadcast received")
+                self.exit, self.ended_by = "success", "goal" if self.swarm.stop_goal else "stop"
+                log.event("stop broadcast received", detail="the fleet's goal was reached" if self.swarm.stop_goal else None)
                 return
             t_next = max(t_next + period, now + 0.2 * period)
             dt = min(max(t - last_t, 1e-3), 3.0 * period)
@@ -341,6 +372,7 @@ class AgentLoop:
             self.ticks += 1
             for j in members:
                 self.min_nb_dist = min(self.min_nb_dist, float(np.linalg.norm(p - heard[j].p)))
+            self.local_goal(t, p, v, heard, leader)
             if ctx.rec is not None:
                 ctx.rec.tick(t=round(t, 4), p=[p.tolist()], v=[v.tolist()], u=[u.tolist()],
                              setpoint=sp.recorded.tolist() if hasattr(sp.recorded, "tolist") else sp.recorded,
@@ -375,6 +407,9 @@ def agent_summary(opts: AgentOptions, loop: AgentLoop | None, *, exit: str, mess
         "neighbours_gone": [] if loop is None else loop.gone,
         "neighbours_final": [] if loop is None or loop.hyst.members is None else sorted(j + 1 for j in loop.hyst.members),
         "heard_agents": [] if loop is None else sorted(j + 1 for j in loop.table.heard_ever),
+        "goal_local": None if loop is None or loop.goal_local is None else {
+            "reached_t": loop.goal_local.reached_t, "heard": loop.goal_local_heard,
+            "values": {k: round(x, 4) for k, x in loop.goal_local.values.items()}},
         "swarm": None if swarm is None else {"url": swarm.url, "tx": swarm.tx, "rx_states": swarm.rx},
         "network": net, "theorem_all_hold": None if theorem is None else theorem.get("all_hold"),
         "wall_s": round(wall_s, 3), "events": events[-200:],

@@ -13,8 +13,15 @@ agent`` process per vehicle, a ground monitor that only listens.
 4. The ground monitor (:class:`~fleetctl.agent.monitor.GroundMonitor`) listens; once every
    agent said it is formed up (it wrote ``OUT/agent-K/ready``), the launcher
    broadcasts the start time (now + :data:`START_MARGIN_S`) and is out of the loop from then
-   on: each agent flies, ends (duration, stop broadcast, lost radio) and lands by itself.
-   An agent that fails before the start makes the launcher broadcast a stop (the others land).
+   on but for the mission's goal: each agent flies, ends (duration, stop broadcast, lost
+   radio) and lands by itself. An agent that fails before the start makes the launcher
+   broadcast a stop (the others land).
+   The mission's ``goal:``: the monitor, which hears every agent, evaluates it on the fleet's
+   broadcast states (the reasons are in :mod:`~fleetctl.agent.monitor`); once it held for its
+   ``hold_s`` the launcher broadcasts a stop marked "goal" (repeated every
+   :data:`STOP_REPEAT_S` while an agent is still flying) and every agent ends with
+   ended_by ``goal`` and lands; summary.json: ended_by ``goal``, ``goal_reached_t`` the
+   monitor's time.
 5. Ctrl-C: a stop broadcast and SIGINT to every agent (each lands its vehicle); a second
    Ctrl-C is passed on (the agents stop waiting for the landings).
 6. ``OUT/summary.json`` with ``run``'s keys (the fleet figures from the monitor, the input
@@ -49,6 +56,7 @@ from fleetctl.runtime.options import EXIT_CODES, RunOptions, RunResult
 
 START_MARGIN_S = 2.0
 START_REPEAT_S = 0.25
+STOP_REPEAT_S = 0.5
 
 
 def _die_with_parent() -> None:  # pragma: no cover - runs in the child
@@ -265,6 +273,8 @@ def run_decentralized(mission, opts: RunOptions, *, network: dict | None = None,
         t_wait_end = time.monotonic() + start_wait_s
         started = False
         stop_sent = False
+        goal_stop = False   # the monitor found the mission's goal reached and the stop went out
+        last_stop = 0.0
         seen_int = 0
         last_line = last_start = 0.0
         while True:
@@ -305,11 +315,23 @@ def run_decentralized(mission, opts: RunOptions, *, network: dict | None = None,
                     last_start = time.monotonic()
                 if 0 <= t < duration:
                     monitor.tick(t)
+                if monitor.goal_reached and not goal_stop:
+                    goal_stop = True
+                    if not stop_sent:
+                        stop_sent = True
+                        monitor.send_stop(goal=True)
+                        last_stop = time.monotonic()
+                        view.log(f"[monitor t={t:.1f}] the mission's goal held {monitor.goal.goal.hold_s:g} s: "
+                                 "stop broadcast (goal)")
+                elif goal_stop and time.monotonic() - last_stop >= STOP_REPEAT_S:
+                    monitor.send_stop(goal=True)  # again while an agent flies: a copy may be lost
+                    last_stop = time.monotonic()
                 if time.monotonic() - last_line > 2.0 and t >= 0:
                     last_line = time.monotonic()
                     mp = monitor.stats.totals().min_pair
                     view.log(f"[monitor t={t:.1f}] heard {int(monitor.alive.sum())}/{N}, "
-                             f"min pair {_fmt(mp if np.isfinite(mp) else None)} m")
+                             f"min pair {_fmt(mp if np.isfinite(mp) else None)} m"
+                             + (f", {monitor.goal.progress(t)}" if monitor.goal is not None else ""))
             time.sleep(period)
         # all agents ended
         sums = [a.summary() for a in procs]
@@ -317,8 +339,10 @@ def run_decentralized(mission, opts: RunOptions, *, network: dict | None = None,
         if exit is None:
             if all(e == "success" for e in exits):
                 exit = "success"
-                ended_by = "duration" if all((s or {}).get("ended_by") == "duration" for s in sums) else \
-                    ",".join(sorted({str((s or {}).get("ended_by")) for s in sums}))
+                ends = {str((s or {}).get("ended_by")) for s in sums}
+                # the goal's stop may reach an agent after its duration: the fleet ended on the goal
+                ended_by = "goal" if goal_stop and "goal" in ends and ends <= {"goal", "duration"} else \
+                    ends.pop() if len(ends) == 1 else ",".join(sorted(ends))
             else:
                 exit = "aborted"
                 bad = [f"agent {a.k}: {(s or {}).get('message') or a.last_line()}"
@@ -377,7 +401,8 @@ def decentral_summary(mission, monitor: GroundMonitor | None, procs, *, exit: st
         mission, stats.totals(), n_agents=N, dim=dim, duration_s=float(hist_t[-1]) if hist_t else 0.0,
         dt=1.0 / float(fl.rate_hz), steps=int(len(hist_t)), seed=int(m.seed), n_draws=1, record_every=1,
         p=None if p is None else p[fin], v=None if v is None else v[fin], leader=leader, agents=fin,
-        theorem=None, wall_s=round(wall_s, 3))
+        theorem=None, wall_s=round(wall_s, 3),
+        goal_reached_t=None if monitor is None or monitor.goal is None else monitor.goal.reached_t)
     mp = None if monitor is None or not np.isfinite(monitor.min_phys) else monitor.min_phys
     sep = {"min_physical_separation": mp, "min_separation_margined": None if mp is None else mp - 2.0 * float(fl.position_uncertainty),
            "separation_margin_m": 2.0 * float(fl.position_uncertainty), "min_true_separation": None, "truth_vehicles": 0}

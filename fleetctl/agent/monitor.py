@@ -13,7 +13,21 @@ gone"), and at the loop rate from the start on feeds the fleet figures of ``run`
 * the law's energy on the held states.
 
 The inputs are each agent's (its agent.json: the summary takes the largest input ratio and
-the sum of the clamped steps). Nothing it computes is sent to the agents.
+the sum of the clamped steps).
+
+The mission's ``goal:`` (:mod:`fleetctl.goal`) is decided here, and only that is sent to the
+agents (by the launcher, as a stop broadcast marked "goal"). Why here: the goal's quantities
+are fleet-wide (2·max_i ‖v_i − v̄‖ over *every* agent, the leader error's max over every
+agent), and no agent knows the fleet: it hears the agents within radio range, late, with
+losses. A subset can meet the tolerances while the fleet does not (two clusters, each aligned
+inside, drifting apart), so an agent that ended on its own view could land while the others
+still converge. The monitor hears every broadcast (the ground station's radio), so it
+evaluates the same goal functions as ``run`` (:class:`~fleetctl.goal.GoalTracker`, the same
+hold rule) on the same kind of states ``run`` uses (each agent's filtered estimate, here as
+broadcast, zero-order held, one radio delay old) over the agents still heard (a gone agent is
+left out, as ``run`` leaves out a lost vehicle), from the first tick at which every agent was
+heard. Each agent evaluates the goal on what it knows (its own state and the states it
+hears) for its agent.json only.
 """
 
 from __future__ import annotations
@@ -24,6 +38,7 @@ import numpy as np
 
 from fleetctl.agent.flight import FORMED_UP_TOL_M
 from fleetctl.agent.swarm import SwarmLink, heartbeat_message, start_message, stop_message
+from fleetctl.goal import GoalTracker
 from fleetctl.graph.neighbours import Neighbours
 from fleetctl.runtime.law import flight_controller
 from fleetctl.runtime.stats import FleetStats
@@ -64,6 +79,9 @@ class GroundMonitor:
         self.v_last = None
         self.duration = float(mission.model.duration)
         self.target_p = None
+        goal = mission.model.goal
+        self.goal = None if goal is None else GoalTracker(goal)   # the fleet goal, on what is heard
+        self.offsets = None if mission.model.offsets is None else np.asarray(mission.model.offsets, float)
         if mission.model.agents.initial.position is not None:
             from fleetctl.agent.flight import start_state
 
@@ -93,9 +111,15 @@ class GroundMonitor:
         self.start_at = start_at
         self._raw(start_message(self.swarm.mav, start_at))
 
-    def send_stop(self) -> None:
+    def send_stop(self, goal: bool = False) -> None:
+        """The stop broadcast, three copies; ``goal``: marked as the mission's goal reached."""
         for _ in range(3):
-            self._raw(stop_message(self.swarm.mav))
+            self._raw(stop_message(self.swarm.mav, goal=goal))
+
+    @property
+    def goal_reached(self) -> bool:
+        """The fleet goal held for its hold_s on the heard states (False without a goal)."""
+        return self.goal is not None and self.goal.reached_t is not None
 
     def event(self, what: str, agent=None, detail=None) -> None:
         t = None if self.start_at is None else round(time.time() - self.start_at, 3)
@@ -156,6 +180,11 @@ class GroundMonitor:
             self.min_phys = min(self.min_phys, float(d3.min()))
         if a.all():
             self.stats.observe_energy(float(self.ctrl.energy(st, self.topo)))
+        if self.goal is not None and not self.goal_reached:
+            leader = self.ctrl.leader(t)
+            if self.goal.update(t, p[idx], v[idx], offsets=None if self.offsets is None else self.offsets[idx],
+                                leader_v=None if leader is None else leader.v):
+                self.event("goal reached", detail={k: round(x, 4) for k, x in self.goal.values.items()})
         self.hist_t.append(t)
         self.ticks += 1
         self.p_last, self.v_last = p.copy(), v.copy()

@@ -14,7 +14,8 @@ Each agent broadcasts, with its vehicle's own system id:
   the mission's law needs it.
 
 A stop broadcast is COMMAND_LONG MAV_CMD_NAV_LAND (#21) addressed to every system (target 0)
-or to the agent's own: the agent ends its flight and lands. A start broadcast (for agents
+or to the agent's own: the agent ends its flight and lands. ``param3`` (empty for the command)
+= 1 marks a stop because the mission's goal was reached (an extension, as for the start). A start broadcast (for agents
 started with ``--start-at radio``) is COMMAND_INT MAV_CMD_MISSION_START (#300) to every system
 with the agreed start time in ``x`` (whole seconds since the epoch) and ``y`` (microseconds):
 an extension of the command's use (its params 1-2, first and last item, are 0). The radio's own RADIO_STATUS (#109)
@@ -48,6 +49,7 @@ MSG_COMMAND_INT = 75
 ACC_NAME = "SWARM_ACC"
 UTM_FLAGS = 1 | 4 | 8 | 32 | 64  # TIME_VALID | POSITION | ALTITUDE | HORIZONTAL_VELO | VERTICAL_VELO
 COMP_ONBOARD = 191  # MAV_COMP_ID_ONBOARD_COMPUTER
+STOP_GOAL = 1.0    # the stop broadcast's param3 when the mission's goal ended the flight
 RCVBUF_BYTES = 4 << 20
 _UTM = mavlink.MAVLink_utm_global_position_message.unpacker  # its wire layout (struct), 70 bytes
 
@@ -110,6 +112,7 @@ class SwarmLink:
         self.radio_t = None   # wall time (time.time) of the last RADIO_STATUS
         self.rx_t = None      # wall time of the last datagram from the radio
         self.stop_t = None    # wall time a stop broadcast arrived
+        self.stop_goal = False  # that stop said the mission's goal was reached (param3 = 1)
         self.start_at = None  # start time [s since epoch] from a start broadcast
         self.tx = 0
         self.rx = 0
@@ -214,6 +217,8 @@ class SwarmLink:
                         self.start_at = float(m.x) + float(m.y) / 1e6
                 elif mid == MSG_COMMAND_LONG:
                     if m.command == MAV_CMD_NAV_LAND and m.target_system in (0, self.sysid):
+                        if self.stop_t is None:
+                            self.stop_goal = m.param3 == STOP_GOAL
                         self.stop_t = now
         if not rows:
             return []
@@ -228,10 +233,11 @@ class SwarmLink:
         return out
 
 
-def stop_message(mav) -> bytes:
-    """The stop broadcast (COMMAND_LONG MAV_CMD_NAV_LAND to every system) packed with ``mav``."""
-    return mav.command_long_encode(0, 0, MAV_CMD_NAV_LAND, 0, 0, 0, 0, float("nan"), float("nan"),
-                                   float("nan"), float("nan")).pack(mav)
+def stop_message(mav, goal: bool = False) -> bytes:
+    """The stop broadcast (COMMAND_LONG MAV_CMD_NAV_LAND to every system) packed with ``mav``;
+    ``goal``: param3 = :data:`STOP_GOAL` (the mission's goal was reached)."""
+    return mav.command_long_encode(0, 0, MAV_CMD_NAV_LAND, 0, 0, 0, STOP_GOAL if goal else 0.0, float("nan"),
+                                   float("nan"), float("nan"), float("nan")).pack(mav)
 
 
 def start_message(mav, start_at: float) -> bytes:
