@@ -363,3 +363,22 @@ def test_agent_local_goal_is_on_its_own_and_heard_states_only():
     for k in range(100):
         AgentLoop.local_goal(g2, 0.05 * k, off[0] + c, np.zeros(2), nb_off, None)
     assert g2.goal_local.reached_t is None
+
+
+def test_monitor_figures_end_with_the_stop():
+    """After a stop the agents land and fall silent: not gone agents, not lost edges."""
+    m, mon = _formation_monitor()
+    mon.open()
+    try:
+        mon.start_at = time.time() - 5.0
+        p = np.asarray(m.model.agents.initial.position, float)
+        _hear(mon, p, np.zeros((6, 2)))
+        mon.stamp[:] = time.time()
+        mon.tick(5.0)
+        mon.send_stop()
+        assert mon.duration == pytest.approx(5.0, abs=0.2)
+        mon.stamp[:] = time.time() - 1.0   # every agent silent for 1 s (> the 0.5 s timeout)
+        mon.poll()
+        assert not mon.alive.any() and mon.gone == []
+    finally:
+        mon.close()

@@ -269,7 +269,6 @@ def run_decentralized(mission, opts: RunOptions, *, network: dict | None = None,
             procs.append(AgentProcess(k, cmd, out / f"agent-{k}", view.log if opts.live != "off" else (lambda s: None)))
         view.log(f"{N} agent processes started; waiting until every one is formed up")
         period = 1.0 / float(mission.model.flight.rate_hz)
-        duration = float(opts.duration if opts.duration is not None else mission.model.duration)
         t_wait_end = time.monotonic() + start_wait_s
         started = False
         stop_sent = False
@@ -313,7 +312,7 @@ def run_decentralized(mission, opts: RunOptions, *, network: dict | None = None,
                 if t < 0 and time.monotonic() - last_start >= START_REPEAT_S and not stop_sent:
                     monitor.send_start(monitor.start_at)  # again until t0: a copy may be lost
                     last_start = time.monotonic()
-                if 0 <= t < duration:
+                if 0 <= t < monitor.duration:   # a stop ends it (GroundMonitor.send_stop)
                     monitor.tick(t)
                 if monitor.goal_reached and not goal_stop:
                     goal_stop = True

@@ -112,7 +112,13 @@ class GroundMonitor:
         self._raw(start_message(self.swarm.mav, start_at))
 
     def send_stop(self, goal: bool = False) -> None:
-        """The stop broadcast, three copies; ``goal``: marked as the mission's goal reached."""
+        """The stop broadcast, three copies; ``goal``: marked as the mission's goal reached.
+
+        The fleet's flight ends here: :attr:`duration` becomes the mission time of the first
+        stop, so the agents falling silent as they land are not counted as gone agents, lost
+        edges or a broken graph (:meth:`tick` is for ``0 <= t < duration``)."""
+        if self.start_at is not None:
+            self.duration = min(self.duration, max(0.0, time.time() - self.start_at))
         for _ in range(3):
             self._raw(stop_message(self.swarm.mav, goal=goal))
 
