@@ -7,6 +7,9 @@
   flight): agent 3's radio is cut mid-flight (it holds, then lands; the others drop it when
   its states stop, the monitor says so) and agent 4's process is killed (its vehicle's offboard
   failsafe takes over within COM_OF_LOSS_T; the rest fly on to the end).
+* Ctrl-C of the ``fleetctl run --decentralized`` CLI mid-flight (3 agents, the mock in this
+  process, the stand-alone radio): exit 130, every vehicle landed and disarmed (the mock's
+  truth), summary.json "interrupted", no agent or radio process left.
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -163,4 +166,98 @@ def test_leader_flock_radio_cut_and_killed_agent(tmp_path):
                 a.proc.kill()
         monitor.close()
         radio.stop()
+        fleet.stop()
+
+
+def _descendants(pid: int) -> set:
+    """Process ids below ``pid`` (from /proc)."""
+    kids: dict = {}
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                ppid = int(Path(f"/proc/{d}/stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, ValueError, IndexError):
+                continue
+            kids.setdefault(ppid, set()).add(int(d))
+    out, todo = set(), [pid]
+    while todo:
+        for c in kids.get(todo.pop(), ()):
+            if c not in out:
+                out.add(c)
+                todo.append(c)
+    return out
+
+
+def _running(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+@pytest.mark.slow
+def test_ctrl_c_of_run_decentralized_lands_everyone(tmp_path):
+    import yaml
+
+    d = {"name": "flock3-dec", "law": "flocking", "dim": 2, "duration": 60.0,
+         "agents": {"count": 3, "input_bound": 1.0, "sensing_radius": 4.0,
+                    "initial": {"position": [[0, 0], [2.5, 0], [1.2, 2.0]], "velocity": [[0.3, 0], [0, 0.3], [0, 0]]}},
+         "hysteresis": 0.3, "flight": {"altitude": 2.5}}
+    mission = tmp_path / "flock3.yaml"
+    mission.write_text(yaml.safe_dump(d))
+    cfg = MockConfig(n_quads=3, spawn_enu=[(float(x), float(y), 0.0) for x, y in d["agents"]["initial"]["position"]],
+                     params={"COM_OF_LOSS_T": 1.0}, home=HOME, seed=3).with_free_ports()
+    fleet = MockFleet(cfg).start()
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "fleetctl", "run", str(mission), "--decentralized", "--out", str(out),
+           "--live", "plain", "--origin", ",".join(map(str, HOME)), "--wait", "60"]
+    for i in range(3):
+        cmd += ["--connect", f"udpin://127.0.0.1:{cfg.api_port(i)}"]
+    log = tmp_path / "cli.log"
+    kids: set = set()
+    with open(log, "w") as fh:
+        p = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=dict(os.environ, PYTHONUNBUFFERED="1"),
+                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        end = time.monotonic() + 240
+        while log.read_text().count("agent loop started") < 3:   # every agent flies the law
+            assert p.poll() is None, log.read_text()[-3000:]
+            assert time.monotonic() < end, log.read_text()[-3000:]
+            kids |= _descendants(p.pid)
+            time.sleep(0.2)
+        time.sleep(3.0)   # mid-flight
+        kids |= _descendants(p.pid)
+        assert all(fleet.truth(i)["mode"] == "OFFBOARD" and not fleet.truth(i)["landed"] for i in range(3))
+        assert len(kids) >= 4   # three agents and the radio
+        p.send_signal(signal.SIGINT)
+        rc = p.wait(120)
+        text = log.read_text()
+        assert rc == 130, text[-3000:]
+        assert "Traceback" not in text
+        # every vehicle on the ground and disarmed (the mock's truth), confirmed before the exit
+        tr = [fleet.truth(i) for i in range(3)]
+        assert all(t["landed"] and not t["armed"] for t in tr), [(t["mode"], t["armed"], t["landed"]) for t in tr]
+        s = json.loads((out / "summary.json").read_text())
+        assert s["exit"] == "interrupted" and s["ended_by"] is None, s["message"]
+        assert "interrupted" in s["message"]
+        # the agents fell silent as they landed after the stop: not lost vehicles, not lost edges
+        assert s["lost_vehicles"] == [] and s["edges_lost"] == 0, (s["lost_vehicles"], s["edges_lost"])
+        # each agent ended on the signal or on the stop broadcast sent with it, whichever came first
+        for a in s["agents"]:
+            assert a["exit"] == "interrupted" or (a["exit"] == "success" and a["ended_by"] == "stop"), a
+        for k in range(1, 4):
+            a = json.loads((out / f"agent-{k}" / "agent.json").read_text())
+            assert a["ticks"] > 40 and a["mission_time_end"] > 2.5, (k, a["ticks"])   # stopped mid-flight
+            ev = [e["what"] for e in a["events"]]
+            assert "landed and disarmed" in ev, (k, ev)
+        left = [k for k in kids if _running(k)]
+        assert not left, [Path(f"/proc/{k}/cmdline").read_bytes() for k in left]
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait(10)
+        for k in kids:
+            if _running(k):
+                os.kill(k, signal.SIGKILL)
         fleet.stop()
