@@ -7,6 +7,9 @@
   flight): agent 3's radio is cut mid-flight (it holds, then lands; the others drop it when
   its states stop, the monitor says so) and agent 4's process is killed (its vehicle's offboard
   failsafe takes over within COM_OF_LOSS_T; the rest fly on to the end).
+* formation_6 (6 agents, a goal): the ground monitor decides the fleet's goal on what it hears
+  and broadcasts the stop; every agent ends on it (ended_by "goal") near the time sim's ideal
+  loop predicts, and lands.
 * Ctrl-C of the ``fleetctl run --decentralized`` CLI mid-flight (3 agents, the mock in this
   process, the stand-alone radio): exit 130, every vehicle landed and disarmed (the mock's
   truth), summary.json "interrupted", no agent or radio process left.
@@ -167,6 +170,58 @@ def test_leader_flock_radio_cut_and_killed_agent(tmp_path):
         monitor.close()
         radio.stop()
         fleet.stop()
+
+
+@pytest.mark.slow
+def test_formation_goal_ends_the_decentralised_flight(tmp_path):
+    """formation_6 ends on its goal (p_i − δ_i within 0.6 m, velocities within 0.5 m/s, 3 s):
+    the monitor decides it (every agent heard), the stop marked "goal" reaches every agent.
+
+    The mock's vehicles estimate ideally here: with its ``tuned`` profile the estimated
+    velocities' noise holds the 0.5 m/s tolerance anywhere from 13 to 46 s (README), which
+    would test the estimator, not the end; ideal, the flown loop differs from sim's by the
+    velocity loop's lag."""
+    import yaml
+
+    from fleetctl.sim import simulate
+
+    d = yaml.safe_load((ROOT / "missions/formation_6.yaml").read_text())
+    d["flight"]["estimator"] = "ideal"
+    path = tmp_path / "formation_6.yaml"
+    path.write_text(yaml.safe_dump(d))
+    m = load_mission(path)
+    ideal_t = simulate(m, check=False).summary["goal_reached_t"]
+    dur = 40.0   # the goal is due at ~8 s: a flight that misses it ends on this instead (and fails)
+    dec = run_decentralized(m, RunOptions(out=str(tmp_path / "dec"), duration=dur, live="off", wait_s=60),
+                            mission_path=str(path))
+    s = dec.summary
+    print(f"goal reached at t = {s['goal_reached_t']} s decentralised, {ideal_t} s in sim's ideal loop")
+    assert dec.exit == "success" and dec.exit_code == 0, s["message"]
+    assert s["ended_by"] == "goal" and s["goal"] == m.model.goal.model_dump()
+    # the flown loop lags the ideal one (PX4 SIH: 8.0-8.6 s against sim's 7.8 s)
+    assert ideal_t is not None and ideal_t - 0.5 <= s["goal_reached_t"] <= ideal_t + 6.0, (s["goal_reached_t"], ideal_t)
+    assert "goal reached" in [e["what"] for e in s["events"]]
+    for a in s["agents"]:
+        assert a["exit"] == "success" and a["ended_by"] == "goal", a
+    for k in range(1, 7):
+        a = json.loads((tmp_path / "dec" / f"agent-{k}" / "agent.json").read_text())
+        # the stop reached it within a second of the monitor's decision, long before the 90 s
+        assert s["goal_reached_t"] <= a["mission_time_end"] <= s["goal_reached_t"] + 1.0, a["mission_time_end"]
+        ev = [e["what"] for e in a["events"]]
+        assert "stop broadcast received" in ev and "landed and disarmed" in ev, ev
+        # an ideal radio of unlimited range: the agent's own view is the fleet's, so its local
+        # evaluation meets the goal when the monitor does (within a few ticks, hearing every
+        # other agent), unless the stop came first; then its view was holding the goal
+        loc, g = a["goal_local"], m.model.goal
+        if loc["reached_t"] is not None:
+            assert abs(loc["reached_t"] - s["goal_reached_t"]) <= 0.3, (loc, s["goal_reached_t"])
+            assert sorted(loc["heard"]) == [j for j in range(1, 7) if j != k]
+        else:
+            assert a["mission_time_end"] <= s["goal_reached_t"] + 0.3, (loc, a["mission_time_end"])
+        assert loc["values"]["position_spread"] < g.position_spread and loc["values"]["velocity_spread"] < g.velocity_spread
+    met = [json.loads((tmp_path / "dec" / f"agent-{k}" / "agent.json").read_text())["goal_local"]["reached_t"]
+           for k in range(1, 7)]
+    assert any(t is not None for t in met), met   # (5 of 6 met it first when measured)
 
 
 def _descendants(pid: int) -> set:

@@ -19,7 +19,7 @@ agent`` process per vehicle, a ground monitor that only listens.
    The mission's ``goal:``: the monitor, which hears every agent, evaluates it on the fleet's
    broadcast states (the reasons are in :mod:`~fleetctl.agent.monitor`); once it held for its
    ``hold_s`` the launcher broadcasts a stop marked "goal" (repeated every
-   :data:`STOP_REPEAT_S` while an agent is still flying) and every agent ends with
+   :data:`STOP_REPEAT_S` while an agent process runs) and every agent ends with
    ended_by ``goal`` and lands; summary.json: ended_by ``goal``, ``goal_reached_t`` the
    monitor's time.
 5. Ctrl-C: a stop broadcast and SIGINT to every agent (each lands its vehicle); a second
