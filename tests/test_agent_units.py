@@ -382,3 +382,49 @@ def test_monitor_figures_end_with_the_stop():
         assert not mon.alive.any() and mon.gone == []
     finally:
         mon.close()
+
+
+def _cleanup_raises(monkeypatch):
+    """Nothing opens (the first step fails with a LinkError) and the first cleanup step raises."""
+    from fleetctl.errors import LinkError
+    from fleetctl.runtime.live import LiveView
+
+    def no_ports(*a, **k):
+        raise LinkError("no free UDP port range for the swarm radio")
+
+    def stop(self):
+        raise RuntimeError("cleanup failed")
+
+    monkeypatch.setattr("fleetctl.agent.launch.free_udp_range", no_ports)
+    monkeypatch.setattr("fleetctl.runtime.session.Session.open", no_ports)
+    monkeypatch.setattr(LiveView, "stop", stop)
+
+
+@pytest.mark.parametrize("entry", ["run_decentralized", "run_mission", "run_agent"])
+@pytest.mark.parametrize("before", ["python", "ignored"])
+def test_sigint_given_back_as_found_when_cleanup_raises(monkeypatch, tmp_path, entry, before):
+    """A flight's Interrupt handler never outlives the flight: after a cleanup step that raised,
+    SIGINT and SIGTERM are what they were before (Python's handler, or SIG_IGN inherited)."""
+    import signal
+
+    from fleetctl.agent.flight import AgentOptions, run_agent
+    from fleetctl.agent.launch import run_decentralized
+    from fleetctl.runtime.flight import run_mission
+    from fleetctl.runtime.options import RunOptions
+
+    _cleanup_raises(monkeypatch)
+    m = load_mission("missions/quickstart.yaml")
+    prev = signal.signal(signal.SIGINT, signal.default_int_handler if before == "python" else signal.SIG_IGN)
+    try:
+        found = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+        with pytest.raises(RuntimeError, match="cleanup failed"):
+            if entry == "run_decentralized":
+                run_decentralized(m, RunOptions(out=str(tmp_path), live="off"))
+            elif entry == "run_mission":
+                run_mission(m, RunOptions(out=str(tmp_path), live="off", figures=False))
+            else:
+                run_agent(m, AgentOptions(vehicle=1, connect="udpin://127.0.0.1:9", swarm="udp://127.0.0.1:9",
+                                          start_at=None, out=str(tmp_path), origin=(47.4, 8.5, 488.0), live="off"))
+        assert (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)) == found
+    finally:
+        signal.signal(signal.SIGINT, prev)

@@ -417,7 +417,14 @@ def agent_summary(opts: AgentOptions, loop: AgentLoop | None, *, exit: str, mess
 
 
 def run_agent(mission, opts: AgentOptions) -> AgentResult:
-    """Fly agent ``opts.vehicle`` of ``mission`` (see the module docstring)."""
+    """Fly agent ``opts.vehicle`` of ``mission`` (see the module docstring). SIGINT/SIGTERM are
+    the flight's (:class:`Interrupt`) until agent.json is written and the session closed, and
+    are given back as they were found whatever happens."""
+    with Interrupt() as interrupt:
+        return _run_agent(mission, opts, interrupt)
+
+
+def _run_agent(mission, opts: AgentOptions, interrupt: Interrupt) -> AgentResult:
     check_agent_mission(mission, opts.vehicle)
     if opts.origin is None:
         raise UsageError("--origin LAT,LON,ALT is needed: the mission frame every agent shares")
@@ -428,7 +435,6 @@ def run_agent(mission, opts: AgentOptions) -> AgentResult:
     wall0 = time.monotonic()
     view = LiveView(opts.live)
     log = EventLog(view)
-    interrupt = Interrupt().install()
     session, status = Session(), FleetStatus()
     one = _OneVehicle(mission)
     is_rover = agent_kinds(mission)[me:me + 1]
@@ -556,7 +562,6 @@ def run_agent(mission, opts: AgentOptions) -> AgentResult:
         if swarm is not None:
             swarm.close()
         session.close(round(loop.t_last if loop else 0.0, 4), exit or "aborted")
-        interrupt.restore()
     if err is not None:
         raise err
     return AgentResult(exit, EXIT_CODES[exit], summ, session.out, message)

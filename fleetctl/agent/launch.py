@@ -184,7 +184,16 @@ def _stop_children(procs, mock, radio_proc) -> None:
 
 def run_decentralized(mission, opts: RunOptions, *, network: dict | None = None, agent_args=(),
                       start_wait_s: float = 120.0, mission_path: str | None = None) -> RunResult:
-    """Fly ``mission`` decentralised (see the module docstring). Returns a RunResult like ``run``."""
+    """Fly ``mission`` decentralised (see the module docstring). Returns a RunResult like ``run``.
+    SIGINT/SIGTERM are this flight's (:class:`Interrupt`) until summary.json is written, and are
+    given back as they were found whatever happens (a cleanup step that raises included)."""
+    with Interrupt() as interrupt:
+        return _run_decentralized(mission, opts, interrupt, network=network, agent_args=agent_args,
+                                  start_wait_s=start_wait_s, mission_path=mission_path)
+
+
+def _run_decentralized(mission, opts: RunOptions, interrupt: Interrupt, *, network, agent_args, start_wait_s,
+                       mission_path) -> RunResult:
     N = mission.n_agents
     for k in range(1, N + 1):
         check_agent_mission(mission, k)
@@ -198,7 +207,6 @@ def run_decentralized(mission, opts: RunOptions, *, network: dict | None = None,
     out = Path(opts.out) if opts.out else Path.cwd() / "runs" / time.strftime("%Y%m%d-%H%M%S")
     out.mkdir(parents=True, exist_ok=True)
     view = LiveView(opts.live if opts.live != "rich" else "plain")
-    interrupt = Interrupt().install()
     mock = radio_proc = monitor = None
     procs: list = []
     exit, message, ended_by = None, "", None
@@ -363,7 +371,6 @@ def run_decentralized(mission, opts: RunOptions, *, network: dict | None = None,
                 radio_proc.kill()
         if mock is not None:
             mock.stop()
-        interrupt.restore()
     n_packets = merge_tlogs([out / f"agent-{a.k}" / "flight.tlog" for a in procs] + [out / "monitor.tlog"],
                             out / "flight.tlog")
     summ = decentral_summary(mission, monitor, procs, exit=exit or "aborted", message=message, ended_by=ended_by,

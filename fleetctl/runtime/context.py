@@ -56,7 +56,14 @@ class Abort(Exception):
 
 class Interrupt:
     """SIGINT/SIGTERM -> counters (first: stop and land; second: do not wait for landings).
-    Installs handlers only in the main thread (tests call run_mission from threads)."""
+    Installs handlers only in the main thread (tests call run_mission from threads).
+
+    :meth:`restore` puts back exactly what :meth:`install` found (Python's KeyboardInterrupt
+    handler, or SIG_IGN when the process was started with SIGINT ignored, e.g. as a background
+    job of a non-interactive shell). Use it as a context manager (``with Interrupt() as i:``)
+    around everything that may still be interrupted, cleanup and summary writing included:
+    a restore left at the end of a ``finally`` is skipped when an earlier cleanup step raises,
+    and the process is then left with this handler, which swallows every later Ctrl-C."""
 
     def __init__(self):
         self.count = 0
@@ -77,6 +84,13 @@ class Interrupt:
     def restore(self) -> None:
         for s, h in self._old.items():
             signal.signal(s, h)
+        self._old = {}
+
+    def __enter__(self) -> "Interrupt":
+        return self.install()
+
+    def __exit__(self, *exc) -> None:
+        self.restore()
 
 
 class EventLog:

@@ -81,12 +81,17 @@ def watch_summary(session: Session, figures: dict | None) -> dict:
 def run_mission(mission, opts: RunOptions | None = None) -> RunResult:
     """Fly ``mission`` (see the module docstring). Returns a :class:`RunResult`; raises
     FleetctlError subclasses (one-line messages) for failures before or during take-off, after
-    making the vehicles safe."""
-    opts = opts or RunOptions()
+    making the vehicles safe. SIGINT/SIGTERM are the flight's (:class:`Interrupt`) until the
+    summary is written and the session closed, and are given back as they were found whatever
+    happens."""
+    with Interrupt() as interrupt:
+        return _run_mission(mission, opts or RunOptions(), interrupt)
+
+
+def _run_mission(mission, opts: RunOptions, interrupt: Interrupt) -> RunResult:
     wall0 = time.monotonic()
     view = LiveView(opts.live)
     log = EventLog(view)
-    interrupt = Interrupt().install()
     session, status = Session(), FleetStatus()
     ctx = pre = loop = flown = None
     exit, message, ended_by = None, "", None
@@ -147,7 +152,6 @@ def run_mission(mission, opts: RunOptions | None = None) -> RunResult:
         except Exception as e:  # pragma: no cover - never hide the real error
             summ = {"error": f"summary failed: {type(e).__name__}: {e}"}
         session.close(round(log.mt(), 4), exit or "aborted")
-        interrupt.restore()
     if err is not None:
         raise err
     return RunResult(exit, EXIT_CODES[exit], summ, session.out, message)
