@@ -1,8 +1,12 @@
 """Decentralised flight end to end over real UDP: one ``fleetctl agent`` process per vehicle.
 
-* quickstart (7 agents): ``run --decentralized`` (the mock and its radio as a subprocess, the
-  agents, the ground monitor) against ``run`` on the same mission: ideal radio, same minimum
-  separation within 0.2 m, the same edges lost, every agent success, run's summary keys.
+* quickstart (7 agents, 20 s): ``run --decentralized`` (the mock and its radio as a subprocess,
+  the agents, the ground monitor) over a radio of 100 ms ± 20 ms latency and 20 % loss,
+  against ``sim`` with its communication model set the same (the outcome the model predicts:
+  clean finish, same edges lost, minimum separation within 0.3 m) and against ``run`` (one
+  ground process, exact telemetry of every vehicle: same edges lost, minimum separation within
+  0.2 m; sim's model puts the radio's own effect on it at < 0.01 m), every agent success,
+  run's summary keys, the radio's loss seen in what the agents received.
 * leader_flock_5 with the mock in this process (its radio too, so faults are timed on the
   flight): agent 3's radio is cut mid-flight (it holds, then lands; the others drop it when
   its states stop, the monitor says so) and agent 4's process is killed (its vehicle's offboard
@@ -41,22 +45,55 @@ HOME = (47.397742, 8.545594, 488.0)
 ROOT = Path(__file__).resolve().parents[1]
 
 
+# the radio of issue #15's measurement: 100 ms ± 20 ms one way, 20 % loss per message and receiver
+LOSSY = {"latency_ms": 100.0, "jitter_ms": 20.0, "loss": 0.2}
+# flown minimum separation vs the ideal loop's: the flown one sits 0.09-0.23 m below it (README:
+# run 2.77 m, decentralised 2.90 m with an ideal radio and 2.91 m with LOSSY, sim 3.00 m; the
+# velocity loop's lag and the estimates' ~0.1 m errors), so 0.3 m holds the largest gap seen
+# with margin and still fails a flight that flew another flock (the chain's spacing is 4 m)
+SIM_SEP_TOL_M = 0.3
+
+
 @pytest.mark.slow
 def test_quickstart_decentralized_matches_run(tmp_path):
+    from fleetctl.runtime.flight import run_mission
+    from fleetctl.sim import simulate
+
     m = load_mission(ROOT / "missions/quickstart.yaml")
     dur = 20.0
-    dec = run_decentralized(m, RunOptions(out=str(tmp_path / "dec"), duration=dur, live="off", wait_s=60))
-    ref = __import__("fleetctl.runtime.flight", fromlist=["run_mission"]).run_mission(
-        m, RunOptions(out=str(tmp_path / "run"), duration=dur, live="off", figures=False, wait_s=60))
+    dec = run_decentralized(m, RunOptions(out=str(tmp_path / "dec"), duration=dur, live="off", wait_s=60),
+                            network=LOSSY)
+    ref = run_mission(m, RunOptions(out=str(tmp_path / "run"), duration=dur, live="off", figures=False, wait_s=60))
+    # sim's communication model with the same radio: the agents broadcast at the loop rate
+    net = {f"network.{k}": v for k, v in LOSSY.items()}
+    net["network.rate_hz"] = float(m.model.flight.rate_hz)
+    sim = simulate(m.with_overrides(net), duration=dur, check=False).summary
     s, r = dec.summary, ref.summary
+    print(f"min separation: decentralised {s['min_pair_distance']:.3f} m, run {r['min_pair_distance']:.3f} m, "
+          f"sim (same radio) {sim['min_pair_distance']:.3f} m; edges lost {s['edges_lost']}/{r['edges_lost']}/"
+          f"{sim['edges_lost']}")
     assert dec.exit == "success", s["message"]
     assert ref.exit == "success", r["message"]
     assert all(a["exit"] == "success" and a["ended_by"] == "duration" for a in s["agents"]), s["agents"]
     assert set(RUN_KEYS) <= set(s) and s["decentralized"] is True
+    assert s["network"]["latency_ms"] == 100.0 and s["network"]["loss"] == 0.2
     assert s["steps"] > 0.5 * dur * 20
+    # the outcome sim's model predicts for this radio: a clean finish (every edge kept, connected)
+    assert sim["network"]["messages_lost"] > 0 and sim["connected_throughout"]
+    assert s["edges_lost"] == sim["edges_lost"] == 0
+    assert s["connected_throughout"] == sim["connected_throughout"] and s["lost_vehicles"] == []
+    assert abs(s["min_pair_distance"] - sim["min_pair_distance"]) <= SIM_SEP_TOL_M, \
+        (s["min_pair_distance"], sim["min_pair_distance"])
+    # and what the centralised run flies
     assert abs(s["min_pair_distance"] - r["min_pair_distance"]) <= 0.2, (s["min_pair_distance"], r["min_pair_distance"])
     assert s["edges_lost"] == r["edges_lost"] == 0
-    assert s["connected_throughout"] and s["lost_vehicles"] == []
+    # the radio did lose a fifth: what each agent received against what the others sent
+    sums = [json.loads((tmp_path / "dec" / f"agent-{k}" / "agent.json").read_text()) for k in range(1, 8)]
+    tx = np.array([a["swarm"]["tx"] for a in sums], float)
+    rx = np.array([a["swarm"]["rx_states"] for a in sums], float)
+    ratio = rx / (tx.sum() - tx)
+    print("received / sent by the others:", np.round(ratio, 3).tolist())
+    assert np.all((ratio > 0.65) & (ratio < 0.9)), ratio
     # every agent logged its own tlog; the merged one holds them all, in time order
     for k in range(1, 8):
         assert (tmp_path / "dec" / f"agent-{k}" / "flight.tlog").stat().st_size > 0
