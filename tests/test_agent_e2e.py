@@ -246,6 +246,9 @@ def test_formation_goal_ends_the_decentralised_flight(tmp_path):
         assert s["goal_reached_t"] <= a["mission_time_end"] <= s["goal_reached_t"] + 1.0, a["mission_time_end"]
         ev = [e["what"] for e in a["events"]]
         assert "stop broadcast received" in ev and "landed and disarmed" in ev, ev
+        # its events carry mission time: the stop at the loop's end
+        stop = next(e for e in a["events"] if e["what"] == "stop broadcast received")
+        assert abs(stop["t"] - a["mission_time_end"]) < 0.2, (stop, a["mission_time_end"])
         # an ideal radio of unlimited range: the agent's own view is the fleet's, so its local
         # evaluation meets the goal when the monitor does (within a few ticks, hearing every
         # other agent), unless the stop came first; then its view was holding the goal

@@ -279,6 +279,9 @@ class AgentLoop:
     def _run(self) -> None:
         ctx, log, clock, link = self.ctx, self.ctx.log, self.ctx.clock, self.ctx.link
         log.phase = "flying"
+        # events from here on carry mission time (t = 0 at the agreed start), as run's after its
+        # outer loop starts; the run clock is the wall clock here
+        log.t0 = clock.now() - (time.time() - self.start_at)
         period = 1.0 / self.rate
         raw = ctx.states.read(clock.now())
         snap = self.filter.estimate(raw, clock.now())
