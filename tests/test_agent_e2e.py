@@ -1,12 +1,22 @@
 """Decentralised flight end to end over real UDP: one ``fleetctl agent`` process per vehicle.
 
-* quickstart (7 agents): ``run --decentralized`` (the mock and its radio as a subprocess, the
-  agents, the ground monitor) against ``run`` on the same mission: ideal radio, same minimum
-  separation within 0.2 m, the same edges lost, every agent success, run's summary keys.
+* quickstart (7 agents, 20 s): ``run --decentralized`` (the mock and its radio as a subprocess,
+  the agents, the ground monitor) over a radio of 100 ms ± 20 ms latency and 20 % loss,
+  against ``sim`` with its communication model set the same (the outcome the model predicts:
+  clean finish, same edges lost, minimum separation within 0.3 m) and against ``run`` (one
+  ground process, exact telemetry of every vehicle: same edges lost, minimum separation within
+  0.2 m; sim's model puts the radio's own effect on it at < 0.01 m), every agent success,
+  run's summary keys, the radio's loss seen in what the agents received.
 * leader_flock_5 with the mock in this process (its radio too, so faults are timed on the
   flight): agent 3's radio is cut mid-flight (it holds, then lands; the others drop it when
   its states stop, the monitor says so) and agent 4's process is killed (its vehicle's offboard
   failsafe takes over within COM_OF_LOSS_T; the rest fly on to the end).
+* formation_6 (6 agents, a goal): the ground monitor decides the fleet's goal on what it hears
+  and broadcasts the stop; every agent ends on it (ended_by "goal") near the time sim's ideal
+  loop predicts, and lands.
+* Ctrl-C of the ``fleetctl run --decentralized`` CLI mid-flight (3 agents, the mock in this
+  process, the stand-alone radio): exit 130, every vehicle landed and disarmed (the mock's
+  truth), summary.json "interrupted", no agent or radio process left.
 """
 
 from __future__ import annotations
@@ -14,7 +24,7 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -35,22 +45,55 @@ HOME = (47.397742, 8.545594, 488.0)
 ROOT = Path(__file__).resolve().parents[1]
 
 
+# the radio of issue #15's measurement: 100 ms ± 20 ms one way, 20 % loss per message and receiver
+LOSSY = {"latency_ms": 100.0, "jitter_ms": 20.0, "loss": 0.2}
+# flown minimum separation vs the ideal loop's: the flown one sits 0.09-0.23 m below it (README:
+# run 2.77 m, decentralised 2.90 m with an ideal radio and 2.91 m with LOSSY, sim 3.00 m; the
+# velocity loop's lag and the estimates' ~0.1 m errors), so 0.3 m holds the largest gap seen
+# with margin and still fails a flight that flew another flock (the chain's spacing is 4 m)
+SIM_SEP_TOL_M = 0.3
+
+
 @pytest.mark.slow
 def test_quickstart_decentralized_matches_run(tmp_path):
+    from fleetctl.runtime.flight import run_mission
+    from fleetctl.sim import simulate
+
     m = load_mission(ROOT / "missions/quickstart.yaml")
     dur = 20.0
-    dec = run_decentralized(m, RunOptions(out=str(tmp_path / "dec"), duration=dur, live="off", wait_s=60))
-    ref = __import__("fleetctl.runtime.flight", fromlist=["run_mission"]).run_mission(
-        m, RunOptions(out=str(tmp_path / "run"), duration=dur, live="off", figures=False, wait_s=60))
+    dec = run_decentralized(m, RunOptions(out=str(tmp_path / "dec"), duration=dur, live="off", wait_s=60),
+                            network=LOSSY)
+    ref = run_mission(m, RunOptions(out=str(tmp_path / "run"), duration=dur, live="off", figures=False, wait_s=60))
+    # sim's communication model with the same radio: the agents broadcast at the loop rate
+    net = {f"network.{k}": v for k, v in LOSSY.items()}
+    net["network.rate_hz"] = float(m.model.flight.rate_hz)
+    sim = simulate(m.with_overrides(net), duration=dur, check=False).summary
     s, r = dec.summary, ref.summary
+    print(f"min separation: decentralised {s['min_pair_distance']:.3f} m, run {r['min_pair_distance']:.3f} m, "
+          f"sim (same radio) {sim['min_pair_distance']:.3f} m; edges lost {s['edges_lost']}/{r['edges_lost']}/"
+          f"{sim['edges_lost']}")
     assert dec.exit == "success", s["message"]
     assert ref.exit == "success", r["message"]
     assert all(a["exit"] == "success" and a["ended_by"] == "duration" for a in s["agents"]), s["agents"]
     assert set(RUN_KEYS) <= set(s) and s["decentralized"] is True
+    assert s["network"]["latency_ms"] == 100.0 and s["network"]["loss"] == 0.2
     assert s["steps"] > 0.5 * dur * 20
+    # the outcome sim's model predicts for this radio: a clean finish (every edge kept, connected)
+    assert sim["network"]["messages_lost"] > 0 and sim["connected_throughout"]
+    assert s["edges_lost"] == sim["edges_lost"] == 0
+    assert s["connected_throughout"] == sim["connected_throughout"] and s["lost_vehicles"] == []
+    assert abs(s["min_pair_distance"] - sim["min_pair_distance"]) <= SIM_SEP_TOL_M, \
+        (s["min_pair_distance"], sim["min_pair_distance"])
+    # and what the centralised run flies
     assert abs(s["min_pair_distance"] - r["min_pair_distance"]) <= 0.2, (s["min_pair_distance"], r["min_pair_distance"])
     assert s["edges_lost"] == r["edges_lost"] == 0
-    assert s["connected_throughout"] and s["lost_vehicles"] == []
+    # the radio did lose a fifth: what each agent received against what the others sent
+    sums = [json.loads((tmp_path / "dec" / f"agent-{k}" / "agent.json").read_text()) for k in range(1, 8)]
+    tx = np.array([a["swarm"]["tx"] for a in sums], float)
+    rx = np.array([a["swarm"]["rx_states"] for a in sums], float)
+    ratio = rx / (tx.sum() - tx)
+    print("received / sent by the others:", np.round(ratio, 3).tolist())
+    assert np.all((ratio > 0.65) & (ratio < 0.9)), ratio
     # every agent logged its own tlog; the merged one holds them all, in time order
     for k in range(1, 8):
         assert (tmp_path / "dec" / f"agent-{k}" / "flight.tlog").stat().st_size > 0
@@ -163,4 +206,153 @@ def test_leader_flock_radio_cut_and_killed_agent(tmp_path):
                 a.proc.kill()
         monitor.close()
         radio.stop()
+        fleet.stop()
+
+
+@pytest.mark.slow
+def test_formation_goal_ends_the_decentralised_flight(tmp_path):
+    """formation_6 ends on its goal (p_i − δ_i within 0.6 m, velocities within 0.5 m/s, 3 s):
+    the monitor decides it (every agent heard), the stop marked "goal" reaches every agent.
+
+    The mock's vehicles estimate ideally here: with its ``tuned`` profile the estimated
+    velocities' noise holds the 0.5 m/s tolerance anywhere from 13 to 46 s (README), which
+    would test the estimator, not the end; ideal, the flown loop differs from sim's by the
+    velocity loop's lag."""
+    import yaml
+
+    from fleetctl.sim import simulate
+
+    d = yaml.safe_load((ROOT / "missions/formation_6.yaml").read_text())
+    d["flight"]["estimator"] = "ideal"
+    path = tmp_path / "formation_6.yaml"
+    path.write_text(yaml.safe_dump(d))
+    m = load_mission(path)
+    ideal_t = simulate(m, check=False).summary["goal_reached_t"]
+    dur = 40.0   # the goal is due at ~8 s: a flight that misses it ends on this instead (and fails)
+    dec = run_decentralized(m, RunOptions(out=str(tmp_path / "dec"), duration=dur, live="off", wait_s=60),
+                            mission_path=str(path))
+    s = dec.summary
+    print(f"goal reached at t = {s['goal_reached_t']} s decentralised, {ideal_t} s in sim's ideal loop")
+    assert dec.exit == "success" and dec.exit_code == 0, s["message"]
+    assert s["ended_by"] == "goal" and s["goal"] == m.model.goal.model_dump()
+    # the flown loop lags the ideal one (PX4 SIH: 8.0-8.6 s against sim's 7.8 s)
+    assert ideal_t is not None and ideal_t - 0.5 <= s["goal_reached_t"] <= ideal_t + 6.0, (s["goal_reached_t"], ideal_t)
+    assert "goal reached" in [e["what"] for e in s["events"]]
+    for a in s["agents"]:
+        assert a["exit"] == "success" and a["ended_by"] == "goal", a
+    for k in range(1, 7):
+        a = json.loads((tmp_path / "dec" / f"agent-{k}" / "agent.json").read_text())
+        # the stop reached it within a second of the monitor's decision, long before the 90 s
+        assert s["goal_reached_t"] <= a["mission_time_end"] <= s["goal_reached_t"] + 1.0, a["mission_time_end"]
+        ev = [e["what"] for e in a["events"]]
+        assert "stop broadcast received" in ev and "landed and disarmed" in ev, ev
+        # its events carry mission time: the stop at the loop's end
+        stop = next(e for e in a["events"] if e["what"] == "stop broadcast received")
+        assert abs(stop["t"] - a["mission_time_end"]) < 0.2, (stop, a["mission_time_end"])
+        # an ideal radio of unlimited range: the agent's own view is the fleet's, so its local
+        # evaluation meets the goal when the monitor does (within a few ticks, hearing every
+        # other agent), unless the stop came first; then its view was holding the goal
+        loc, g = a["goal_local"], m.model.goal
+        if loc["reached_t"] is not None:
+            assert abs(loc["reached_t"] - s["goal_reached_t"]) <= 0.3, (loc, s["goal_reached_t"])
+            assert sorted(loc["heard"]) == [j for j in range(1, 7) if j != k]
+        else:
+            assert a["mission_time_end"] <= s["goal_reached_t"] + 0.3, (loc, a["mission_time_end"])
+        assert loc["values"]["position_spread"] < g.position_spread and loc["values"]["velocity_spread"] < g.velocity_spread
+    met = [json.loads((tmp_path / "dec" / f"agent-{k}" / "agent.json").read_text())["goal_local"]["reached_t"]
+           for k in range(1, 7)]
+    assert any(t is not None for t in met), met   # (5 of 6 met it first when measured)
+
+
+def _descendants(pid: int) -> set:
+    """Process ids below ``pid`` (from /proc)."""
+    kids: dict = {}
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                ppid = int(Path(f"/proc/{d}/stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, ValueError, IndexError):
+                continue
+            kids.setdefault(ppid, set()).add(int(d))
+    out, todo = set(), [pid]
+    while todo:
+        for c in kids.get(todo.pop(), ()):
+            if c not in out:
+                out.add(c)
+                todo.append(c)
+    return out
+
+
+def _running(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+@pytest.mark.slow
+def test_ctrl_c_of_run_decentralized_lands_everyone(tmp_path):
+    import yaml
+
+    d = {"name": "flock3-dec", "law": "flocking", "dim": 2, "duration": 60.0,
+         "agents": {"count": 3, "input_bound": 1.0, "sensing_radius": 4.0,
+                    "initial": {"position": [[0, 0], [2.5, 0], [1.2, 2.0]], "velocity": [[0.3, 0], [0, 0.3], [0, 0]]}},
+         "hysteresis": 0.3, "flight": {"altitude": 2.5}}
+    mission = tmp_path / "flock3.yaml"
+    mission.write_text(yaml.safe_dump(d))
+    cfg = MockConfig(n_quads=3, spawn_enu=[(float(x), float(y), 0.0) for x, y in d["agents"]["initial"]["position"]],
+                     params={"COM_OF_LOSS_T": 1.0}, home=HOME, seed=3).with_free_ports()
+    fleet = MockFleet(cfg).start()
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "fleetctl", "run", str(mission), "--decentralized", "--out", str(out),
+           "--live", "plain", "--origin", ",".join(map(str, HOME)), "--wait", "60"]
+    for i in range(3):
+        cmd += ["--connect", f"udpin://127.0.0.1:{cfg.api_port(i)}"]
+    log = tmp_path / "cli.log"
+    kids: set = set()
+    with open(log, "w") as fh:
+        p = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=dict(os.environ, PYTHONUNBUFFERED="1"),
+                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        end = time.monotonic() + 240
+        while log.read_text().count("agent loop started") < 3:   # every agent flies the law
+            assert p.poll() is None, log.read_text()[-3000:]
+            assert time.monotonic() < end, log.read_text()[-3000:]
+            kids |= _descendants(p.pid)
+            time.sleep(0.2)
+        time.sleep(3.0)   # mid-flight
+        kids |= _descendants(p.pid)
+        assert all(fleet.truth(i)["mode"] == "OFFBOARD" and not fleet.truth(i)["landed"] for i in range(3))
+        assert len(kids) >= 4   # three agents and the radio
+        p.send_signal(signal.SIGINT)
+        rc = p.wait(120)
+        text = log.read_text()
+        assert rc == 130, text[-3000:]
+        assert "Traceback" not in text
+        # every vehicle on the ground and disarmed (the mock's truth), confirmed before the exit
+        tr = [fleet.truth(i) for i in range(3)]
+        assert all(t["landed"] and not t["armed"] for t in tr), [(t["mode"], t["armed"], t["landed"]) for t in tr]
+        s = json.loads((out / "summary.json").read_text())
+        assert s["exit"] == "interrupted" and s["ended_by"] is None, s["message"]
+        assert "interrupted" in s["message"]
+        # the agents fell silent as they landed after the stop: not lost vehicles, not lost edges
+        assert s["lost_vehicles"] == [] and s["edges_lost"] == 0, (s["lost_vehicles"], s["edges_lost"])
+        # each agent ended on the signal or on the stop broadcast sent with it, whichever came first
+        for a in s["agents"]:
+            assert a["exit"] == "interrupted" or (a["exit"] == "success" and a["ended_by"] == "stop"), a
+        for k in range(1, 4):
+            a = json.loads((out / f"agent-{k}" / "agent.json").read_text())
+            assert a["ticks"] > 40 and a["mission_time_end"] > 2.5, (k, a["ticks"])   # stopped mid-flight
+            ev = [e["what"] for e in a["events"]]
+            assert "landed and disarmed" in ev, (k, ev)
+        left = [k for k in kids if _running(k)]
+        assert not left, [Path(f"/proc/{k}/cmdline").read_bytes() for k in left]
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait(10)
+        for k in kids:
+            if _running(k):
+                os.kill(k, signal.SIGKILL)
         fleet.stop()
