@@ -64,9 +64,10 @@ def summarize(table: pa.Table, manifest: dict, worst: int = 5) -> dict:
     mpd = _col(table, "min_pair_distance")
     trials = _col(table, "trial")
     seeds = _col(table, "seed")
+    gcols = {g: _col(table, g) for g in gs}  # once: per row it made the report O(trials²)
     score = []
     for k in range(n):
-        fails = sum(1 for g in gs if _col(table, g)[k] is False) + (0 if ok[k] else 10)
+        fails = sum(1 for g in gs if gcols[g][k] is False) + (0 if ok[k] else 10)
         score.append((-fails, mpd[k] if mpd[k] is not None else -1.0, trials[k]))
     order = sorted(range(n), key=lambda k: score[k])[:worst]
     params_cols = [c for c in table.column_names if c.startswith("param.")]
@@ -76,7 +77,7 @@ def summarize(table: pa.Table, manifest: dict, worst: int = 5) -> dict:
              "min_pair_distance": mpd[k],
              "params": {c[6:]: table.column(c)[k].as_py() for c in params_cols}}
         for g in gs:
-            w[g] = _col(table, g)[k]
+            w[g] = gcols[g][k]
         worst_rows.append(w)
     ct = [x for x in _col(table, "convergence_time_s") if x is not None]
     goal = {}
