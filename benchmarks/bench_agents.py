@@ -70,7 +70,7 @@ def run_size(n: int, rate: float, duration: float, out: Path) -> dict:
     late = sum(int(a.get("late_setpoints") or 0) for a in ags)
     p99 = [a.get("tick_latency_ms_p99") for a in ags if a.get("tick_latency_ms_p99") is not None]
     ok = [a.get("exit") == "success" for a in ags]
-    row = {"n": n, "rate_hz": rate, "exit": res.exit, "agents_success": int(sum(ok)),
+    row = {"n": n, "rate_hz": rate, "exit": res.exit, "message": res.message, "agents_success": int(sum(ok)),
            "rate_min": rates[0] if rates else None, "rate_median": rates[len(rates) // 2] if rates else None,
            "late_setpoints": late, "tick_p99_ms_max": max(p99) if p99 else None,
            "cpu_per_agent_median": cpu[len(cpu) // 2] if cpu else None, "cpu_per_agent_max": cpu[-1] if cpu else None,
