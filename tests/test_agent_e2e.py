@@ -1,7 +1,8 @@
 """Decentralised flight end to end over real UDP: one ``fleetctl agent`` process per vehicle.
 
 * quickstart (7 agents, 20 s): ``run --decentralized`` (the mock and its radio as a subprocess,
-  the agents, the ground monitor) over a radio of 100 ms ± 20 ms latency and 20 % loss,
+  the agents, the ground monitor) with an ideal radio against ``run`` (same edges lost,
+  minimum separation within 0.2 m), and over a radio of 100 ms ± 20 ms latency and 20 % loss,
   against ``sim`` with its communication model set the same (the outcome the model predicts:
   clean finish, same edges lost, minimum separation within ``run``'s own gap to sim + 0.2 m)
   and against ``run`` (one
@@ -68,12 +69,21 @@ def test_quickstart_decentralized_matches_run(tmp_path):
     dec = run_decentralized(m, RunOptions(out=str(tmp_path / "dec"), duration=dur, live="off", wait_s=60),
                             network=LOSSY)
     ref = run_mission(m, RunOptions(out=str(tmp_path / "run"), duration=dur, live="off", figures=False, wait_s=60))
+    # the ideal link (no delay, no loss, unlimited range): the agents fly what `run` flies
+    ideal = run_decentralized(m, RunOptions(out=str(tmp_path / "ideal"), duration=dur, live="off", wait_s=60))
+    si = ideal.summary
+    assert ideal.exit == "success", si["message"]
+    assert si["network"]["latency_ms"] == 0.0 and si["network"]["loss"] == 0.0
+    assert abs(si["min_pair_distance"] - ref.summary["min_pair_distance"]) <= RUN_SEP_TOL_M, \
+        (si["min_pair_distance"], ref.summary["min_pair_distance"])
+    assert si["edges_lost"] == ref.summary["edges_lost"] and si["connected_throughout"]
     # sim's communication model with the same radio: the agents broadcast at the loop rate
     net = {f"network.{k}": v for k, v in LOSSY.items()}
     net["network.rate_hz"] = float(m.model.flight.rate_hz)
     sim = simulate(m.with_overrides(net), duration=dur, check=False).summary
     s, r = dec.summary, ref.summary
-    print(f"min separation: decentralised {s['min_pair_distance']:.3f} m, run {r['min_pair_distance']:.3f} m, "
+    print(f"min separation: decentralised {s['min_pair_distance']:.3f} m (ideal radio {si['min_pair_distance']:.3f}), "
+          f"run {r['min_pair_distance']:.3f} m, "
           f"sim (same radio) {sim['min_pair_distance']:.3f} m; edges lost {s['edges_lost']}/{r['edges_lost']}/"
           f"{sim['edges_lost']}")
     assert dec.exit == "success", s["message"]
