@@ -428,3 +428,19 @@ def test_sigint_given_back_as_found_when_cleanup_raises(monkeypatch, tmp_path, e
         assert (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)) == found
     finally:
         signal.signal(signal.SIGINT, prev)
+
+
+def test_run_decentralized_failure_still_writes_its_summary(tmp_path):
+    """The mock refuses to start (a bad mock argument): one error line, exit non-zero, and
+    summary.json is there with exit aborted and the reason (as `run` writes one)."""
+    import json
+
+    out = tmp_path / "o"
+    r = subprocess.run([sys.executable, "-m", "fleetctl", "run", "missions/flock_3.yaml", "--decentralized",
+                        "--live", "off", "--out", str(out), "--mock-arg", "--no-such-flag"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode != 0 and "Traceback" not in r.stderr, r.stderr
+    errs = [l for l in r.stderr.splitlines() if l.startswith("error:")]
+    assert len(errs) == 1, r.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert s["exit"] == "aborted" and s["message"], s["message"]

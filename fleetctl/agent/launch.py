@@ -46,7 +46,7 @@ import numpy as np
 
 from fleetctl.agent.flight import READY_FILE, check_agent_mission, network_of
 from fleetctl.agent.monitor import GroundMonitor
-from fleetctl.errors import LinkError, UsageError
+from fleetctl.errors import FleetctlError, LinkError, UsageError
 from fleetctl.jsonutil import json_safe
 from fleetctl.link.frames import GeoPoint
 from fleetctl.logs.tlog_reader import TlogReader
@@ -211,6 +211,7 @@ def _run_decentralized(mission, opts: RunOptions, interrupt: Interrupt, *, netwo
     procs: list = []
     exit, message, ended_by = None, "", None
     tlog = None
+    err = None
     view.start()
     try:
         base = free_udp_range(N + 1)
@@ -355,6 +356,11 @@ def _run_decentralized(mission, opts: RunOptions, interrupt: Interrupt, *, netwo
                 bad = [f"agent {a.k}: {(s or {}).get('message') or a.last_line()}"
                        for a, s, e in zip(procs, sums, exits) if e != "success"]
                 message = "; ".join(bad)
+    except BaseException as e:  # a failure (the mock exited, a port taken) or a bug: the summary still gets written
+        err = e
+        exit = "aborted"
+        message = "; ".join(x for x in (message, str(e) if isinstance(e, FleetctlError) else f"{type(e).__name__}: {e}")
+                            if x)
     finally:
         view.stop()
         if procs:
@@ -376,6 +382,8 @@ def _run_decentralized(mission, opts: RunOptions, interrupt: Interrupt, *, netwo
     summ = decentral_summary(mission, monitor, procs, exit=exit or "aborted", message=message, ended_by=ended_by,
                              wall_s=time.monotonic() - wall0, net=net, tlog_packets=n_packets)
     (out / "summary.json").write_text(json.dumps(json_safe(summ), indent=2, allow_nan=False))
+    if err is not None:
+        raise err
     return RunResult(exit or "aborted", EXIT_CODES[exit or "aborted"], summ, out, message)
 
 
