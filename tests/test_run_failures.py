@@ -106,6 +106,18 @@ class FlyingPeer(Peer):
         super().handle(m)
 
 
+TWO = {"name": "two", "law": "flocking", "dim": 2, "duration": 3, "agents": {
+    "count": 2, "input_bound": 1.0, "sensing_radius": 4.0,
+    "initial": {"position": [[0, 0], [3, 0]]}}, "flight": {"altitude": 2.5}}
+
+
+def fly_two(tmp_path, ports):
+    """``fleetctl run`` of the 2-vehicle mission TWO against two peers on ``ports``."""
+    m = write_mission(tmp_path, TWO)
+    return cli(m, "--connect", f"udpin://127.0.0.1:{ports[0]}", "--connect", f"udpin://127.0.0.1:{ports[1]}",
+               "--origin", ",".join(map(str, HOME)), "--live", "off", "--out", tmp_path / "o", "--wait", "10")
+
+
 class DisarmingPeer(FlyingPeer):
     """Accepts the take-off, then disarms on the ground with PX4's STATUSTEXT (as PX4 does when
     COM_DISARM_PRFLT runs out before the vehicle leaves the ground)."""
@@ -128,13 +140,8 @@ def test_vehicle_disarming_during_take_off_stops_at_once(tmp_path):
     for p in peers:
         p.start()
     try:
-        d = {"name": "two", "law": "flocking", "dim": 2, "duration": 3, "agents": {
-            "count": 2, "input_bound": 1.0, "sensing_radius": 4.0,
-            "initial": {"position": [[0, 0], [3, 0]]}}, "flight": {"altitude": 2.5}}
-        m = write_mission(tmp_path, d)
         t0 = time.monotonic()
-        r = cli(m, "--connect", f"udpin://127.0.0.1:{ports[0]}", "--connect", f"udpin://127.0.0.1:{ports[1]}",
-                "--origin", ",".join(map(str, HOME)), "--live", "off", "--out", tmp_path / "o", "--wait", "10")
+        r = fly_two(tmp_path, ports)
         took = time.monotonic() - t0
         assert r.returncode == 1, r.stderr
         line = one_error_line(r)
@@ -154,12 +161,7 @@ def test_offboard_rejected_lands_the_fleet(tmp_path):
     for p in peers:
         p.start()
     try:
-        d = {"name": "two", "law": "flocking", "dim": 2, "duration": 3, "agents": {
-            "count": 2, "input_bound": 1.0, "sensing_radius": 4.0,
-            "initial": {"position": [[0, 0], [3, 0]]}}, "flight": {"altitude": 2.5}}
-        m = write_mission(tmp_path, d)
-        r = cli(m, "--connect", f"udpin://127.0.0.1:{ports[0]}", "--connect", f"udpin://127.0.0.1:{ports[1]}",
-                "--origin", ",".join(map(str, HOME)), "--live", "off", "--out", tmp_path / "o", "--wait", "10")
+        r = fly_two(tmp_path, ports)
         assert r.returncode == 1, r.stderr
         line = one_error_line(r)
         assert "switch to OFFBOARD rejected: vehicle 2 (mode OFFBOARD TEMPORARILY_REJECTED)" in line
