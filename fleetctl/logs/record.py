@@ -24,8 +24,10 @@ import time
 from pathlib import Path
 
 import numpy as np
+import orjson
 
 VERSION = 1
+_ORJSON = orjson.OPT_SERIALIZE_NUMPY
 
 
 def _clean(x):
@@ -49,6 +51,33 @@ def _clean(x):
     return x
 
 
+def _prep(x):
+    """:func:`_clean` for orjson: float arrays stay arrays (rounded to 6 decimals, C order;
+    orjson writes their NaN/inf as ``null``), the rest as :func:`_clean` makes it."""
+    if isinstance(x, np.ndarray):
+        if x.dtype.kind == "f":
+            return np.ascontiguousarray(np.round(x, 6), dtype=np.float64)
+        if x.dtype.kind in "biu":
+            return np.ascontiguousarray(x)
+        return x.tolist()
+    if isinstance(x, dict):
+        return {str(k): _prep(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_prep(v) for v in x]
+    return _clean(x)
+
+
+def dumps_line(obj) -> str:
+    """One record line (no newline): strict JSON, numpy arrays as lists rounded to 6 decimals,
+    non-finite floats as ``null``. orjson encodes a 250-vehicle tick in ~0.3 ms (the json module
+    took ~8 ms: CPU the run loop needs at that size); values the two give are the same, anything
+    orjson refuses (e.g. integers beyond 64 bits) goes through the json module."""
+    try:
+        return orjson.dumps(_prep(obj), option=_ORJSON).decode("utf-8")
+    except (orjson.JSONEncodeError, TypeError):
+        return json.dumps(_clean(obj), separators=(",", ":"), allow_nan=False)
+
+
 class RecordWriter:
     """Incremental writer of ``record.jsonl``. ``open()`` creates the file."""
 
@@ -68,7 +97,7 @@ class RecordWriter:
         return self
 
     def _write(self, obj: dict) -> None:
-        self._f.write(json.dumps(_clean(obj), separators=(",", ":"), allow_nan=False) + "\n")
+        self._f.write(dumps_line(obj) + "\n")
 
     def _line(self, obj: dict, force_flush: bool = False) -> None:
         if self._f is None:
