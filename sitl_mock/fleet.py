@@ -309,7 +309,10 @@ class MockFleet:
         self.ap.arm_ned = self.origin.copy()
         hl, ho, ha = reproject(self.origin, self.home)
         self.home_lat, self.home_lon, self.home_alt = hl, ho, ha
-        self.streams = {"api": Streams(n, ONBOARD_RATES), "gcs": Streams(n, NORMAL_RATES)}
+        # each vehicle's boot offset (within 0.1 s: every stream of 10 Hz or more gets a random
+        # phase, none waits longer than 0.1 s for its first message), seeded
+        boot = np.random.default_rng([cfg.seed, 0xB007]).uniform(0.0, 0.1, n)
+        self.streams = {"api": Streams(n, ONBOARD_RATES, boot_s=boot), "gcs": Streams(n, NORMAL_RATES, boot_s=boot)}
         self.rng = np.random.default_rng(cfg.seed)
         key = cfg.signing_key
         self.links = {

@@ -229,3 +229,36 @@ def test_telemetry_noise_option_scatters_reported_position_only():
         sd = np.std(np.array(xs), axis=0)
         assert np.all((0.025 < sd) & (sd < 0.1))  # ~0.05 m as configured
         assert np.allclose(f.truth(0)["local_position_ned"][:2], 0.0)  # the vehicle itself is still
+
+
+def test_stream_phases_are_per_vehicle_and_survive_a_rate_change():
+    """PX4 starts each instance's streams at its boot, so a fleet's messages are not in step;
+    SET_MESSAGE_INTERVAL keeps a running stream's phase (next = last send + new interval) and
+    starts a stream that was off at once."""
+    from sitl_mock.endpoint.telemetry import ONBOARD_RATES, Streams
+
+    n = 200
+    boot = np.random.default_rng(3).uniform(0.0, 0.1, n)
+    st = Streams(n, ONBOARD_RATES, boot_s=boot)
+    lpn = 1.0 / ONBOARD_RATES["LOCAL_POSITION_NED"]
+    due = st.due["LOCAL_POSITION_NED"]
+    assert np.all((due >= 0) & (due < lpn))
+    # spread over the period (~30 % of the fleet in each 10 ms slot of the 33 ms), not all in one
+    counts = np.bincount((due // 0.01).astype(int))
+    assert counts.max() < 0.45 * n
+    # in step without boot offsets (the old behaviour, kept for a single vehicle's tests)
+    assert np.all(Streams(n, ONBOARD_RATES).due["LOCAL_POSITION_NED"] == 0.0)
+    # a running stream: its next message one new interval after its last one
+    t = 5.0
+    rows = st.due_rows("LOCAL_POSITION_NED", 0.2, np.ones(n, bool))
+    assert rows.size == n
+    last = st.due["LOCAL_POSITION_NED"][7] - lpn
+    st.set_interval(7, "LOCAL_POSITION_NED", 50_000, last + 0.01)  # 20 Hz
+    assert st.due["LOCAL_POSITION_NED"][7] == pytest.approx(last + 0.05)
+    # a new interval already overdue: at once
+    st.set_interval(8, "LOCAL_POSITION_NED", 1_000, t)
+    assert st.due["LOCAL_POSITION_NED"][8] == t
+    # a stream that was off starts at once when switched on
+    assert not np.isfinite(st.interval["HIL_STATE_QUATERNION"][9])
+    st.set_interval(9, "HIL_STATE_QUATERNION", 50_000, t)
+    assert st.due["HIL_STATE_QUATERNION"][9] == t

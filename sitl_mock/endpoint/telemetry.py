@@ -405,18 +405,28 @@ class Streams:
     """Per-vehicle stream schedule of one link kind.
 
     ``interval[name]`` (n,) seconds (inf = off), ``due[name]`` (n,) next sim time it is due.
+
+    Phases, as PX4's: each PX4 instance starts its streams when it boots, so a fleet's streams
+    are not in step (250 vehicles' LOCAL_POSITION_NED do not all leave in one 10 ms slot).
+    ``boot_s`` (n,) [s] is each vehicle's boot offset (default 0: all in step): stream k of
+    vehicle i is due at ``t0 + boot_s[i] mod interval``. SET_MESSAGE_INTERVAL keeps a running
+    stream's phase (PX4's MavlinkStream keeps its last send time: the next message leaves one
+    new interval after the last one, or at once if that is past) and starts a stream that was
+    off at once.
     """
 
-    def __init__(self, n: int, rates: dict[str, float], t0: float = 0.0):
+    def __init__(self, n: int, rates: dict[str, float], t0: float = 0.0, boot_s: np.ndarray | None = None):
         self.n = n
         self.default = dict(rates)
         self.interval: dict[str, np.ndarray] = {}
         self.due: dict[str, np.ndarray] = {}
+        boot = np.zeros(n) if boot_s is None else np.asarray(boot_s, float).reshape(n)
         for name in PRODUCERS:
             hz = rates.get(name, 0.0)
-            self.interval[name] = np.full(n, 1.0 / hz if hz > 0 else np.inf)
-            self.due[name] = np.full(n, t0)
-        self.next_any = {name: t0 for name in PRODUCERS}
+            iv = 1.0 / hz if hz > 0 else np.inf
+            self.interval[name] = np.full(n, iv)
+            self.due[name] = t0 + (np.mod(boot, iv) if np.isfinite(iv) else np.zeros(n))
+        self.next_any = {name: float(self.due[name].min()) if n else t0 for name in PRODUCERS}
 
     def set_interval(self, i: int, name: str, interval_us: float, t: float) -> None:
         """SET_MESSAGE_INTERVAL semantics: -1 off, 0 default rate, else the interval (µs)."""
@@ -427,9 +437,13 @@ class Streams:
             iv = 1.0 / hz if hz > 0 else np.inf
         else:
             iv = max(interval_us * 1e-6, 1e-3)
+        old = self.interval[name][i]
+        due = t
+        if np.isfinite(old) and np.isfinite(iv):  # running: keep the phase (last send + new interval)
+            due = max(t, self.due[name][i] - old + iv)
         self.interval[name][i] = iv
-        self.due[name][i] = t
-        self.next_any[name] = min(self.next_any[name], t)
+        self.due[name][i] = due
+        self.next_any[name] = min(self.next_any[name], due)
 
     def interval_us(self, i: int, name: str) -> int:
         iv = self.interval[name][i]
