@@ -70,6 +70,42 @@ def test_entrywise_steps_equal_the_textbook_matrix_forms():
     np.testing.assert_allclose(P3, (np.eye(4) - K @ H) @ P2, atol=1e-9)
 
 
+@pytest.mark.parametrize("seed", range(5))
+@pytest.mark.parametrize("model", ["tuned", "px4-default"])
+def test_compiled_filter_runs_what_the_numpy_reference_runs(seed, model):
+    """The fused numba kernel the loop runs (_kf_kernel.kf_step) against the numpy predict/update
+    pair over random flights: vehicles that start late, telemetry that repeats (no update),
+    goes stale past max_predict_s or is NaN, irregular ticks, commanded accelerations."""
+    rng = np.random.default_rng(seed)
+    n = 12
+    par = FilterParams(model=EstimateErrorModel.named(model))
+    fc, fr = KalmanStates(n, par, compiled=True), KalmanStates(n, par, compiled=False)
+    starts = rng.uniform(0.0, 1.0, n)
+    pos_t = np.full(n, -np.inf)
+    t = 0.0
+    for k in range(120):
+        t += rng.uniform(0.01, 0.12)
+        fresh = (rng.random(n) < 0.7) & (t >= starts)
+        pos_t = np.where(fresh, t - rng.uniform(0.0, 0.03, n), pos_t)
+        if k == 60:
+            pos_t[:3] = t - 2.0                      # stale: older than max_predict_s
+        p3, v3 = rng.normal(size=(n, 3)) * 5.0, rng.normal(size=(n, 3))
+        p3[~np.isfinite(pos_t)] = np.nan
+        if k % 17 == 0:
+            v3[rng.integers(n)] = np.nan
+        sn = Snapshot(p3, v3, np.full(n, t), pos_t.copy(), np.full(n, t))
+        oc, orf = fc.estimate(sn, t), fr.estimate(sn, t)
+        np.testing.assert_allclose(oc.p3, orf.p3, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(oc.v3, orf.v3, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(oc.sigma_p3, orf.sigma_p3, rtol=1e-9, atol=1e-9)
+        a = rng.normal(size=(n, 3))
+        fc.commanded(np.arange(n), a, t)
+        fr.commanded(np.arange(n), a, t)
+    np.testing.assert_allclose(fc.P, fr.P, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(fc.x, fr.x, rtol=1e-9, atol=1e-9)
+    assert np.isfinite(fc.t).sum() == n
+
+
 def test_steps_are_pure_and_shapes_are_per_vehicle_and_axis():
     rng = np.random.default_rng(0)
     p = FilterParams()

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from fleetctl.link import frames
+from fleetctl.runtime._kf_kernel import kf_step
 
 
 @dataclass(frozen=True, eq=False)
@@ -69,6 +70,9 @@ class Snapshot:
         return self.v3 if self.v3_raw is None else self.v3_raw
 
 
+_NAN7 = (float("nan"),) * 7
+
+
 class TelemetryStates:
     """Fleet states from the link's telemetry of ``keys``; ``origin_enu`` (N, 3) [m] is each
     vehicle's local origin in the mission frame, ``ref`` the mission frame's geodetic origin
@@ -90,22 +94,18 @@ class TelemetryStates:
         n = len(self.keys)
         vs = self.link.vehicles
         tels = [vs[k] for k in self.keys]
-        # one conversion per array (not n row assignments: 250 vehicles cost ~1 ms that way)
-        pos = np.array([t.pos_ned for t in tels], dtype=float).reshape(n, 3)
-        vel = np.array([t.vel_ned for t in tels], dtype=float).reshape(n, 3)
-        hb = np.fromiter([t.heartbeat_t for t in tels], float, n)
-        pt = np.fromiter([t.pos_t for t in tels], float, n)
-        rx = np.fromiter([t.last_rx_t for t in tels], float, n)
+        # one conversion for the fleet (not n row assignments: per-row numpy writes cost
+        # ~1 ms at 250 vehicles): position, velocity and the three times in one (n, 9) array
+        rows = np.array([(*t.pos_ned, *t.vel_ned, t.heartbeat_t, t.pos_t, t.last_rx_t) for t in tels],
+                        dtype=float).reshape(n, 9)
+        pos, vel = rows[:, 0:3].copy(), rows[:, 3:6].copy()
+        hb, pt, rx = rows[:, 6].copy(), rows[:, 7].copy(), rows[:, 8].copy()
         truth = None
         if self.ref is not None:
-            for i, t in enumerate(tels):
-                g = getattr(t, "truth_geo", None)
-                if g is not None:
-                    if truth is None:
-                        truth = np.full((n, 7), np.nan)
-                    truth[i, :3] = g
-                    truth[i, 3:6] = t.truth_vel_ned
-                    truth[i, 6] = t.truth_t
+            geo = [getattr(t, "truth_geo", None) for t in tels]
+            if any(g is not None for g in geo):
+                truth = np.array([(*g, *t.truth_vel_ned, t.truth_t) if g is not None else _NAN7
+                                  for g, t in zip(geo, tels)], dtype=float).reshape(n, 7)
         p3_true = v3_true = None
         if truth is not None:
             p3_true = frames.geo_to_mission(self.ref, truth[:, 0], truth[:, 1], truth[:, 2])
@@ -313,8 +313,9 @@ class KalmanStates:
     passed in. Vehicles without valid telemetry yet pass through raw.
     """
 
-    def __init__(self, n: int, params: FilterParams = FilterParams()):
+    def __init__(self, n: int, params: FilterParams = FilterParams(), compiled: bool = True):
         self.params = params
+        self.compiled = compiled  # the fused numba kernel (_kf_kernel.kf_step); False: the numpy reference
         self.x = np.zeros((n, 3, 4))
         self.P = np.zeros((n, 3, 4, 4))
         self.t = np.full(n, np.nan)          # (N,) time of the filter state [s]; NaN: not started
@@ -340,15 +341,28 @@ class KalmanStates:
         new = ok & (snap.pos_t > self.meas_t)
         age = np.clip(now - snap.pos_t, 0.0, par.max_predict_s)
         zp_now = zp + zv * np.where(np.isfinite(age), age, 0.0)[:, None]
-        start = new & ~np.isfinite(self.t)
-        run = np.nonzero(np.isfinite(self.t))[0]
-        if run.size:
-            dt = np.clip(now - self.t[run], 0.0, par.max_predict_s)
-            self.x[run], self.P[run] = kf_predict(self.x[run], self.P[run], self.a[run], dt, par)
-            self.t[run] = np.maximum(self.t[run], now)
-        upd = np.nonzero(new & np.isfinite(self.t))[0]
-        if upd.size:
-            self.x[upd], self.P[upd] = kf_update(self.x[upd], self.P[upd], zp_now[upd], zv[upd])
+        running = np.isfinite(self.t)
+        start = new & ~running
+        if self.compiled:
+            # the fused kernel: predict every running filter, update those with new telemetry
+            dt = np.clip(now - np.where(running, self.t, now), 0.0, par.max_predict_s)
+            m = par.model
+            # contiguous float64 / bool arguments: one compiled signature (a strided view
+            # would make numba compile another, ~1 s, on the first tick)
+            kf_step(self.x, self.P, self.a, dt, running, new & running, np.ascontiguousarray(zp_now, float),
+                    np.ascontiguousarray(zv, float),
+                    np.asarray(m.pos_tau, float), np.asarray(m.vel_tau, float), np.asarray(m.pos_sigma, float),
+                    np.asarray(m.vel_sigma, float), np.asarray(par.accel_noise, float))
+            self.t[running] = np.maximum(self.t[running], now)
+        else:
+            run = np.nonzero(running)[0]
+            if run.size:
+                dt = np.clip(now - self.t[run], 0.0, par.max_predict_s)
+                self.x[run], self.P[run] = kf_predict(self.x[run], self.P[run], self.a[run], dt, par)
+                self.t[run] = np.maximum(self.t[run], now)
+            upd = np.nonzero(new & np.isfinite(self.t))[0]
+            if upd.size:
+                self.x[upd], self.P[upd] = kf_update(self.x[upd], self.P[upd], zp_now[upd], zv[upd])
         if start.any():
             i = np.nonzero(start)[0]
             self.x[i], self.P[i] = kf_initial(zp_now[i], zv[i], par.model)
@@ -388,8 +402,9 @@ class LinkSetpoints:
         self.keys = tuple(keys)
         self.origin_enu = origin_enu
 
-    def send(self, idx, *, pos3=None, vel3=None, acc3=None) -> None:
+    def send(self, idx, *, pos3=None, vel3=None, acc3=None) -> float | None:
+        """Returns the link's ``time.perf_counter()`` of the last packet out (None: unknown)."""
         keys = [self.keys[i] for i in idx]
-        self.link.send_setpoints(keys, pos=None if pos3 is None else frames.mission_to_local(pos3, self.origin_enu[idx]),
+        return self.link.send_setpoints(keys, pos=None if pos3 is None else frames.mission_to_local(pos3, self.origin_enu[idx]),
                                  vel=None if vel3 is None else frames.enu_to_ned(vel3),
                                  acc=None if acc3 is None else frames.enu_to_ned(acc3))
