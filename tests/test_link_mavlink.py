@@ -384,6 +384,54 @@ def test_fast_path_multi_packet_datagrams_loss_and_crc(udp_ports, tmp_path):
     assert types.count("LOCAL_POSITION_NED") == 1 and "HIGHRES_IMU" in types and "COMMAND_ACK" in types
 
 
+def test_a_drain_budget_leaves_the_rest_queued_and_nothing_is_lost(udp_ports):
+    """drain(budget_s) over many real sockets with a burst waiting on each: it stops after about
+    its budget (a drain without one reads everything), the rest stays in the sockets and the
+    next pump reads it; every packet is counted once, in order, none lost. Successive budgeted
+    drains start at different sockets (no vehicle is always the one left waiting)."""
+    n, per = 40, 30
+    ports = udp_ports(n)
+    link = MavlinkFleetLink([f"udpin://127.0.0.1:{p}" for p in ports]).open()
+    senders = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(n)]
+    mavs = [mavlink.MAVLink(None, srcSystem=1 + i, srcComponent=1) for i in range(n)]
+
+    def pk(i, msg):
+        b = msg.pack(mavs[i])
+        mavs[i].seq = (mavs[i].seq + 1) % 256
+        return b
+
+    try:
+        for i in range(n):
+            senders[i].sendto(pk(i, mavs[i].heartbeat_encode(2, 12, 1, 0, 3)), ("127.0.0.1", ports[i]))
+        assert link.wait_for(lambda: len(link.vehicles) == n, 3.0)
+        first_served = []
+        for rnd in range(3):
+            for k in range(per):
+                for i in range(n):
+                    senders[i].sendto(pk(i, mavs[i].local_position_ned_encode(1000 * rnd + k, float(k), 0, 0, 0, 0, 0)),
+                                      ("127.0.0.1", ports[i]))
+            time.sleep(0.05)
+            before = {key: t.rx_packets for key, t in link.vehicles.items()}
+            t0 = time.perf_counter()
+            link.drain(budget_s=0.0005)
+            took = time.perf_counter() - t0
+            served = [key for key, t in link.vehicles.items() if t.rx_packets > before[key]]
+            assert 0 < len(served) < n, "a 0.5 ms budget should cut a 1,200-packet drain short"
+            assert took < 0.05
+            first_served.append(frozenset(served))
+            link.drain()  # no budget: everything left
+            for key, t in link.vehicles.items():
+                assert t.rx_packets == 1 + per * (rnd + 1), (key, t.rx_packets)
+                assert t.rx_lost == 0
+                assert t.pos_ned[0] == float(per - 1)  # the newest sample won
+        assert link.drain_cut >= 3
+        assert len(set(first_served)) > 1  # the rotation: not the same vehicles served first each time
+    finally:
+        link.close()
+        for s_ in senders:
+            s_.close()
+
+
 def test_packed_setpoints_are_pymavlink_bytes():
     from fleetctl.link.mavlink import pack_sptln
 
@@ -399,6 +447,34 @@ def test_packed_setpoints_are_pymavlink_bytes():
         a.seq = (a.seq + 1) % 256
         assert pack_sptln(b, k * 7, row, mask, 1 + k % 250, 1) == ref
 
+
+
+def test_fleet_packed_setpoints_are_pymavlink_bytes():
+    """pack_sptln_many (the fleet at once) = pymavlink's packets, sequence numbers included,
+    also when several vehicles share one sender (consecutive sequence numbers)."""
+    from fleetctl.link.mavlink import pack_sptln_many
+
+    rng = np.random.default_rng(2)
+    for trial in range(10):
+        n = int(rng.integers(1, 40))
+        shared = trial % 2 == 1
+        ref_m = [mavlink.MAVLink(None, srcSystem=245, srcComponent=190) for _ in range(1 if shared else n)]
+        our_m = [mavlink.MAVLink(None, srcSystem=245, srcComponent=190) for _ in range(1 if shared else n)]
+        for q, (a, b) in enumerate(zip(ref_m, our_m)):
+            a.seq = b.seq = (q * 37 + trial * 11) % 256
+        vals = rng.normal(size=(n, 10)) * 20.0
+        vals[::3, 6:] = 0.0
+        masks = rng.integers(0, 4096, n)
+        tsys = rng.integers(1, 255, n)
+        ref = []
+        for i in range(n):
+            a = ref_m[0 if shared else i]
+            ref.append(a.set_position_target_local_ned_encode(trial, int(tsys[i]), 1, 1, int(masks[i]),
+                                                              *vals[i].tolist(), 0.0).pack(a))
+            a.seq = (a.seq + 1) % 256
+        got = pack_sptln_many([our_m[0 if shared else i] for i in range(n)], trial, vals, masks, tsys, [1] * n)
+        assert got == ref
+        assert [m.seq for m in our_m] == [m.seq for m in ref_m]
 
 def test_serial_link_over_a_pty():
     """A vehicle on a serial port (pseudo-terminal pair): same link, stream parsing."""

@@ -104,7 +104,7 @@ class FakeLink:
                 self._next_stream = self.clock.t + self.stream_period
                 self.streamer()
 
-    def drain(self):
+    def drain(self, budget_s=None):
         pass
 
     def send_setpoints(self, keys, *, pos=None, vel=None, acc=None, yaw=None):

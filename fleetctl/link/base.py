@@ -177,8 +177,9 @@ class FleetLink(Protocol):
     def pump(self, timeout: float = 0.0) -> None:
         """Receive and process for ``timeout`` seconds; run heartbeats and ``streamer`` when due."""
 
-    def drain(self) -> None:
-        """Process everything already received, without blocking."""
+    def drain(self, budget_s: float | None = None) -> None:
+        """Process what is already received, without blocking; with ``budget_s`` [s] stop after
+        about that much wall time (the rest stays queued for the next pump)."""
 
     def wait_for(self, cond: Callable[[], bool], timeout: float, poll: float = 0.02) -> bool:
         """Pump until ``cond()`` or ``timeout``; returns ``cond()``."""
@@ -214,5 +215,6 @@ class FleetLink(Protocol):
     def request_message(self, keys, msg_id: int) -> dict:
         """Ask each vehicle to send ``msg_id`` once; ``{key: result}``."""
 
-    def send_setpoints(self, keys, *, pos=None, vel=None, acc=None, yaw=None) -> None:
-        """Local-NED setpoints (N, 3) aligned with ``keys`` (NaN or None: axis ignored)."""
+    def send_setpoints(self, keys, *, pos=None, vel=None, acc=None, yaw=None) -> float | None:
+        """Local-NED setpoints (N, 3) aligned with ``keys`` (NaN or None: axis ignored); returns
+        the ``time.perf_counter()`` at which the last one left, or None."""

@@ -235,6 +235,8 @@ class MavlinkFleetLink:
         self._link_keys: dict[int, list] = {}  # link index -> its vehicles' keys
         self._t0 = time.monotonic()
         self.rx_bytes = 0
+        self._rr = 0          # rotation of ready sockets when a deadline or budget cuts a pass short
+        self.drain_cut = 0    # passes a deadline or budget cut short (their rest waited in the sockets)
         self.tx_packets = 0
         self.bad_signature = 0
         self.mirrors = MirrorSet(list(mirrors))
@@ -362,10 +364,19 @@ class MavlinkFleetLink:
         self._next_hb = max(self._next_hb + due * step, now + 0.5 * step)
 
     # ---------------------------------------------------------------- receiving
-    def pump(self, timeout: float = 0.0) -> None:
+    def pump(self, timeout: float = 0.0, budget_s: float | None = None) -> None:
         """Receive and process for up to ``timeout`` seconds (wall); run heartbeats and the
-        setpoint streamer when due. Returns at the deadline (never early if timeout > 0)."""
-        deadline = time.monotonic() + max(0.0, timeout)
+        setpoint streamer when due. Returns at the deadline (never early if timeout > 0).
+
+        A wait (timeout > 0) stops processing ready sockets at its deadline; ``drain(budget_s)``
+        (timeout 0) after ``budget_s``: what is left stays queued in the sockets (their data is
+        not lost, the next pump reads it), so a burst of telemetry that arrives just before a
+        control tick cannot hold the tick's setpoints back by the time it takes to parse it.
+        Ready sockets are taken in a rotating order, so a budget that cuts a drain short cuts
+        a different vehicle's socket each time."""
+        t_start = time.monotonic()
+        deadline = t_start + max(0.0, timeout)
+        stop_at = deadline if timeout > 0 else (None if budget_s is None else t_start + budget_s)
         sel = self._sel
         if sel is None:  # closed (or never opened): nothing to receive, as select on no socket
             time.sleep(max(0.0, timeout))
@@ -391,7 +402,14 @@ class MavlinkFleetLink:
                 ready = sel.select(max(0.0, wait))
             except InterruptedError:  # pragma: no cover - signals
                 ready = []
-            for key, _ in ready:
+            if stop_at is not None and len(ready) > 1:
+                r = self._rr % len(ready)
+                ready = ready[r:] + ready[:r]
+            for n_done, (key, _) in enumerate(ready):
+                if stop_at is not None and n_done and time.monotonic() >= stop_at:
+                    self._rr += n_done
+                    self.drain_cut += 1
+                    break
                 lk = key.data
                 if type(lk) is _Link:
                     self._drain(lk)
@@ -402,9 +420,10 @@ class MavlinkFleetLink:
             if time.monotonic() >= deadline:
                 return
 
-    def drain(self) -> None:
-        """Process everything already waiting, without blocking."""
-        self.pump(0.0)
+    def drain(self, budget_s: float | None = None) -> None:
+        """Process what is already waiting, without blocking; with ``budget_s`` [s] for about
+        that long at most (see :meth:`pump`)."""
+        self.pump(0.0, budget_s)
 
     def _drain(self, lk: _Link) -> None:
         chunks = lk.transport.recv()
@@ -833,7 +852,7 @@ class MavlinkFleetLink:
         return self.command(keys, CMD_REQUEST_MESSAGE, (msg_id,), retries=1, timeout=0.3)
 
     # ---------------------------------------------------------------- setpoints
-    def send_setpoints(self, keys: list[VehicleKey], *, pos=None, vel=None, acc=None, yaw=None) -> None:
+    def send_setpoints(self, keys: list[VehicleKey], *, pos=None, vel=None, acc=None, yaw=None) -> float | None:
         """SET_POSITION_TARGET_LOCAL_NED to each vehicle in its own local frame (NED).
 
         ``pos``, ``vel``, ``acc``: (N, 3) arrays aligned with ``keys`` or None (ignored axes);
@@ -843,7 +862,9 @@ class MavlinkFleetLink:
 
         Unsigned links: packets are built with one struct call per vehicle (the masks and
         values for all vehicles are computed with numpy), byte-for-byte what pymavlink packs
-        (tested); signed links go through pymavlink.
+        (tested); signed links go through pymavlink. Returns the ``time.perf_counter()`` at which
+        the last packet left (the bookkeeping after it, counters and the tlog, is not the
+        vehicles' wait), None when there was nothing to send.
         """
         n = len(keys)
         if n == 0:
@@ -866,27 +887,33 @@ class MavlinkFleetLink:
             y = np.asarray(yaw, dtype=float).reshape(n)
             mask[np.isnan(y)] |= _IGN_YAW
             vals[:, 9] = np.where(np.isnan(y), 0.0, y)
-        rows = vals.tolist()
-        masks = mask.tolist()
         vs = self.vehicles
         mir = self._mir
         links = self.links
         if self.signing_key is not None or not self.fast:
+            rows = vals.tolist()
+            masks = mask.tolist()
             for i in range(n):
                 k = keys[i]
                 lk = links[k.link]
                 msg = lk.mav.set_position_target_local_ned_encode(
                     tbm, k.sysid, vs[k].compid, mavlink.MAV_FRAME_LOCAL_NED, masks[i], *rows[i], 0.0)
                 self.send_to(k, msg)
-            return
-        # fast path: pack, send, and log the tick's packets in one write per network's tlog
+            return time.perf_counter()
+        # fast path: pack the fleet's packets at once, send them, then count and log them (one
+        # write per network's tlog)
+        tels = [vs[k] for k in keys]
+        lks = [links[k.link] for k in keys]
+        bufs = pack_sptln_many([lk.mav for lk in lks], tbm, vals, mask, [k.sysid for k in keys],
+                               [t.compid for t in tels])
+        for lk, t, buf in zip(lks, tels, bufs):  # the packets out first, the bookkeeping after
+            lk.transport.send(buf, t.addr)
+        t_out = time.perf_counter()
         logged: dict = {}
         for i in range(n):
-            k = keys[i]
-            t = vs[k]
-            lk = links[k.link]
-            buf = pack_sptln(lk.mav, tbm, rows[i], masks[i], k.sysid, t.compid)
-            lk.transport.send(buf, t.addr)
+            t = tels[i]
+            lk = lks[i]
+            buf = bufs[i]
             t.tx_packets += 1
             if lk.tlog is not None:
                 lg = logged.get(lk.net)
@@ -894,12 +921,13 @@ class MavlinkFleetLink:
                     lg = logged[lk.net] = (lk.tlog, [])
                 lg[1].append(buf)
             if mir is not None:
-                mir.put(k.link, buf)
+                mir.put(keys[i].link, buf)
         self.tx_packets += n
         if logged:
             t_wall = time.time()
             for tlog, bufs in logged.values():
                 tlog.write_many(bufs, t_wall)
+        return t_out
 
 
 _SPTLN = mavlink.MAVLink_set_position_target_local_ned_message
@@ -925,6 +953,50 @@ def pack_sptln(mav, time_boot_ms: int, row, type_mask: int, target_system: int, 
     mav.seq = (mav.seq + 1) % 256
     crc = _crc(hdr[1:] + payload + _SPTLN_EXTRA)
     return hdr + payload + bytes((crc & 0xFF, crc >> 8))
+
+
+#: one whole SET_POSITION_TARGET_LOCAL_NED packet (MAVLink 2, unsigned), wire layout
+_SPTLN_DT = np.dtype([("magic", "u1"), ("len", "u1"), ("incompat", "u1"), ("compat", "u1"), ("seq", "u1"),
+                      ("sysid", "u1"), ("compid", "u1"), ("msgid", "u1", (3,)), ("time_boot_ms", "<u4"),
+                      ("f", "<f4", (11,)), ("type_mask", "<u2"), ("target_system", "u1"),
+                      ("target_component", "u1"), ("frame", "u1"), ("crc", "<u2")])
+assert _SPTLN_DT.itemsize == 65 and _SPTLN_STRUCT.size == 53
+
+
+def pack_sptln_many(mavs, time_boot_ms: int, vals: np.ndarray, masks, target_system, target_component) -> list:
+    """:func:`pack_sptln` for n vehicles at once: the same bytes (tested), built as one numpy
+    record array (~1 µs a packet instead of ~4). ``mavs`` (n,) the senders' pymavlink
+    identities (each sequence advanced by one per packet, in order, so vehicles sharing a
+    link number theirs consecutively); ``vals`` (n, 10) as ``row``; ``masks``,
+    ``target_system``, ``target_component`` (n,). The frame is LOCAL_NED (1), the payload's
+    last byte, so MAVLink 2's trailing-zero truncation never applies."""
+    n = len(mavs)
+    a = np.zeros(n, dtype=_SPTLN_DT)
+    seq = np.empty(n, dtype=np.int64)
+    for i, m in enumerate(mavs):
+        seq[i] = m.seq
+        m.seq = (m.seq + 1) % 256
+    a["magic"] = 0xFD
+    a["len"] = 53
+    a["seq"] = seq
+    a["sysid"] = [m.srcSystem for m in mavs]
+    a["compid"] = [m.srcComponent for m in mavs]
+    a["msgid"][:, 0] = 84
+    a["time_boot_ms"] = time_boot_ms
+    a["f"][:, :10] = np.asarray(vals, dtype=float).reshape(n, 10)
+    a["type_mask"] = masks
+    a["target_system"] = target_system
+    a["target_component"] = target_component
+    a["frame"] = mavlink.MAV_FRAME_LOCAL_NED
+    raw = a.tobytes()
+    crc = np.empty(n, dtype=np.uint16)
+    extra = _SPTLN_EXTRA
+    for i in range(n):
+        o = 65 * i
+        crc[i] = _MCRF(extra, _MCRF(raw[o + 1:o + 63], 0xFFFF))
+    a["crc"] = crc
+    raw = a.tobytes()
+    return [raw[65 * i:65 * i + 65] for i in range(n)]
 
 
 _HB_PAYLOAD = mavlink.MAVLink_heartbeat_message.unpacker.pack(

@@ -60,23 +60,37 @@ class ActiveLaw:
         self.monitor, self.energy = theorem_monitor(ctrl, mission, monitor_params)
         self.topo = topo
         self.new_graph = True
+        self._pending = None  # the last step's statistics, until observe()
 
-    def step(self, state: FleetState, stats: FleetStats):
-        """One evaluation: (u (n, dim) [N] after the last guard, leader state or None). Feeds
-        ``stats`` the topology in force (the first one of this law as a new graph; at a switch
-        also the energy at ``state`` under the topology that was in force until now, which
-        closes its interval) and the inputs before the guard."""
+    def step(self, state: FleetState, stats: FleetStats | None = None):
+        """One evaluation: (u (n, dim) [N] after the last guard, leader state or None).
+
+        The statistics of the evaluation (the topology in force: the first one of this law as a
+        new graph; at a switch also the energy at ``state`` under the topology that was in force
+        until now, which closes its interval; the inputs before the guard) go to ``stats`` at
+        once, or, with ``stats`` None, wait for :meth:`observe` (the run loop calls it after the
+        tick's setpoints are out: at 250 agents they cost ~0.4 ms the vehicles need not wait)."""
         ctrl = self.ctrl
         old = self.topo
         topo = ctrl.update_topology(old, state)
         leader = ctrl.leader(state.t)
+        self.topo = topo
+        u_law = np.asarray(ctrl.inputs(state, topo, leader), float)
+        u, clamped = last_guard(u_law, self.bounds)
+        self._pending = (state, old, topo, leader, u_law, clamped)
+        if stats is not None:
+            self.observe(stats)
+        return u, leader
+
+    def observe(self, stats: FleetStats) -> None:
+        """Feed ``stats`` the last :meth:`step`'s topology, switch energy and inputs (once)."""
+        pending, self._pending = self._pending, None
+        if pending is None:
+            return
+        state, old, topo, leader, u_law, clamped = pending
         if self.new_graph:
             stats.observe_graph(topo.neighbours)
             self.new_graph = False
         elif topo is not old and stats.observe_topology(topo.neighbours):
-            stats.observe_energy_before_switch(float(ctrl.energy(state, old, leader)))
-        self.topo = topo
-        u_law = np.asarray(ctrl.inputs(state, topo, leader), float)
-        u, clamped = last_guard(u_law, self.bounds)
+            stats.observe_energy_before_switch(float(self.ctrl.energy(state, old, leader)))
         stats.observe_inputs(u_law, self.bounds, clamped)
-        return u, leader

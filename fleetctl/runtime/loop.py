@@ -56,6 +56,10 @@ class LoopParams:
             pairs that sit exactly at the sensing radius) [m].
         gc_freeze: move everything allocated before the loop out of the garbage collector's
             view (``gc.freeze``), so collections during the loop only scan young objects.
+        drain_budget_periods: the tick's drain (telemetry that arrived since the wait ended)
+            takes at most this many periods (1 ms at 20 Hz); what a burst leaves is read by the
+            wait right after the tick, and the tick flies on each vehicle's newest sample read
+            so far, brought to ``now`` by the state filter (its age is recorded).
     """
 
     rate_hz: float
@@ -66,6 +70,7 @@ class LoopParams:
     min_wait_periods: float = 0.2
     formed_up_tol_m: float = 0.5
     gc_freeze: bool = True
+    drain_budget_periods: float = 0.02
 
     @classmethod
     def from_context(cls, ctx: FlightContext) -> "LoopParams":
@@ -231,6 +236,7 @@ class OuterLoop:
         log.phase = "flying"
         shaper = self._start()
         period = 1.0 / P.rate_hz
+        budget = P.drain_budget_periods * period
         link.streamer = None
         if P.gc_freeze:
             # everything allocated so far (modules, mission, controller) leaves the garbage
@@ -250,7 +256,7 @@ class OuterLoop:
                 link.pump(clock.wall_timeout(wait))
             check_mock(ctx.mock)
             w0 = time.perf_counter()
-            link.drain()
+            link.drain(budget)
             w_dr = time.perf_counter() - w0
             self.phases.add("drain", w_dr)
             now = clock.now()
@@ -296,13 +302,13 @@ class OuterLoop:
         w1 = time.perf_counter()
         ph.add("state", w1 - w0 - w_dr)
         # the law
-        u, leader = law.step(state, stats)
+        u, leader = law.step(state)
         w2 = time.perf_counter()
         ph.add("law", w2 - w1)
         # setpoints
         acc = u / law.mass[:, None]
         sp = shaper.shape(idx, acc, v, snap.p3, snap.v3, dt, v3_telemetry=snap.v3_raw)
-        ctx.sink.send(idx, vel3=sp.vel3, acc3=sp.acc3)
+        t_out = ctx.sink.send(idx, vel3=sp.vel3, acc3=sp.acc3)
         a_prev[idx] = acc
         sent = ctx.clock.now()
         self.filter.commanded(idx, frames.lift(acc, dim, 0.0) if sp.expected is None else sp.expected, sent)
@@ -312,8 +318,11 @@ class OuterLoop:
             log.event("setpoint stream gap", detail=f"{gap:.2f} s between setpoints", show=False)
         w4 = time.perf_counter()
         ph.add("send", w4 - w2)
-        self.times.latency.append(w4 - w0)  # tick latency: wake-up -> last setpoint sent
+        # tick latency: wake-up -> last setpoint sent (the sink's time of its last packet out
+        # when it knows it: its counters and logs after that are not the vehicles' wait)
+        self.times.latency.append((t_out if isinstance(t_out, float) and w2 <= t_out <= w4 else w4) - w0)
         self.times.period.append(dt)
+        law.observe(stats)  # the law's statistics, now that the vehicles have their setpoints
         # monitors of the theorem invariants and of physical separation (policies act below)
         topo = law.topo
         breaches = law.monitor.update(state, topo, u)
