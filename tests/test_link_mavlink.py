@@ -386,8 +386,8 @@ def test_fast_path_multi_packet_datagrams_loss_and_crc(udp_ports, tmp_path):
 
 def test_a_drain_budget_leaves_the_rest_queued_and_nothing_is_lost(udp_ports):
     """drain(budget_s) over many real sockets with a burst waiting on each: it stops after about
-    its budget (a drain without one reads everything), the rest stays in the sockets and the
-    next pump reads it; every packet is counted once, in order, none lost. Successive budgeted
+    its budget (a drain without one, or a wait however short, reads everything), the rest stays in
+    the sockets and the next pump reads it; every packet is counted once, in order, none lost. Successive budgeted
     drains start at different sockets (no vehicle is always the one left waiting)."""
     n, per = 40, 30
     ports = udp_ports(n)
@@ -419,7 +419,10 @@ def test_a_drain_budget_leaves_the_rest_queued_and_nothing_is_lost(udp_ports):
             assert 0 < len(served) < n, "a 0.5 ms budget should cut a 1,200-packet drain short"
             assert took < 0.05
             first_served.append(frozenset(served))
-            link.drain()  # no budget: everything left
+            if rnd % 2:
+                link.drain()  # no budget: everything left
+            else:
+                link.pump(1e-4)  # a wait reads everything ready, also past its (tiny) deadline
             for key, t in link.vehicles.items():
                 assert t.rx_packets == 1 + per * (rnd + 1), (key, t.rx_packets)
                 assert t.rx_lost == 0

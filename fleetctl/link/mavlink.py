@@ -368,15 +368,17 @@ class MavlinkFleetLink:
         """Receive and process for up to ``timeout`` seconds (wall); run heartbeats and the
         setpoint streamer when due. Returns at the deadline (never early if timeout > 0).
 
-        A wait (timeout > 0) stops processing ready sockets at its deadline; ``drain(budget_s)``
-        (timeout 0) after ``budget_s``: what is left stays queued in the sockets (their data is
-        not lost, the next pump reads it), so a burst of telemetry that arrives just before a
-        control tick cannot hold the tick's setpoints back by the time it takes to parse it.
-        Ready sockets are taken in a rotating order, so a budget that cuts a drain short cuts
-        a different vehicle's socket each time."""
+        ``drain(budget_s)`` (timeout 0) stops processing ready sockets after ``budget_s``: what
+        is left stays queued in the sockets (not lost: the next pump reads it), so a burst of
+        telemetry that arrives just before a control tick cannot hold the tick's setpoints back
+        by the time it takes to parse it. Ready sockets are then taken in a rotating order, so
+        a budget that cuts a drain short cuts a different vehicle's socket each time. A wait
+        (timeout > 0) reads everything ready before it returns, also past its deadline: a
+        fleet that sends more than the link parses in real time (500 vehicles during preflight)
+        must not pile up in the sockets until the kernel drops packets (command acks with them)."""
         t_start = time.monotonic()
         deadline = t_start + max(0.0, timeout)
-        stop_at = deadline if timeout > 0 else (None if budget_s is None else t_start + budget_s)
+        stop_at = None if (timeout > 0 or budget_s is None) else t_start + budget_s
         sel = self._sel
         if sel is None:  # closed (or never opened): nothing to receive, as select on no socket
             time.sleep(max(0.0, timeout))
