@@ -188,3 +188,27 @@ def test_tune_allocator_stops_the_page_faults_of_a_frozen_mmap_threshold():
     assert ok == "True"
     assert int(before) > 100 * 400  # 512 pages per 2 MiB array, every time
     assert int(after) < int(before) / 20
+
+
+def test_a_campaign_runs_a_mission_whose_goal_starts_late(tmp_path):
+    """A goal with after_s: the campaign's warm-up (two steps of the mission) used to fail
+    validation (after_s beyond its two-step duration) and stop `fleetctl sweep` before any
+    trial; now it runs, and the rows honour after_s (no goal time before it)."""
+    import pyarrow.parquet as pq_
+    from typer.testing import CliRunner
+    from conftest import REPO
+    from fleetctl.cli import app
+    from fleetctl.mission import load_mission
+    import yaml
+
+    base = load_mission(REPO / "tests" / "data" / "sweep_small.yaml")
+    d = base.model.model_dump(mode="python", exclude_none=True)
+    d["goal"] = {"velocity_spread": 0.6, "hold_s": 0.3, "after_s": 1.5}
+    p = tmp_path / "late_goal.yaml"
+    p.write_text(yaml.safe_dump(d))
+    r = CliRunner().invoke(app, ["sweep", str(p), "--trials", "6", "--workers", "1", "--out", str(tmp_path / "c")])
+    assert r.exit_code == 0, r.output
+    rows = pq_.read_table(tmp_path / "c" / "results.parquet").to_pylist()
+    assert len(rows) == 6
+    times = [x["goal_time_s"] for x in rows if x["goal_reached"]]
+    assert times and all(t >= 1.5 + 0.3 - 1e-9 for t in times)

@@ -212,8 +212,11 @@ def warm_up(mission, engine: str) -> None:
     compiled = compiled_engine()
     if engine == "reference" or not compiled.supports(mission):
         return
-    m = mission.with_overrides({"duration": 2 * float(mission.model.dt)})
+    over = {"duration": 2 * float(mission.model.dt)}
+    if mission.model.goal is not None:
+        over["goal.after_s"] = 0.0  # a goal's after_s must lie inside the (two-step) duration
     try:
+        m = mission.with_overrides(over)
         compiled.simulate_summary(m)
     except Exception:
         pass
