@@ -62,6 +62,15 @@ def test_sim_writes_summary_trajectory_and_figures(tmp_path):
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
 
 
+def test_sim_table_shows_the_units_of_its_rows(tmp_path):
+    """The summary table's labels carry their units in brackets; rich read "[m]" as markup and
+    dropped it ("min pair distance" without its unit)."""
+    m = _flock(tmp_path)
+    res = runner.invoke(app, ["sim", str(m), "--duration", "0.2"])
+    assert res.exit_code == 0, res.output
+    assert "min pair distance [m]" in res.output and "wall time [s]" in res.output
+
+
 def test_sim_is_deterministic_for_a_seed(tmp_path):
     m = _flock(tmp_path)
     a, b, c = (tmp_path / x for x in "abc")

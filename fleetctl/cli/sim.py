@@ -18,6 +18,7 @@ from typing import Optional
 
 import numpy as np
 import typer
+from rich.markup import escape
 from rich.table import Table
 
 from fleetctl.cli.common import console, err_console, handle_errors, fmt_value
@@ -45,21 +46,23 @@ NETWORK_ROWS = [
 
 
 def summary_table(summary: dict, title: str) -> Table:
-    table = Table(title=title, show_header=True, header_style="bold")
+    """The summary as a rich table; labels are plain text (their units in brackets, "[m]",
+    are not rich markup: escaped)."""
+    table = Table(title=escape(title), show_header=True, header_style="bold")
     table.add_column("metric")
     table.add_column("value", justify="right")
     for key, label in SUMMARY_ROWS:
         if key == "goal_reached_t":
             if summary.get("goal") is not None:
-                table.add_row(label, "not reached" if summary[key] is None else fmt_value(summary[key]))
+                table.add_row(escape(label), "not reached" if summary[key] is None else fmt_value(summary[key]))
             continue
         if key in summary:
-            table.add_row(label, fmt_value(summary[key]))
+            table.add_row(escape(label), fmt_value(summary[key]))
     net = summary.get("network")
     if isinstance(net, dict):
         for key, label in NETWORK_ROWS:
             if key in net:
-                table.add_row(label, "unlimited" if key == "range" and net[key] is None else fmt_value(net[key]))
+                table.add_row(escape(label), "unlimited" if key == "range" and net[key] is None else fmt_value(net[key]))
     th = summary.get("theorem_conditions")
     if th is not None:
         table.add_row("theorem conditions hold", fmt_value(bool(th.get("all_hold"))))
