@@ -24,7 +24,6 @@ import tempfile
 import threading
 import time
 
-import numpy as np
 
 sys.path.insert(0, os.path.dirname(__file__))
 from bench_run_fleet import grid_mission  # noqa: E402

@@ -26,7 +26,6 @@ import argparse
 import importlib.util
 import itertools
 import json
-import math
 import sys
 import time
 from pathlib import Path

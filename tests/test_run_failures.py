@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-import json
 import os
 import socket
 import subprocess
 import sys
 import time
 
-import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from conftest import free_udp_ports

@@ -12,7 +12,6 @@ import signal
 import subprocess
 import time
 
-import numpy as np
 import pytest
 
 from test_run_e2e import FLOCK, assert_landed, read_record, run_cmd, start_fleet, tlog_counts, write_mission
@@ -86,8 +85,6 @@ def test_vehicle_stops_answering(tmp_path, policy):
         else:
             assert rc == 3 and s["exit"] == "aborted", text[-2000:]
             assert "policy land-all" in s["message"]
-        for i in others:
-            tr = fleet.truth(i)
         end = time.monotonic() + 30
         while time.monotonic() < end and not all(fleet.truth(i)["landed"] and not fleet.truth(i)["armed"] for i in others):
             time.sleep(0.1)

@@ -7,7 +7,6 @@ clamp and the recording can be checked for what they compute.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
 from scipy.linalg import expm
 
 from fleetctl.mission import mission_from_dict

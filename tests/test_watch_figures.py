@@ -3,7 +3,6 @@ there is an event, never an exit code; the run command's new options reach RunOp
 
 from __future__ import annotations
 
-from pathlib import Path
 
 import numpy as np
 import pytest

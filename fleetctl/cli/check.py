@@ -44,7 +44,7 @@ def _fmt(x) -> str:
 def check_report(mission_path: Path):
     """(mission, report, draw) for MISSION: the checks on the initial state sim would use."""
     from fleetctl.mission import load_mission
-    from fleetctl.mission.sampling import draw_initial_state, is_random
+    from fleetctl.mission.sampling import draw_initial_state
     from fleetctl.theory import check_mission
 
     mission = load_mission(mission_path)

@@ -8,7 +8,6 @@ file, the field path and the reason.
 
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any

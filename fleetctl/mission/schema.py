@@ -14,7 +14,6 @@ from __future__ import annotations
 
 from typing import Annotated, Literal, Union
 
-import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 LawName = Literal["consensus-digraph", "consensus-proximity", "flocking", "flocking-directed"]
