@@ -57,6 +57,12 @@ LOSSY = {"latency_ms": 100.0, "jitter_ms": 20.0, "loss": 0.2}
 # the radio's own effect at < 0.01 m; a flight that flew another flock still fails (the chain's
 # spacing is 4 m)
 RUN_SEP_TOL_M = 0.2
+# the lossy radio's flight spreads more from run to run: its agents act on states 100 ± 20 ms
+# old, a fifth of them missing, and a loaded machine delays them further. Measured, quickstart,
+# 20 s: 2.67-2.87 m (six runs, quiet and -n 2), 2.665 / 2.748 m (two at once, 24 Dec) and 2.498 m
+# in a full-suite run on 2 cores (run 2.845, sim 2.995: 0.50 m off sim, 0.35 m off run, against
+# 0.2 m of the ideal radio's flights); so the lossy flight gets its own flown-vs-flown spread
+LOSSY_SEP_TOL_M = 0.4
 
 
 @pytest.mark.slow
@@ -97,10 +103,10 @@ def test_quickstart_decentralized_matches_run(tmp_path):
     assert s["edges_lost"] == sim["edges_lost"] == 0
     assert s["connected_throughout"] == sim["connected_throughout"] and s["lost_vehicles"] == []
     gap_run = abs(r["min_pair_distance"] - sim["min_pair_distance"])
-    assert abs(s["min_pair_distance"] - sim["min_pair_distance"]) <= gap_run + RUN_SEP_TOL_M, \
+    assert abs(s["min_pair_distance"] - sim["min_pair_distance"]) <= gap_run + LOSSY_SEP_TOL_M, \
         (s["min_pair_distance"], r["min_pair_distance"], sim["min_pair_distance"])
     # and what the centralised run flies
-    assert abs(s["min_pair_distance"] - r["min_pair_distance"]) <= RUN_SEP_TOL_M, \
+    assert abs(s["min_pair_distance"] - r["min_pair_distance"]) <= LOSSY_SEP_TOL_M, \
         (s["min_pair_distance"], r["min_pair_distance"])
     assert s["edges_lost"] == r["edges_lost"] == 0
     # the radio did lose a fifth: what each agent received against what the others sent
