@@ -862,9 +862,9 @@ class MavlinkFleetLink:
         keeps its heading); yaw rate is always ignored. E.g. velocity only = mask 3527 (MAVSDK's
         2503 with yaw ignored), acceleration only = 3135.
 
-        Unsigned links: packets are built with one struct call per vehicle (the masks and
-        values for all vehicles are computed with numpy), byte-for-byte what pymavlink packs
-        (tested); signed links go through pymavlink. Returns the ``time.perf_counter()`` at which
+        Unsigned links: the fleet's packets are built at once (:func:`pack_sptln_many`, masks and
+        values computed with numpy), byte-for-byte what pymavlink packs (tested); signed links
+        go through pymavlink. Returns the ``time.perf_counter()`` at which
         the last packet left (the bookkeeping after it, counters and the tlog, is not the
         vehicles' wait), None when there was nothing to send.
         """
@@ -940,21 +940,13 @@ _HDR = __import__("struct").Struct("<BBBBBBBHB")
 
 def pack_sptln(mav, time_boot_ms: int, row, type_mask: int, target_system: int, target_component: int) -> bytes:
     """One unsigned MAVLink 2 SET_POSITION_TARGET_LOCAL_NED (frame LOCAL_NED) from ``mav``'s
-    identity and sequence (advanced by one), as pymavlink would pack it.
+    identity and sequence (advanced by one), as pymavlink would pack it: :func:`pack_sptln_many`
+    for one vehicle.
 
     ``row``: [x, y, z, vx, vy, vz, afx, afy, afz, yaw] (NED m, m/s, m/s², rad).
     """
-    payload = _SPTLN_STRUCT.pack(time_boot_ms, *row, 0.0, type_mask, target_system, target_component,
-                                 mavlink.MAV_FRAME_LOCAL_NED)
-    # MAVLink 2 trailing-zero truncation (at least one byte stays)
-    end = len(payload)
-    while end > 1 and payload[end - 1] == 0:
-        end -= 1
-    payload = payload[:end]
-    hdr = _HDR.pack(0xFD, end, 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, 84, 0)
-    mav.seq = (mav.seq + 1) % 256
-    crc = _crc(hdr[1:] + payload + _SPTLN_EXTRA)
-    return hdr + payload + bytes((crc & 0xFF, crc >> 8))
+    return pack_sptln_many([mav], time_boot_ms, np.asarray(row, dtype=float).reshape(1, 10), [type_mask],
+                           [target_system], [target_component])[0]
 
 
 #: one whole SET_POSITION_TARGET_LOCAL_NED packet (MAVLink 2, unsigned), wire layout

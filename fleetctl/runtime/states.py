@@ -316,6 +316,10 @@ class KalmanStates:
     def __init__(self, n: int, params: FilterParams = FilterParams(), compiled: bool = True):
         self.params = params
         self.compiled = compiled  # the fused numba kernel (_kf_kernel.kf_step); False: the numpy reference
+        m = params.model
+        # the kernel's model arguments (τ_p, τ_v, σ_p, σ_v, q per axis), made once, not per tick
+        self._model_arrays = tuple(np.ascontiguousarray(v, dtype=float) for v in
+                                   (m.pos_tau, m.vel_tau, m.pos_sigma, m.vel_sigma, params.accel_noise))
         self.x = np.zeros((n, 3, 4))
         self.P = np.zeros((n, 3, 4, 4))
         self.t = np.full(n, np.nan)          # (N,) time of the filter state [s]; NaN: not started
@@ -346,13 +350,10 @@ class KalmanStates:
         if self.compiled:
             # the fused kernel: predict every running filter, update those with new telemetry
             dt = np.clip(now - np.where(running, self.t, now), 0.0, par.max_predict_s)
-            m = par.model
             # contiguous float64 / bool arguments: one compiled signature (a strided view
             # would make numba compile another, ~1 s, on the first tick)
             kf_step(self.x, self.P, self.a, dt, running, new & running, np.ascontiguousarray(zp_now, float),
-                    np.ascontiguousarray(zv, float),
-                    np.asarray(m.pos_tau, float), np.asarray(m.vel_tau, float), np.asarray(m.pos_sigma, float),
-                    np.asarray(m.vel_sigma, float), np.asarray(par.accel_noise, float))
+                    np.ascontiguousarray(zv, float), *self._model_arrays)
             self.t[running] = np.maximum(self.t[running], now)
         else:
             run = np.nonzero(running)[0]
