@@ -12,7 +12,12 @@ seeds (``sitl_mock.physics.fidelity.fly_segments``) and measures both with the s
   mock / PX4;
 - **estimate error** in the 60 s hovers: σ (median over runs) and τ (pooled GM fit) per axis;
 - **origin offsets**: σ per axis over many boots;
-- **hover drift** over 30 s.
+- **hover drift** over 30 s;
+- **the loop against the error** in the 60 s velocity-zero hovers, per axis N, E (median over
+  runs): RMS of the true velocity and of the estimated velocity (what the velocity loop holds at
+  zero) and the zero-lag correlation of the true velocity with the estimate error. PX4's truth
+  follows -e_vel closely (-0.88 / -0.96 tuned / default), because most of its velocity error
+  comes from its attitude error, which moves the vehicle without the estimate seeing it.
 
 ```
 PYTHONPATH=$PWD python benchmarks/mock_fidelity.py -k 12 --json benchmarks/out/mock_fidelity.json --markdown benchmarks/out/mock_fidelity.md
@@ -113,6 +118,21 @@ def gm_table(runs) -> dict:
             for q in ("pos", "vel") for ax in "NED"}
 
 
+def hover_loop(runs) -> dict:
+    """Per axis N, E: median over runs of RMS true velocity, RMS estimated velocity (m/s) and
+    corr(true velocity, estimate error), over the manoeuvre (t >= 0)."""
+    rows = []
+    for r in runs:
+        m = r.t >= 0
+        tv = r.a["truth_vel"][m].astype(float)
+        ev = r.a["est_vel"][m].astype(float)
+        rows.append([[float(np.sqrt(np.mean(tv[:, k] ** 2))), float(np.sqrt(np.mean(ev[:, k] ** 2))),
+                      float(np.corrcoef(tv[:, k], ev[:, k] - tv[:, k])[0, 1])] for k in range(2)])
+    med = np.median(np.array(rows), axis=0)
+    return {ax: {"true_rms_m_s": float(med[k, 0]), "est_rms_m_s": float(med[k, 1]),
+                 "corr_true_err": float(med[k, 2])} for k, ax in enumerate("NE")}
+
+
 def origin_sigma(n: int, seed: int) -> dict:
     o = np.concatenate([EstimatorBank(1, t, seed=seed + i).origin_offset for i in range(n) for t in TUNINGS])
     return {ax: float(o[:, k].std()) for k, ax in enumerate("NED")}
@@ -120,7 +140,8 @@ def origin_sigma(n: int, seed: int) -> dict:
 
 def run(k: int = 12, seed: int = 1000, data=None, manoeuvres=MANOEUVRES, tunings=TUNINGS, log=print) -> dict:
     data = data or reference_dir()
-    res = {"k": k, "seed": seed, "manoeuvres": {}, "estimate_error": {}, "hover_drift": {}}
+    res = {"k": k, "seed": seed, "manoeuvres": {}, "estimate_error": {}, "hover_drift": {},
+           "hover_loop": {}}
     for tun in tunings:
         for man in manoeuvres:
             t0 = time.perf_counter()
@@ -134,6 +155,7 @@ def run(k: int = 12, seed: int = 1000, data=None, manoeuvres=MANOEUVRES, tunings
             res["manoeuvres"].setdefault(tun, {})[man] = entry
             if man == "hover":
                 res["estimate_error"][tun] = {"px4": gm_table(px4), "mock": gm_table(mock)}
+                res["hover_loop"][tun] = {"px4": hover_loop(px4), "mock": hover_loop(mock)}
             if man in ("hover", "hover_pos"):
                 dp, dm = analyse.hover_drift(px4)[man], analyse.hover_drift(mock)[man]
                 res["hover_drift"].setdefault(tun, {})[man] = {
@@ -176,6 +198,14 @@ def markdown(res: dict) -> str:
         for man, e in d.items():
             L.append(f"| {tun} | {man} | {e['px4_horizontal_median_m']:.2f} / {e['mock_horizontal_median_m']:.2f} | "
                      f"{e['px4_vertical_median_m']:.2f} / {e['mock_vertical_median_m']:.2f} |")
+    L += ["", "| tuning | axis | true velocity RMS PX4 / mock (m/s) | estimated velocity RMS PX4 / mock (m/s) | corr(truth, error) PX4 / mock |",
+          "|---|---|---|---|---|"]
+    for tun, d in res["hover_loop"].items():
+        for ax in "NE":
+            a, b = d["px4"][ax], d["mock"][ax]
+            L.append(f"| {tun} | {ax} | {a['true_rms_m_s']:.3f} / {b['true_rms_m_s']:.3f} | "
+                     f"{a['est_rms_m_s']:.3f} / {b['est_rms_m_s']:.3f} | "
+                     f"{a['corr_true_err']:+.2f} / {b['corr_true_err']:+.2f} |")
     return "\n".join(L) + "\n"
 
 

@@ -13,8 +13,8 @@ import pytest
 
 from sitl_mock import MockConfig, MockFleet
 from sitl_mock.endpoint.geo import reproject
-from sitl_mock.physics import QuadBank, Setpoints
-from sitl_mock.physics.estimator import PROFILES, EstimatorBank, profile
+from sitl_mock.physics import G, QuadBank, Setpoints
+from sitl_mock.physics.estimator import PROFILES, EstimatorBank, EstimatorProfile, profile
 from sitl_mock.testing import GroundStation
 
 
@@ -93,6 +93,44 @@ def test_controllers_act_on_the_estimate_so_errors_become_real_motion():
     # ... while the estimated velocity the controller holds stays small (PX4: RMS 0.05 / 0.08 m/s
     # N / E; the mock holds it less well, 0.07 / 0.17, see docs/mock_fidelity.md)
     assert np.sqrt(np.mean(ev[:, :, :2] ** 2)) < 0.2
+
+
+def _steady_tilt_hover(prof, seconds=12.0, seed=0):
+    """One vehicle, a constant roll error, velocity-zero hover at 5 m: (roll error rad,
+    true velocity (3,), estimated velocity (3,)) at the end."""
+    dt = 1 / 250
+    bank = QuadBank(1, spawn_ned=np.zeros((1, 3)), seed=seed, estimator=prof)
+    sp = Setpoints.empty(1)
+    bank.armed[:] = True
+    sp.pos[:] = bank.est_pos_ned - [0, 0, 5.0]
+    for _ in range(int(8 / dt)):
+        bank.step(dt, sp)
+    sp.pos[:] = np.nan
+    sp.vel[:] = 0.0
+    for _ in range(int(seconds / dt)):
+        bank.step(dt, sp)
+    return float(bank.estimator.att_err[0, 0]), bank.vel_ned[0].copy(), bank.est_vel_ned[0].copy()
+
+
+def test_an_attitude_error_is_motion_the_velocity_estimate_does_not_see():
+    """PX4's EKF rotates the measured specific force with its own attitude: a roll error makes it
+    integrate an eastward acceleration error g * roll until GPS fusion (tau_fuse) pulls it back,
+    while the attitude loop, holding the *estimated* attitude level, really tilts the vehicle by
+    -roll. So the vehicle flies west at g * roll * tau_fuse while its velocity estimate reads zero
+    (steady state of e' = g roll - e / tau_fuse, the loop holding truth + e at zero). Without the
+    tilt part the same attitude error is seen (the drift is in the estimate) and held at zero."""
+    from dataclasses import replace
+    tau_f = 1.0
+    base = EstimatorProfile("steady-roll", att_sigma_rad=(0.02, 0.0, 0.0), att_tau_s=(1e12, 1e12, 1e12))
+    tilt = replace(base, tilt_fuse_tau_s=(tau_f, tau_f, 0.0))
+    assert tilt.tilt and not base.tilt
+    seed = next(s for s in range(50) if abs(EstimatorBank(1, base, seed=s).att_err[0, 0]) > 0.01)
+    roll, v_true, v_est = _steady_tilt_hover(tilt, seed=seed)
+    expect = -G * roll * tau_f                                      # true east velocity
+    assert abs(v_true[1] - expect) < 0.1 * abs(expect), (roll, v_true, expect)
+    assert abs(v_est[1]) < 0.05 * abs(expect) and abs(v_true[0]) < 0.05 * abs(expect)
+    roll0, v_true0, v_est0 = _steady_tilt_hover(base, seed=seed)
+    assert roll0 == roll and np.abs(v_true0).max() < 0.01 and np.abs(v_est0).max() < 0.01
 
 
 def test_mavlink_reports_the_estimate_about_an_offset_origin_and_serves_truth_on_request():

@@ -10,6 +10,7 @@ import math
 from numba import njit
 
 _JIT = dict(cache=True, nogil=True, fastmath=False)
+G = 9.80665  # m/s^2, PX4's CONSTANTS_ONE_G
 
 
 @njit(**_JIT)

@@ -4,14 +4,33 @@ The physics banks keep the true state; what a vehicle reports and what its own c
 on is the *estimate* = truth + error. The error model is fitted to real PX4 SIH flights with
 ground truth (``tests/data/px4_sih``, figures in ``docs/px4_reference.md``):
 
-- **velocity error** per NED axis: ``vel_sigma u`` with ``u = c (z_v - w)``: ``z_v`` a
+- **velocity error** per NED axis, the sum of two parts. (1) The **tilt part** (north, east):
+  PX4's EKF rotates the measured specific force with its own attitude, so its attitude error
+  ``delta`` (below) makes it integrate an acceleration error ``R (delta x f_body)`` that the
+  vehicle does not have, until GPS fusion pulls the estimate back:
+  ``e_tilt' = R (delta x f_body) - b - e_tilt / tilt_fuse_tau_s``, with ``b`` the slow part of
+  that acceleration error (a low-pass of time constant ``tilt_bias_tau_s``), which the EKF's
+  accelerometer-bias states absorb. Because the attitude loop holds the *estimated* attitude,
+  the true tilt is off by ``-delta``: the vehicle really accelerates by ``-R (delta x f_body)``
+  and its estimate does not see it (``e_tilt ~ -v_true`` at first), as on PX4 (there the truth
+  follows ``-e_vel`` at correlation -0.9). Measured: the same filter applied to PX4's own
+  attitude error (``est_euler - truth_euler`` of the 60 s hovers) reproduces PX4's velocity
+  error at correlation 0.62-0.87 and explains 40-75 % of its variance
+  (``benchmarks/px4/tilt_fit.py``): tau_fuse is that least-squares fit's (1 s; 2 s east with the
+  default tuning); tau_bias (10 s) is set by the hovers' 30 s drift, the fit's residual being
+  nearly flat in it. (2) The **exogenous part** ``exo_sigma u`` (what the
+  tilt part does not explain; the whole error vertically) with ``u = c (z_v - w)``: ``z_v`` a
   first-order Gauss-Markov (Ornstein-Uhlenbeck) process of unit variance and correlation time
   ``vel_tau_s``, ``w`` its first-order low-pass with time constant ``vel_leak_tau_s`` and
   ``c = sqrt((tau + tau_w) / tau_w)`` (unit variance). The low-pass removes the slow part, so
   the error's integral stays bounded (SD ``vel_sigma sqrt(2 tau tau_w)``) as PX4's does (GPS
   fusion): a velocity-zero hover, which integrates ``-e_vel``, drifts as PX4's does over 30 s
-  (``tau_w`` fitted to the measured drift; inf = a plain GM process);
-- **position error** per axis: ``pos_sigma (rho z_v + sqrt(1 - rho^2) z_p)``, with ``z_p`` an
+  (``vel_tau_s`` and ``tau_w`` set so that the 60 s hovers' drift, estimated-velocity RMS and
+  correlation of truth with error are PX4's, ``benchmarks/mock_fidelity.py``; inf = a plain GM
+  process). ``vel_sigma`` is PX4's
+  measured σ of the whole error: the two parts add up to it in a level hover (``exo_sigma`` is
+  what the tilt part, whose variance :meth:`EstimatorProfile.tilt_var_hover` computes, leaves);
+- **position error** per axis: ``pos_sigma (rho e_vel / vel_sigma + sqrt(1 - rho^2) z_p)``, with ``z_p`` an
   independent unit GM process of correlation time ``pos_tau_p`` chosen so that the sum's integral
   time scale is the measured ``pos_tau_s`` (``rho^2 vel_tau + (1 - rho^2) pos_tau_p = pos_tau``).
   It is bounded (GPS fusion keeps the estimate on the truth) and correlated with the velocity
@@ -45,7 +64,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from ._math import _JIT
+from ._math import _JIT, G, quat_to_rot
 
 __all__ = ["EstimatorProfile", "PROFILES", "PROFILE_NAMES", "DEFAULT_PROFILE", "EstimatorBank",
            "profile"]
@@ -69,6 +88,8 @@ class EstimatorProfile:
     origin_sigma: tuple = (0.0, 0.0, 0.0)
     att_sigma_rad: tuple = (0.0, 0.0, 0.0)
     att_tau_s: tuple = (3.0, 3.0, 3.0)
+    tilt_fuse_tau_s: tuple = (0.0, 0.0, 0.0)      # 0 = no tilt part on that axis
+    tilt_bias_tau_s: tuple = (np.inf, np.inf, np.inf)
 
     @property
     def ideal(self) -> bool:
@@ -85,6 +106,37 @@ class EstimatorProfile:
             return tp
         return np.maximum((tp - r2 * tv) / (1.0 - r2), 0.1)
 
+    @property
+    def exo_sigma(self) -> np.ndarray:
+        """(3,) m/s: σ of the exogenous part of the velocity error, what the tilt part leaves of
+        ``vel_sigma`` in a level hover (so the whole error's stationary σ is ``vel_sigma``)."""
+        return np.sqrt(np.maximum(np.square(np.asarray(self.vel_sigma, float)) - self.tilt_var_hover(), 0.0))
+
+    def tilt_var_hover(self) -> np.ndarray:
+        """(3,) (m/s)^2: stationary variance of the tilt part in a level hover (N from the pitch
+        error, E from the roll error; the GM attitude error's spectrum through the bias high-pass
+        and the fusion low-pass, integrated numerically)."""
+        out = np.zeros(3)
+        if not self.tilt:
+            return out
+        w = np.concatenate([[0.0], np.geomspace(1e-5, 1e3, 20000)])  # rad/s
+        for k, j in ((0, 1), (1, 0)):
+            tf, tb = self.tilt_fuse_tau_s[k], self.tilt_bias_tau_s[k]
+            sa, ta = G * self.att_sigma_rad[j], self.att_tau_s[j]
+            if tf <= 0.0 or sa == 0.0:
+                continue
+            psd = 2.0 * sa * sa * ta / (1.0 + (w * ta) ** 2)          # two-sided, per rad/s
+            h2 = tf * tf / (1.0 + (w * tf) ** 2)
+            if math.isfinite(tb):
+                h2 = h2 * (w * tb) ** 2 / (1.0 + (w * tb) ** 2)
+            y = psd * h2
+            out[k] = 0.5 * float(np.sum((y[1:] + y[:-1]) * np.diff(w))) / math.pi  # (1/2pi) 2 int_0^inf
+        return out
+
+    @property
+    def tilt(self) -> bool:
+        return any(t > 0 for t in self.tilt_fuse_tau_s) and any(self.att_sigma_rad)
+
 
 _D = math.radians
 #: origin offsets over 161 PX4 SIH boots, both tunings (no tuning or place dependence measured)
@@ -97,14 +149,16 @@ PROFILES = {
     # EKF2_ACC_NOISE 1.0, EKF2_GYR_NOISE 0.09: 12 x 60 s hovers, median sigma, pooled tau
     "tuned": EstimatorProfile(
         "tuned", pos_sigma=(0.044, 0.065, 0.131), pos_tau_s=(3.9, 1.5, 5.9),
-        vel_sigma=(0.054, 0.135, 0.110), vel_tau_s=(1.85, 1.3, 3.5), rho=0.68,
-        vel_leak_tau_s=(32.0, 40.0, 5.3), hover_err_mean=HOVER_ERR_MEAN, hover_err_sigma=HOVER_ERR_SIGMA,
+        vel_sigma=(0.054, 0.135, 0.110), vel_tau_s=(3.0, 3.0, 3.5), rho=0.68,
+        tilt_fuse_tau_s=(1.0, 1.0, 0.0), tilt_bias_tau_s=(10.0, 10.0, np.inf),
+        vel_leak_tau_s=(15.0, 15.0, 5.3), hover_err_mean=HOVER_ERR_MEAN, hover_err_sigma=HOVER_ERR_SIGMA,
         origin_sigma=_ORIGIN_SIGMA, att_sigma_rad=(_D(0.62), _D(0.28), _D(0.75)), att_tau_s=(1.5, 1.3, 18.8)),
     # PX4 out of the box (EKF2_ACC_NOISE 0.35, EKF2_GYR_NOISE 0.015)
     "px4-default": EstimatorProfile(
         "px4-default", pos_sigma=(0.097, 0.222, 0.268), pos_tau_s=(7.8, 5.1, 22.7),
-        vel_sigma=(0.131, 0.314, 0.156), vel_tau_s=(5.0, 4.0, 6.8), rho=0.84,
-        vel_leak_tau_s=(17.0, 19.0, 4.8), hover_err_mean=HOVER_ERR_MEAN, hover_err_sigma=HOVER_ERR_SIGMA,
+        vel_sigma=(0.131, 0.314, 0.156), vel_tau_s=(8.0, 6.0, 6.8), rho=0.84,
+        tilt_fuse_tau_s=(1.0, 2.0, 0.0), tilt_bias_tau_s=(10.0, 10.0, np.inf),
+        vel_leak_tau_s=(10.0, 10.0, 4.8), hover_err_mean=HOVER_ERR_MEAN, hover_err_sigma=HOVER_ERR_SIGMA,
         origin_sigma=_ORIGIN_SIGMA, att_sigma_rad=(_D(1.09), _D(0.85), _D(2.07)), att_tau_s=(4.4, 23.1, 11.9)),
     "ideal": EstimatorProfile("ideal"),
 }
@@ -126,18 +180,56 @@ def profile(p) -> EstimatorProfile:
 
 
 @njit(**_JIT)
-def _gm_step(z, w, a, b, aw, noise, c, svel, spos, satt, rho, rho_c, pos_err, vel_err, att_err):
-    """One exact GM step of every state (z (n, 9), w (n, 3) in place) and the outputs."""
+def _gm_step(z, w, a, b, aw, noise, c, sexo, svel, spos, satt, rho, rho_c, quat, acc, tilt,
+             etilt, bias, ab, af, gf, pos_err, vel_err, att_err):
+    """One step of every error state, in place, and the outputs.
+
+    z (n, 9) unit GM states (exact step), w (n, 3) the low-pass of z_v; the tilt part (if
+    ``tilt``): quat (n, 4) true attitude body FRD -> NED, acc (n, 3) true NED acceleration
+    (m/s^2), etilt (n, 3) the tilt part of the velocity error (NED m/s), bias (n, 3) the slow
+    part of the EKF's acceleration error (m/s^2); ab, af, gf (3,): the bias low-pass's step
+    gain, the fusion decay and the input gain (exact for an input constant over the step).
+    """
     n = z.shape[0]
+    R = np.empty((3, 3))
     for i in range(n):
         for j in range(9):
             z[i, j] = a[j] * z[i, j] + b[j] * noise[i, j]
         for k in range(3):
-            w[i, k] += aw[k] * (z[i, k] - w[i, k])
-            u = c[k] * (z[i, k] - w[i, k])
-            vel_err[i, k] = svel[k] * u
-            pos_err[i, k] = spos[k] * (rho * u + rho_c * z[i, 3 + k])
             att_err[i, k] = satt[k] * z[i, 6 + k]
+        e0 = 0.0
+        e1 = 0.0
+        e2 = 0.0
+        if tilt:
+            quat_to_rot(quat[i, 0], quat[i, 1], quat[i, 2], quat[i, 3], R)
+            # specific force in NED and body (what the accelerometer measures)
+            fn0, fn1, fn2 = acc[i, 0], acc[i, 1], acc[i, 2] - G
+            fb0 = R[0, 0] * fn0 + R[1, 0] * fn1 + R[2, 0] * fn2
+            fb1 = R[0, 1] * fn0 + R[1, 1] * fn1 + R[2, 1] * fn2
+            fb2 = R[0, 2] * fn0 + R[1, 2] * fn1 + R[2, 2] * fn2
+            d0, d1, d2 = att_err[i, 0], att_err[i, 1], att_err[i, 2]
+            c0 = d1 * fb2 - d2 * fb1          # delta x f_body
+            c1 = d2 * fb0 - d0 * fb2
+            c2 = d0 * fb1 - d1 * fb0
+            g0 = R[0, 0] * c0 + R[0, 1] * c1 + R[0, 2] * c2
+            g1 = R[1, 0] * c0 + R[1, 1] * c1 + R[1, 2] * c2
+            g2 = R[2, 0] * c0 + R[2, 1] * c1 + R[2, 2] * c2
+            bias[i, 0] += ab[0] * (g0 - bias[i, 0])
+            bias[i, 1] += ab[1] * (g1 - bias[i, 1])
+            bias[i, 2] += ab[2] * (g2 - bias[i, 2])
+            e0 = af[0] * etilt[i, 0] + gf[0] * (g0 - bias[i, 0])
+            e1 = af[1] * etilt[i, 1] + gf[1] * (g1 - bias[i, 1])
+            e2 = af[2] * etilt[i, 2] + gf[2] * (g2 - bias[i, 2])
+            etilt[i, 0] = e0
+            etilt[i, 1] = e1
+            etilt[i, 2] = e2
+        for k in range(3):
+            w[i, k] += aw[k] * (z[i, k] - w[i, k])
+        ve = (e0, e1, e2)
+        for k in range(3):
+            ev = sexo[k] * c[k] * (z[i, k] - w[i, k]) + ve[k]
+            vel_err[i, k] = ev
+            pos_err[i, k] = spos[k] * (rho * ev / svel[k] + rho_c * z[i, 3 + k])
 
 
 class EstimatorBank:
@@ -185,19 +277,37 @@ class EstimatorBank:
         self._spos = np.asarray(P.pos_sigma, float)
         self._svel = np.asarray(P.vel_sigma, float)
         self._satt = np.asarray(P.att_sigma_rad, float)
+        self._sexo = P.exo_sigma
+        self._svel_n = np.where(self._svel > 0.0, self._svel, 1.0)  # normalises e_vel for pos_err
         self._rho = float(P.rho)
         self._rho_c = math.sqrt(max(1.0 - self._rho ** 2, 0.0))
+        # the tilt part: its state, the slow part of its input (set at the first step), gains
+        self._tilt = P.tilt
+        self.vel_err_tilt = np.zeros((self.n, 3))
+        self._bias = np.zeros((self.n, 3))
+        self._tf = np.asarray(P.tilt_fuse_tau_s, float)
+        self._tb = np.asarray(P.tilt_bias_tau_s, float)
+        self._bias_set = False
+        self._level_quat = np.zeros((self.n, 4))
+        self._level_quat[:, 0] = 1.0
+        self._still = np.zeros((self.n, 3))
         self._outputs()
 
     def _outputs(self) -> None:
         z = self._z
-        u = self._c * (z[:, 0:3] - self._w)
-        np.multiply(u, self._svel, out=self.vel_err)
-        np.multiply(self._rho * u + self._rho_c * z[:, 3:6], self._spos, out=self.pos_err)
+        np.multiply(self._c * (z[:, 0:3] - self._w), self._sexo, out=self.vel_err)
+        self.vel_err += self.vel_err_tilt
+        np.multiply(self._rho * self.vel_err / self._svel_n + self._rho_c * z[:, 3:6], self._spos,
+                    out=self.pos_err)
         np.multiply(z[:, 6:9], self._satt, out=self.att_err)
 
-    def step(self, dt: float) -> None:
-        """Advance every error process by ``dt`` s (exact GM discretisation)."""
+    def step(self, dt: float, quat=None, acc_ned=None) -> None:
+        """Advance every error process by ``dt`` s (exact GM discretisation).
+
+        ``quat`` (n, 4) wxyz body FRD -> NED and ``acc_ned`` (n, 3) m/s^2 are the vehicles' true
+        attitude and acceleration, what the tilt part of the velocity error is made from; None:
+        level and still (a hovering vehicle).
+        """
         if not self.active:
             return
         if dt != self._dt:
@@ -205,11 +315,22 @@ class EstimatorBank:
             self._a = np.exp(-dt / self._tau)
             self._b = np.sqrt(1.0 - self._a * self._a)
             self._aw = np.where(self._leak, 1.0 - np.exp(-dt / self._tw), 0.0)
+            on = self._tf > 0.0
+            tf = np.where(on, self._tf, 1.0)
+            self._af = np.where(on, np.exp(-dt / tf), 0.0)
+            self._gf = np.where(on, tf * (1.0 - self._af), 0.0)
+            self._ab = np.where(np.isfinite(self._tb), 1.0 - np.exp(-dt / self._tb), 0.0)
         if self._k >= BLOCK_STEPS:
             self._block = np.ascontiguousarray(
                 np.stack([g.standard_normal((BLOCK_STEPS, 9)) for g in self._rngs], axis=1))
             self._k = 0
+        ab = self._ab
+        if not self._bias_set:  # start with the slow part equal to the input: no start transient
+            ab = np.where(np.isfinite(self._tb), 1.0, 0.0)
+            self._bias_set = True
         _gm_step(self._z, self._w, self._a, self._b, self._aw, self._block[self._k], self._c,
-                 self._svel, self._spos, self._satt, self._rho, self._rho_c, self.pos_err,
-                 self.vel_err, self.att_err)
+                 self._sexo, self._svel_n, self._spos, self._satt, self._rho, self._rho_c,
+                 self._level_quat if quat is None else quat,
+                 self._still if acc_ned is None else acc_ned, self._tilt, self.vel_err_tilt,
+                 self._bias, ab, self._af, self._gf, self.pos_err, self.vel_err, self.att_err)
         self._k += 1

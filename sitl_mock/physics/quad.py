@@ -48,14 +48,13 @@ import math
 import numpy as np
 from numba import njit
 
-from ._math import _JIT, clamp, qmul, quat_between, quat_to_rot, quat_yaw, rot_to_quat, wrap_pi
+from ._math import _JIT, G, clamp, qmul, quat_between, quat_to_rot, quat_yaw, rot_to_quat, wrap_pi
 from .estimator import EstimatorBank
 from .params import QuadParams
 from .setpoints import Setpoints
 
 __all__ = ["QuadBank", "G", "PHYSICS_HZ"]
 
-G = 9.80665  # m/s^2, PX4's CONSTANTS_ONE_G
 PHYSICS_HZ = 250.0  # default physics rate (Hz): call bank.step(1 / PHYSICS_HZ, sp)
 
 # Row indices into the packed parameter array; must follow QuadParams._kernel_fields.
@@ -565,7 +564,7 @@ class QuadBank:
                 wind = np.ascontiguousarray(np.broadcast_to(wind, (n, 3)))
         self.params.pack(n, self._P)
         est = self.estimator
-        est.step(dt)
+        est.step(dt, self.quat, self.acc_ned)
         quad_step_kernel(float(dt), self._P, self.pos_ned, self.vel_ned, self.acc_ned, self.quat,
                          self.omega, self._act, self._vel_int, self._veld, self._yaw_hold,
                          self.battery_remaining, self.landed, self._armed, self.ground,
