@@ -237,9 +237,9 @@ def test_formation_goal_ends_the_decentralised_flight(tmp_path):
     the monitor decides it (every agent heard), the stop marked "goal" reaches every agent.
 
     The mock's vehicles estimate ideally here: with its ``tuned`` profile the estimated
-    velocities' noise holds the 0.5 m/s tolerance anywhere from 13 to 46 s (README), which
-    would test the estimator, not the end; ideal, the flown loop differs from sim's by the
-    velocity loop's lag."""
+    velocities' noise holds the 0.5 m/s tolerance anywhere from 9 to 18 s (README; PX4 SIH
+    8.2-10.6 s), which would test the estimator, not the end; ideal, the flown loop differs
+    from sim's by the velocity loop's lag."""
     import yaml
 
     from fleetctl.sim import simulate
