@@ -50,19 +50,36 @@ ROOT = Path(__file__).resolve().parents[1]
 # the radio of issue #15's measurement: 100 ms ± 20 ms one way, 20 % loss per message and receiver
 LOSSY = {"latency_ms": 100.0, "jitter_ms": 20.0, "loss": 0.2}
 # flown minimum separation vs the ideal loop's: a flown one sits below it by what flight adds
-# (the velocity loop's lag, the estimates' ~0.1 m errors), the same for `run` and for the agents
-# (README: run 2.77-2.79 m, decentralised 2.69-2.91 m, sim 3.00 m); so the decentralised flight
-# may differ from sim's prediction by `run`'s own gap to it plus the flown-vs-flown spread
-# RUN_SEP_TOL_M (a fixed 0.3 m failed at 0.3001 in a loaded full-suite run). Sim's model puts
-# the radio's own effect at < 0.01 m; a flight that flew another flock still fails (the chain's
-# spacing is 4 m)
+# (the velocity loop's lag), the same for `run` and for the agents (exact estimates, 24 Dec:
+# run 2.984-2.985 m, decentralised 2.948-2.955 m, sim 2.995 m); so the decentralised flight may
+# differ from sim's prediction by `run`'s own gap to it plus the flown-vs-flown spread
+# RUN_SEP_TOL_M (a fixed 0.3 m failed at 0.3001 in a loaded full-suite run, with the tuned
+# profile's errors). Sim's model puts the radio's own effect at < 0.01 m; a flight that flew
+# another flock still fails (the chain's spacing is 4 m)
 RUN_SEP_TOL_M = 0.2
 # the lossy radio's flight spreads more from run to run: its agents act on states 100 ± 20 ms
 # old, a fifth of them missing, and a loaded machine delays them further. Measured, quickstart,
-# 20 s: 2.67-2.87 m (six runs, quiet and -n 2), 2.665 / 2.748 m (two at once, 24 Dec) and 2.498 m
-# in a full-suite run on 2 cores (run 2.845, sim 2.995: 0.50 m off sim, 0.35 m off run, against
-# 0.2 m of the ideal radio's flights); so the lossy flight gets its own flown-vs-flown spread
+# 20 s, with the tuned profile's errors: 2.67-2.87 m (six runs, quiet and -n 2) and 2.498 m in a
+# full-suite run on 2 cores (run 2.845, sim 2.995); exact estimates: 2.934 / 2.948 m (24 Dec);
+# so the lossy flight gets its own flown-vs-flown spread
 LOSSY_SEP_TOL_M = 0.4
+
+
+def _quickstart_ideal_estimates(tmp_path):
+    """The quick start with the mock's ``ideal`` estimator. Its three flights below start the
+    mission at different times of the mock's clock, so with the ``tuned`` profile each meets
+    another realisation of the estimate errors, whose unseen tilt drift moves the chain's pairs
+    apart or together by ±0.25 m in 20 s, as on PX4 (tuned quickstart min separation 1.99-2.87 m
+    over 7 PX4 runs; run 2.59-2.65 m against the ideal radio's agents 2.12-2.22 m, three times
+    each, 24 Dec): that tests the estimator, not the agents. Exact estimates leave what this
+    test is about, the distributed implementation and the radio."""
+    import yaml
+
+    d = yaml.safe_load((ROOT / "missions/quickstart.yaml").read_text())
+    d["flight"]["estimator"] = "ideal"
+    path = tmp_path / "quickstart.yaml"
+    path.write_text(yaml.safe_dump(d))
+    return load_mission(path)
 
 
 @pytest.mark.slow
@@ -70,7 +87,7 @@ def test_quickstart_decentralized_matches_run(tmp_path):
     from fleetctl.runtime.flight import run_mission
     from fleetctl.sim import simulate
 
-    m = load_mission(ROOT / "missions/quickstart.yaml")
+    m = _quickstart_ideal_estimates(tmp_path)
     dur = 20.0
     dec = run_decentralized(m, RunOptions(out=str(tmp_path / "dec"), duration=dur, live="off", wait_s=60),
                             network=LOSSY)
