@@ -104,3 +104,18 @@ def test_live_view_plain_and_rich():
     lv.stop()
     text = out.getvalue()
     assert "OFFBOARD" in text and "HOLD" in text and "20.0" in text
+
+
+def test_a_refusal_names_px4s_reason_not_its_log_file_notice():
+    """PX4 SITL announces its log file (INFO, ``... .ulg``) at boot, when an early arm is
+    refused: the refusal must name the newest other text (PX4's reason), or nothing, never the log file
+    (a flight on real PX4 SIH printed "prearm checks failing: ./log/2026-12-24/03_20_50.ulg")."""
+    from fleetctl.runtime.context import reason_text
+
+    log = (10.0, 6, "[logger] ./log/2026-12-24/03_20_50.ulg")
+    assert reason_text([log]) == ""
+    assert reason_text([]) == ""
+    warn = (9.5, 4, "Preflight Fail: ekf2 not ready")
+    assert reason_text([warn, log]) == "Preflight Fail: ekf2 not ready"
+    info = (11.0, 6, "Disarmed by auto preflight disarming")                   # PX4 sends it as INFO
+    assert reason_text([warn, log, info]) == "Disarmed by auto preflight disarming"   # the newest

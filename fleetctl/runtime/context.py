@@ -247,14 +247,25 @@ class FlightContext:
         return self.link.vehicles[self.keys[i]]
 
     def why(self, k) -> str:
-        """``": <last STATUSTEXT>"`` of vehicle k, or "" (for refusal messages)."""
-        st = self.link.vehicles[k].statustext
-        return f": {st[-1][2]}" if st else ""
+        """``": <PX4's reason>"`` of vehicle k (:func:`reason_text`), or "" (for refusal messages)."""
+        txt = reason_text(self.link.vehicles[k].statustext)
+        return f": {txt}" if txt else ""
 
     def by_kind(self):
         """(multicopter keys, rover keys), agent order."""
         return ([k for k, r in zip(self.keys, self.is_rover) if not r],
                 [k for k, r in zip(self.keys, self.is_rover) if r])
+
+
+def reason_text(statustext) -> str:
+    """The STATUSTEXT that most likely says why a vehicle refused, from its recent ones
+    ``[(t, severity, text), ...]`` (oldest first): the newest that is not PX4's logger announcing
+    its log file (``... .ulg``, which PX4 SITL sends at boot, when an early arm is refused);
+    "" if there is none."""
+    for _, _, txt in reversed(statustext):
+        if txt.strip() and not txt.strip().endswith(".ulg"):
+            return txt.strip()
+    return ""
 
 
 def check_mock(mock) -> None:
