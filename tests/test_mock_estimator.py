@@ -63,17 +63,26 @@ def test_stationary_sigma_and_origins_are_the_profiles(name):
     assert abs(r - P.rho) < 0.15
 
 
-def _hover(estimator, n=8, seconds=30.0, seed=0):
-    """Take off to 5 m on position, then velocity zero: (true drift (n, 3), est vel (T, n, 3))."""
-    dt = 1 / 250
+DT = 1 / 250
+
+
+def _hovering(estimator, n, seed):
+    """n vehicles taken off to 5 m on position (8 s), then given velocity zero: (bank, sp)."""
     bank = QuadBank(n, spawn_ned=np.zeros((n, 3)), seed=seed, estimator=estimator)
     sp = Setpoints.empty(n)
     bank.armed[:] = True
     sp.pos[:] = bank.est_pos_ned - [0, 0, 5.0]
-    for _ in range(int(8 / dt)):
-        bank.step(dt, sp)
+    for _ in range(int(8 / DT)):
+        bank.step(DT, sp)
     sp.pos[:] = np.nan
     sp.vel[:] = 0.0
+    return bank, sp
+
+
+def _hover(estimator, n=8, seconds=30.0, seed=0):
+    """Take off to 5 m on position, then velocity zero: (true drift (n, 3), est vel (T, n, 3))."""
+    dt = DT
+    bank, sp = _hovering(estimator, n, seed)
     p0 = bank.pos_ned.copy()
     ev = []
     for k in range(int(seconds / dt)):
@@ -98,17 +107,9 @@ def test_controllers_act_on_the_estimate_so_errors_become_real_motion():
 def _steady_tilt_hover(prof, seconds=12.0, seed=0):
     """One vehicle, a constant roll error, velocity-zero hover at 5 m: (roll error rad,
     true velocity (3,), estimated velocity (3,)) at the end."""
-    dt = 1 / 250
-    bank = QuadBank(1, spawn_ned=np.zeros((1, 3)), seed=seed, estimator=prof)
-    sp = Setpoints.empty(1)
-    bank.armed[:] = True
-    sp.pos[:] = bank.est_pos_ned - [0, 0, 5.0]
-    for _ in range(int(8 / dt)):
-        bank.step(dt, sp)
-    sp.pos[:] = np.nan
-    sp.vel[:] = 0.0
-    for _ in range(int(seconds / dt)):
-        bank.step(dt, sp)
+    bank, sp = _hovering(prof, 1, seed)
+    for _ in range(int(seconds / DT)):
+        bank.step(DT, sp)
     return float(bank.estimator.att_err[0, 0]), bank.vel_ned[0].copy(), bank.est_vel_ned[0].copy()
 
 
