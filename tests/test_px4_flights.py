@@ -67,9 +67,10 @@ def test_quickstart_flies_like_the_ideal_model_on_tuned_px4(px4, tmp_path):
 
 
 def test_leader_flock_flies_like_the_ideal_model_on_tuned_px4(px4, tmp_path):
-    """missions/leader_flock_5.yaml: 5 followers at rest, one informed agent, the leader at 1 m/s
+    """missions/leader_flock_5.yaml: 5 followers at rest, one informed agent, the leader at 0.4 m/s
     (``--force``: the energy bound (4.14) fails for this start, its header says why). The flock
-    picks up the leader's velocity."""
+    picks up the leader's velocity. (At 1 m/s with r = 12 m, the mission until 24 Dec, agent 1's
+    links peaked 0.33 m short of r in the ideal run and this test's CI flight lost one: hold-all.)"""
     fleet = px4(5, "tuned")
     f = fly_mission(fleet, MISSIONS / "leader_flock_5.yaml", tmp_path / "out", duration=20, args=["--force"],
                     timeout=300)
