@@ -118,19 +118,35 @@ def gm_table(runs) -> dict:
             for q in ("pos", "vel") for ax in "NED"}
 
 
+#: the running mean the fast part of the position error is taken against [s]
+FAST_WINDOW_S = 2.0
+
+
+def _fast_part_sd(t: np.ndarray, x: np.ndarray, window: float = FAST_WINDOW_S) -> float:
+    """SD of x minus its centred running mean over ``window`` s (the ends, half a window, dropped)."""
+    k = max(int(round(window / float(np.median(np.diff(t))))), 2)
+    fast = (x - np.convolve(x, np.ones(k) / k, mode="same"))[k:-k]
+    return float(fast.std())
+
+
 def hover_loop(runs) -> dict:
-    """Per axis N, E: median over runs of RMS true velocity, RMS estimated velocity (m/s) and
-    corr(true velocity, estimate error), over the manoeuvre (t >= 0)."""
+    """Per axis N, E: median over runs of RMS true velocity, RMS estimated velocity (m/s),
+    corr(true velocity, estimate error), over the manoeuvre (t >= 0), and the SD of the position
+    error's fast part (m): the error minus its 2 s running mean, what jitters a neighbour's
+    relative position in a control loop (its slow part moves the pair together)."""
     rows = []
     for r in runs:
         m = r.t >= 0
+        t = r.t[m].astype(float)
         tv = r.a["truth_vel"][m].astype(float)
         ev = r.a["est_vel"][m].astype(float)
+        pe = r.a["est_pos"][m].astype(float) - r.a["truth_pos"][m].astype(float)
         rows.append([[float(np.sqrt(np.mean(tv[:, k] ** 2))), float(np.sqrt(np.mean(ev[:, k] ** 2))),
-                      float(np.corrcoef(tv[:, k], ev[:, k] - tv[:, k])[0, 1])] for k in range(2)])
+                      float(np.corrcoef(tv[:, k], ev[:, k] - tv[:, k])[0, 1]), _fast_part_sd(t, pe[:, k])]
+                     for k in range(2)])
     med = np.median(np.array(rows), axis=0)
     return {ax: {"true_rms_m_s": float(med[k, 0]), "est_rms_m_s": float(med[k, 1]),
-                 "corr_true_err": float(med[k, 2])} for k, ax in enumerate("NE")}
+                 "corr_true_err": float(med[k, 2]), "pos_fast_m": float(med[k, 3])} for k, ax in enumerate("NE")}
 
 
 def origin_sigma(n: int, seed: int) -> dict:
@@ -198,14 +214,15 @@ def markdown(res: dict) -> str:
         for man, e in d.items():
             L.append(f"| {tun} | {man} | {e['px4_horizontal_median_m']:.2f} / {e['mock_horizontal_median_m']:.2f} | "
                      f"{e['px4_vertical_median_m']:.2f} / {e['mock_vertical_median_m']:.2f} |")
-    L += ["", "| tuning | axis | true velocity RMS PX4 / mock (m/s) | estimated velocity RMS PX4 / mock (m/s) | corr(truth, error) PX4 / mock |",
-          "|---|---|---|---|---|"]
+    L += ["", "| tuning | axis | true velocity RMS PX4 / mock (m/s) | estimated velocity RMS PX4 / mock (m/s) | "
+          "corr(truth, error) PX4 / mock | pos fast PX4 / mock (m) |", "|---|---|---|---|---|---|"]
     for tun, d in res["hover_loop"].items():
         for ax in "NE":
             a, b = d["px4"][ax], d["mock"][ax]
             L.append(f"| {tun} | {ax} | {a['true_rms_m_s']:.3f} / {b['true_rms_m_s']:.3f} | "
                      f"{a['est_rms_m_s']:.3f} / {b['est_rms_m_s']:.3f} | "
-                     f"{a['corr_true_err']:+.2f} / {b['corr_true_err']:+.2f} |")
+                     f"{a['corr_true_err']:+.2f} / {b['corr_true_err']:+.2f} | "
+                     f"{a['pos_fast_m']:.3f} / {b['pos_fast_m']:.3f} |")
     return "\n".join(L) + "\n"
 
 

@@ -42,6 +42,8 @@ FITTED_MEAN = {"vel_step", "vel_step_ff"}
 #: zero-mean attitude error does not have; the mock's mean misses it by 0.57 m at K = 48 (and by
 #: 0.62 m before the tilt part: its 0.47 m at K = 12, seed 1000, was a lucky draw)
 MEAN_TARGET = [("tuned", "hover_pos"), ("tuned", "mixed"), ("px4-default", "hover_pos")]
+#: the tunings whose position error's fast part is held to PX4's (see the test)
+POS_FAST_TARGET = ("tuned",)
 
 
 @pytest.mark.timeout(900)
@@ -94,6 +96,13 @@ def test_mock_matches_px4_sih_as_distributions():
             if not abs(b["corr_true_err"] - a["corr_true_err"]) < 0.08:
                 bad.append(f"{tun} hover {ax} corr(truth, error) mock {b['corr_true_err']:+.2f} "
                            f"px4 {a['corr_true_err']:+.2f}")
+            # the position error's fast part (minus its 2 s running mean) within 30 %, tuned: the
+            # old rule for its independent part's correlation time gave east 0.2 s and twice
+            # PX4's 0.021 m. The default tuning is still 2-3x PX4's (its copy of the faster
+            # velocity error), a known gap (sitl_mock/physics/estimator.py), so not asserted
+            if tun in POS_FAST_TARGET and not 0.7 <= b["pos_fast_m"] / a["pos_fast_m"] <= 1.3:
+                bad.append(f"{tun} hover {ax} position error fast part mock {b['pos_fast_m']:.3f} "
+                           f"px4 {a['pos_fast_m']:.3f}")
     assert not bad, "; ".join(bad)
 
 

@@ -38,11 +38,11 @@ FLOOR = {"min_sep": 0.05, "v_spread": 0.05}
 #: a figure the mock is known to fly on the harsh side of PX4's range, checked one-sided (the mock
 #: no kinder than PX4: a mission that passes on the mock then has PX4's margin or more) with the
 #: measured gap. leader_flock_5 as redesigned on 24 Dec (0.4 m/s leader, r = 16 m): the mock's
-#: flock contracts more than PX4's, min separation 5.00 [4.91, 5.20] m on seeds 101-103 against
-#: 5.44 [5.23, 5.62] m over 6 tuned PX4 runs (true separation too: 5.07 vs 5.44), outcome class
-#: the same (every run clean); the velocity spread stays two-sided (0.25 vs 0.16-0.21 m/s). An
+#: flock contracts more than PX4's, min separation 5.03 [4.99, 5.38] m on seeds 101-103 against
+#: 5.44 [5.23, 5.62] m over 6 tuned PX4 runs (true separation too: 5.09 vs 5.44), outcome class
+#: the same (every run clean); the velocity spread stays two-sided (0.18-0.22 vs 0.16-0.21 m/s). An
 #: open gap of the honest-mock issue, not a tolerance.
-HARSH_SIDE_ONLY = {("leader_flock_5", "min_sep"): 0.44}
+HARSH_SIDE_ONLY = {("leader_flock_5", "min_sep"): 0.41}
 
 
 def band(values, floor):

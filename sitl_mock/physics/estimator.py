@@ -32,7 +32,13 @@ ground truth (``tests/data/px4_sih``, figures in ``docs/px4_reference.md``):
   what the tilt part, whose variance :meth:`EstimatorProfile.tilt_var_hover` computes, leaves);
 - **position error** per axis: ``pos_sigma (rho e_vel / vel_sigma + sqrt(1 - rho^2) z_p)``, with ``z_p`` an
   independent unit GM process of correlation time ``pos_tau_p`` chosen so that the sum's integral
-  time scale is the measured ``pos_tau_s`` (``rho^2 vel_tau + (1 - rho^2) pos_tau_p = pos_tau``).
+  time scale is the measured ``pos_tau_s`` (``rho^2 vel_tau + (1 - rho^2) pos_tau_p = pos_tau``),
+  or, where that misses, fitted to PX4's error directly (``pos_indep_tau_s``): tuned, the rule
+  gave the east part 0.2 s, so the mock's east position error lost 60 % of its correlation in
+  0.5 s (PX4: 12 %) and its fast part (the error minus its 2 s running mean) was twice PX4's
+  (0.043 vs 0.021 m); 2.0 s gives 0.024 m and PX4's autocorrelation at 0.5-1 s (0.80 / 0.60 vs
+  0.88 / 0.58; ``benchmarks/mock_fidelity.py``, "pos fast"). The default tuning's fast part is
+  still 2-3x PX4's (the copy of its faster velocity error), not refitted.
   It is bounded (GPS fusion keeps the estimate on the truth) and correlated with the velocity
   error (measured zero-lag correlation ``rho``: 0.68 tuned, 0.84 px4-default), not its integral;
 - **origin offset**: each vehicle's EKF origin (GPS_GLOBAL_ORIGIN) is off its true start point
@@ -90,6 +96,7 @@ class EstimatorProfile:
     att_tau_s: tuple = (3.0, 3.0, 3.0)
     tilt_fuse_tau_s: tuple = (0.0, 0.0, 0.0)      # 0 = no tilt part on that axis
     tilt_bias_tau_s: tuple = (np.inf, np.inf, np.inf)
+    pos_indep_tau_s: tuple | None = None           # None: from pos_tau_s (see pos_tau_p)
 
     @property
     def ideal(self) -> bool:
@@ -98,7 +105,10 @@ class EstimatorProfile:
 
     @property
     def pos_tau_p(self) -> np.ndarray:
-        """(3,) s: correlation time of the independent part of the position error."""
+        """(3,) s: correlation time of the independent part of the position error:
+        ``pos_indep_tau_s`` where measured, else solved from ``pos_tau_s`` (module docstring)."""
+        if self.pos_indep_tau_s is not None:
+            return np.asarray(self.pos_indep_tau_s, float)
         r2 = self.rho * self.rho
         tp = np.asarray(self.pos_tau_s, float)
         tv = np.asarray(self.vel_tau_s, float)
@@ -151,6 +161,7 @@ PROFILES = {
         "tuned", pos_sigma=(0.044, 0.065, 0.131), pos_tau_s=(3.9, 1.5, 5.9),
         vel_sigma=(0.054, 0.135, 0.110), vel_tau_s=(3.0, 3.0, 3.5), rho=0.68,
         tilt_fuse_tau_s=(1.0, 1.0, 0.0), tilt_bias_tau_s=(10.0, 10.0, np.inf),
+        pos_indep_tau_s=(4.67, 2.0, 7.96),   # N, D as the pos_tau_s rule gives; E fitted (above)
         vel_leak_tau_s=(15.0, 15.0, 5.3), hover_err_mean=HOVER_ERR_MEAN, hover_err_sigma=HOVER_ERR_SIGMA,
         origin_sigma=_ORIGIN_SIGMA, att_sigma_rad=(_D(0.62), _D(0.28), _D(0.75)), att_tau_s=(1.5, 1.3, 18.8)),
     # PX4 out of the box (EKF2_ACC_NOISE 0.35, EKF2_GYR_NOISE 0.015)
