@@ -166,3 +166,33 @@ def test_every_shipped_mission_is_classified():
     """A new mission must be put in CLEAN or KNOWN (or REDESIGNED) above."""
     stems = {p.stem for p in (ROOT / "missions").glob("*.yaml")}
     assert stems - set(CLEAN) - set(KNOWN) - REDESIGNED == set()
+
+
+def _former_leader_flock():
+    """leader_flock_5 as shipped until 24 Dec: leader 1 m/s, r = 12 m (ε = 6 m)."""
+    import yaml
+
+    d = yaml.safe_load((ROOT / "missions/leader_flock_5.yaml").read_text())
+    d["agents"]["sensing_radius"], d["hysteresis"], d["leader"]["velocity"] = 12.0, 6.0, [1.0, 0.0]
+    return mission_from_dict(d)
+
+
+def test_link_margin_fires_on_the_former_leader_flock_with_its_ideal_run():
+    """Its ideal run holds agent 1's links to 2 and 5 at 11.67 m at t = 16.6 s (the pentagon is
+    symmetric: both at once), 0.33 m inside r = 12 m; tuned PX4 lost one in a CI flight."""
+    m = _former_leader_flock()
+    ws = [w for w in lint_mission(m, ideal_run=True) if w.kind == "link_margin"]
+    assert len(ws) == 1
+    w = ws[0]
+    assert w.value == pytest.approx(0.33, abs=0.02) and w.bound == pytest.approx(2 * np.sqrt(2) * 0.5)
+    assert "agents 1 and 2" in w.detail or "agents 1 and 5" in w.detail
+    # a tighter estimate (2σ_rel = 0.28 m < 0.33 m) holds it; without the ideal run it is not computed
+    assert "link_margin" not in kinds(m, ideal_run=True, position_error=0.1)
+    assert "link_margin" not in kinds(m)
+
+
+@pytest.mark.parametrize("name", ["leader_flock_5", "quickstart", "flock_3", "patrol_6"])
+def test_link_margin_is_silent_on_the_flight_missions(name):
+    """The shipped flight missions keep their needed links ≥ 2 m inside r in the ideal run
+    (leader_flock_5 since its redesign: 7.0 m)."""
+    assert kinds(load_mission(ROOT / f"missions/{name}.yaml"), ideal_run=True) == []

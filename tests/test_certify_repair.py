@@ -365,10 +365,11 @@ def test_cli_json_schema_and_exit_codes(tmp_path):
     r = _cli(MISSIONS / "mixed_flock_6.yaml", "--json")
     d = json.loads(r.stdout)
     assert r.exit_code == 0 and d["suggestions"] == [] and d["warnings"] == []
-    # Example 3.6 at the thesis's scale (r = 5, ε = 1): a GPS-grade estimate cannot hold its band
+    # Example 3.6 at the thesis's scale (r = 5, ε = 1): a GPS-grade estimate cannot hold its band,
+    # and its ideal run needs a 3.77 m link, 1.23 m inside r (< 2σ_rel = 1.41 m)
     r = _cli(MISSIONS / "ex3_6_proximity_leader.yaml", "--json")
     d = json.loads(r.stdout)
-    assert {w["kind"] for w in d["warnings"]} == {"estimate_error"}
+    assert {w["kind"] for w in d["warnings"]} == {"estimate_error", "link_margin"}
     assert all({"kind", "detail", "value", "bound"} <= set(w) for w in d["warnings"])
     r = _cli(MISSIONS / "ex3_6_proximity_leader.yaml", "--json", "--position-error", "0.05")
     assert json.loads(r.stdout)["warnings"] == []

@@ -1,7 +1,7 @@
 """Mission lint: failure modes the theorems do not name but the ideal model (or the vehicle)
 shows, each a :class:`Warning` with the number behind it.
 
-``lint_mission(mission, state=None, position_error=0.5)`` returns a list of warnings (``kind``,
+``lint_mission(mission, state=None, position_error=0.5, ideal_run=False)`` returns a list of warnings (``kind``,
 ``detail``, ``value``, ``bound``); ``fleetctl check`` prints them and ``--json`` carries them as
 ``warnings: [{kind, detail, value, bound}]``. Warnings never change the exit code.
 
@@ -22,6 +22,15 @@ Kinds (all numbers from the law's own objects, ``build_controller(mission)``):
   d, or the hysteresis band ε (edges join at r − ε, leave at r), is below 2σ_rel (a 2σ band, about
   95 % of the relative error along a line): the estimate cannot hold the agents apart at d, and
   edges at the band chatter.
+* ``link_margin`` (only when asked, ``ideal_run=True``: ``fleetctl check`` does; it simulates
+  the mission): in the ideal run (:func:`fleetctl.sim.core.simulate` from the checked state),
+  the longest link the agents need to stay connected (at each sample, the longest edge of the
+  minimum spanning tree of their pairwise distances: no graph of shorter links connects them)
+  comes within 2σ_rel of the sensing radius r. The APF (4.18) pulls a pair together hard only
+  near r, so a flock towed or stretched holds its longest links close to r, and a flight on
+  estimates that err by σ_rel can lose one and split the graph (the 1 m/s ``leader_flock_5``,
+  r = 12 m, held agent 1's links at 11.67 m, 0.33 m inside r, and tuned PX4 SIH lost one of
+  them in 1 of 7 flights).
 * ``input_authority``: û_i/m_i above the horizontal acceleration the vehicle can be asked for,
   PX4's MPC_ACC_HOR_MAX for multicopters: the law's input condition assumes inputs up to û_i
   are delivered. The threshold is PX4's default, 5 m/s²: the firmware default and the value
@@ -245,10 +254,43 @@ def _leader_too_fast(mission, ctrl, state) -> list[Warning]:
         f"meanwhile, at least the sensing radius r = {r:g} m, whatever the law", value=float(lag[i]), bound=r)]
 
 
+def _link_margin(mission, state, sigma: float) -> list[Warning]:
+    law = mission.model.law
+    if law not in ("flocking", "consensus-proximity") or sigma <= 0 or mission.n_agents < 2:
+        return []
+    from scipy.sparse.csgraph import minimum_spanning_tree
+
+    from fleetctl.sim.core import simulate
+
+    res = simulate(mission, state=state, check=False)
+    stride = max(1, len(res.t) // 2000)
+    worst = (-math.inf, 0.0, 0, 1)
+    for k in range(0, len(res.t), stride):
+        p = res.p[k]
+        tree = minimum_spanning_tree(np.linalg.norm(p[:, None, :] - p[None, :, :], axis=2)).tocoo()
+        if tree.nnz == 0:   # co-located agents: nothing to bridge
+            continue
+        e = int(np.argmax(tree.data))
+        if tree.data[e] > worst[0]:
+            worst = (float(tree.data[e]), float(res.t[k]), int(tree.row[e]), int(tree.col[e]))
+    need, t, i, j = worst
+    r = float(np.min(mission.radius))
+    lim = SIGMAS * math.sqrt(2.0) * sigma
+    if not math.isfinite(need) or r - need >= lim:
+        return []
+    i, j = sorted((i, j))
+    return [Warning(
+        "link_margin",
+        f"the ideal run needs a {need:.3g} m link (agents {i + 1} and {j + 1}, t = {t:.3g} s) to stay connected, "
+        f"{r - need:.3g} m inside r = {r:g} m, less than {SIGMAS:g}σ_rel = {lim:.3g} m for σ = {sigma:g} m: "
+        "estimate errors can split the graph", value=r - need, bound=lim)]
+
+
 def lint_mission(mission, state=None, *, position_error: float = DEFAULT_POSITION_ERROR,
-                 source: str | None = None) -> list[Warning]:
+                 source: str | None = None, ideal_run: bool = False) -> list[Warning]:
     """Warnings for ``mission`` (see the module docstring), evaluated on ``state`` (default: the
-    state ``fleetctl check`` evaluates: explicit, or the seeded / accepted draw)."""
+    state ``fleetctl check`` evaluates: explicit, or the seeded / accepted draw). ``ideal_run``:
+    also the kinds that simulate the mission (``link_margin``; seconds, not milliseconds)."""
     from fleetctl.errors import MissionError
     from fleetctl.laws import build_controller
 
@@ -270,4 +312,6 @@ def lint_mission(mission, state=None, *, position_error: float = DEFAULT_POSITIO
     out += _estimate_error(mission, ctrl, float(position_error))
     out += _input_authority(mission, ctrl)
     out += _leader_too_fast(mission, ctrl, state)
+    if ideal_run:
+        out += _link_margin(mission, state, float(position_error))
     return out

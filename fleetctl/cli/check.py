@@ -9,7 +9,8 @@ value, bound, holds) or, with ``--json``, only one JSON object on stdout.
 When a condition fails, a "suggestions" section gives, per free parameter, the nearest value
 that makes the whole theorem hold (:mod:`fleetctl.certify`; ``--json``: ``suggestions:
 [{param, value, condition, holds_after, ...}]``), and a "warnings" section lists the mission lint
-(:mod:`fleetctl.certify.lint`; ``--json``: ``warnings: [{kind, detail, value, bound}]``).
+(:mod:`fleetctl.certify.lint`; ``--json``: ``warnings: [{kind, detail, value, bound}]``),
+including ``link_margin``, which simulates the mission's ideal run (seconds for a long one).
 ``--fix PARAM[,PARAM] --out FIXED.yaml`` writes the repaired mission (the rest of the file
 unchanged, a comment on each change) after re-checking it; the report is then of FIXED.yaml.
 
@@ -118,7 +119,7 @@ def register(app: typer.Typer) -> None:
         sugg = [] if report.all_hold else suggest(m, report, pairs=pairs)
         d["suggestions"] = [s.to_dict() for s in sugg]
         d["warnings"] = [w.to_dict() for w in lint_mission(m, draw.state, position_error=position_error,
-                                                           source=report.state_source)]
+                                                           source=report.state_source, ideal_run=True)]
         if fixed_from is not None:
             d["fixed_from"] = str(fixed_from)
             d["written"] = str(mission)
