@@ -56,7 +56,8 @@ def test_the_quickstart_keeps_a_gps_grade_fleet_apart():
 @pytest.mark.parametrize("path", FILES, ids=[p.stem for p in FILES])
 def test_mission_validates_checks_and_simulates(path):
     m = load_mission(path)
-    res = runner.invoke(app, ["check", str(path), "--json"])
+    # the theorem check of every mission (the link_margin lint's ideal run is tested in test_certify_lint)
+    res = runner.invoke(app, ["check", str(path), "--json", "--no-ideal-run"])
     assert res.exit_code in (0, 1), res.output
     d = json.loads(res.stdout)
     assert d["mission"] == m.model.name and d["law"] == m.model.law

@@ -67,15 +67,22 @@ def test_the_mock_ends_a_flight_mission_as_tuned_px4_does(mission, args, tmp_pat
     ref = REF[mission]["tuned"]
     assert set(ref["outcomes"]) == {"clean"}, ref["outcomes"]   # what PX4 did (every run)
     sums = []
-    for seed in SEEDS:
+    # the seeds fly at once, each its own fleetctl and bundled mock on free ports (real time, and
+    # idle most of it: three after one another cost the suite ~4 min of a worker)
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(len(SEEDS)) as ex:
+        flights = list(ex.map(lambda seed: _fly_mock(mission, args, tmp_path / f"out{seed}", seed), SEEDS))
+    for seed, (s, r) in zip(SEEDS, flights):
         out = tmp_path / f"out{seed}"
-        s, r = _fly_mock(mission, args, out, seed)
         assert f"starting the bundled mock: {s['n_agents']} vehicles" in r.stderr and s["clock"] == "vehicle"
         v_tail = fly.tail_velocity_spread(out)
         print(mission, seed, {k: s.get(k) for k in ("exit", "min_physical_separation", "edges_lost")}, v_tail)
         # same outcome class in every run: a clean finish, no safety policy, connected, every vehicle down
         assert r.returncode == 0 and s["exit"] == "success", r.stdout[-2000:] + r.stderr[-2000:]
         assert s["ended_by"] in ("duration", "goal") and s["connected_throughout"] is True
+        # the loop held its rate (as PX4's reference runs did, >= 19 Hz): the figures are the flight's
+        assert 1.0 / s["loop"]["period_s_mean"] >= 19.0, s["loop"]
         assert all(lk["armed"] is False for lk in s["links"])
         assert min(ref["edges_lost"]) <= s["edges_lost"] <= max(ref["edges_lost"]) + 1, (s["edges_lost"], ref["edges_lost"])
         # the bundled mock is gone with the run (no stray process keeps its ports)

@@ -21,6 +21,12 @@ FLOCK = {
 }
 
 
+#: the mock's and the run's time compression. The tlog-alone re-evaluation rebuilds the state filter
+#: on receive times, whose jitter under load scales with it: at 4x a loaded full-suite run (24 Dec)
+#: put its relative difference at 0.22 (0.109 before), above the test's 0.15
+SPEED = 2.0
+
+
 @pytest.fixture(scope="module")
 def flown(tmp_path_factory):
     from sitl_mock import MockConfig, MockFleet  # part of this repo: an import error is a failure
@@ -30,11 +36,11 @@ def flown(tmp_path_factory):
     mission = mission_from_dict(FLOCK)
     out = tmp_path_factory.mktemp("run") / "flock3"
     spawn = [(x, y, 0.0) for x, y in FLOCK["agents"]["initial"]["position"]]
-    cfg = MockConfig(estimator="ideal", n_quads=3, spawn_enu=spawn, speed=4.0, home=HOME, params={"COM_OF_LOSS_T": 1.0}).with_free_ports()
+    cfg = MockConfig(estimator="ideal", n_quads=3, spawn_enu=spawn, speed=SPEED, home=HOME, params={"COM_OF_LOSS_T": 1.0}).with_free_ports()
     fleet = MockFleet(cfg).start()
     try:
         opts = RunOptions(connect=[f"udpin://127.0.0.1:{fleet.api_port(i)}" for i in range(3)], out=str(out),
-                          speed=4.0, clock="vehicle", origin=HOME, live="off", wait_s=30)
+                          speed=SPEED, clock="vehicle", origin=HOME, live="off", wait_s=30)
         res = run_mission(mission, opts)
     finally:
         fleet.stop()
@@ -58,7 +64,7 @@ def test_run_directory_replays(flown, tmp_path):
     assert s["skipped"]["packets_skipped"] == 0
     # the mock ran at speed 4 (at most: a loaded machine slows it): its clock (time_boot_ms)
     # against the tlog's wall clock
-    assert 1.5 < s["time_scale"] <= 4.0 * 1.02
+    assert 1.5 < s["time_scale"] <= SPEED * 1.02
     assert all(r == pytest.approx(s["time_scale"], rel=0.03) for r in s["vehicle_clock_rate"].values())
     assert all(v["duration_s"] > mission.model.duration for v in s["vehicles"])   # take-off .. landing
     wall = replay(out, figures=False, time_base="log").summary
@@ -95,4 +101,6 @@ def test_tlog_alone_of_a_real_run(flown, tmp_path):
     # from the tlog alone the state filter is rebuilt on the telemetry's own receive times, which
     # differ from the loop's ticks by up to a telemetry period: 0.109 was seen in a loaded full-suite
     # run; a wrong re-evaluation (e.g. drag compensation not removed) is off by the whole input
-    assert max(v["max_diff_relative"] or 0 for v in r["vehicles"]) < 0.15
+    worst = max(v["max_diff_relative"] or 0 for v in r["vehicles"])
+    print(f"tlog-alone re-evaluation: max relative difference {worst:.3f}")
+    assert worst < 0.15

@@ -1,4 +1,4 @@
-"""``fleetctl check MISSION [--json] [--fix PARAM[,PARAM]] [--out FIXED.yaml] [--position-error M] [--pairs]``
+"""``fleetctl check MISSION [--json] [--fix PARAM[,PARAM]] [--out FIXED.yaml] [--position-error M] [--pairs] [--no-ideal-run]``
 
 Evaluates, before anything flies, the preconditions of the theorem that covers the mission's
 law (:func:`fleetctl.theory.check_mission`) on the initial state ``fleetctl sim`` would start
@@ -10,7 +10,8 @@ When a condition fails, a "suggestions" section gives, per free parameter, the n
 that makes the whole theorem hold (:mod:`fleetctl.certify`; ``--json``: ``suggestions:
 [{param, value, condition, holds_after, ...}]``), and a "warnings" section lists the mission lint
 (:mod:`fleetctl.certify.lint`; ``--json``: ``warnings: [{kind, detail, value, bound}]``),
-including ``link_margin``, which simulates the mission's ideal run (seconds for a long one).
+including ``link_margin``, which simulates the mission's ideal run (seconds for a long one;
+``--no-ideal-run`` skips it).
 ``--fix PARAM[,PARAM] --out FIXED.yaml`` writes the repaired mission (the rest of the file
 unchanged, a comment on each change) after re-checking it; the report is then of FIXED.yaml.
 
@@ -97,6 +98,8 @@ def register(app: typer.Typer) -> None:
         out: Path = typer.Option(None, "--out", help="where --fix writes the repaired mission (not the source)"),
         position_error: float = typer.Option(0.5, "--position-error", metavar="M",
                                              help="assumed position error per vehicle for the lint [m] (GPS grade)"),
+        ideal_run: bool = typer.Option(True, "--ideal-run/--no-ideal-run",
+                                       help="simulate the ideal run for the link_margin lint (seconds)"),
         pairs: bool = typer.Option(False, "--pairs",
                                    help="also search two-parameter repairs when no single one is clean (slower)"),
     ) -> None:
@@ -119,7 +122,7 @@ def register(app: typer.Typer) -> None:
         sugg = [] if report.all_hold else suggest(m, report, pairs=pairs)
         d["suggestions"] = [s.to_dict() for s in sugg]
         d["warnings"] = [w.to_dict() for w in lint_mission(m, draw.state, position_error=position_error,
-                                                           source=report.state_source, ideal_run=True)]
+                                                           source=report.state_source, ideal_run=ideal_run)]
         if fixed_from is not None:
             d["fixed_from"] = str(fixed_from)
             d["written"] = str(mission)
