@@ -96,7 +96,7 @@ class EstimatorProfile:
     att_tau_s: tuple = (3.0, 3.0, 3.0)
     tilt_fuse_tau_s: tuple = (0.0, 0.0, 0.0)      # 0 = no tilt part on that axis
     tilt_bias_tau_s: tuple = (np.inf, np.inf, np.inf)
-    pos_indep_tau_s: tuple | None = None           # None: from pos_tau_s (see pos_tau_p)
+    pos_indep_tau_s: tuple = (np.nan, np.nan, np.nan)  # NaN: from pos_tau_s (see pos_tau_p)
 
     @property
     def ideal(self) -> bool:
@@ -106,15 +106,14 @@ class EstimatorProfile:
     @property
     def pos_tau_p(self) -> np.ndarray:
         """(3,) s: correlation time of the independent part of the position error:
-        ``pos_indep_tau_s`` where measured, else solved from ``pos_tau_s`` (module docstring)."""
-        if self.pos_indep_tau_s is not None:
-            return np.asarray(self.pos_indep_tau_s, float)
+        ``pos_indep_tau_s`` on the axes where it was fitted, else solved from ``pos_tau_s``
+        (module docstring)."""
         r2 = self.rho * self.rho
         tp = np.asarray(self.pos_tau_s, float)
         tv = np.asarray(self.vel_tau_s, float)
-        if r2 >= 1.0:
-            return tp
-        return np.maximum((tp - r2 * tv) / (1.0 - r2), 0.1)
+        rule = tp if r2 >= 1.0 else np.maximum((tp - r2 * tv) / (1.0 - r2), 0.1)
+        fitted = np.asarray(self.pos_indep_tau_s, float)
+        return np.where(np.isnan(fitted), rule, fitted)
 
     @property
     def exo_sigma(self) -> np.ndarray:
@@ -161,7 +160,7 @@ PROFILES = {
         "tuned", pos_sigma=(0.044, 0.065, 0.131), pos_tau_s=(3.9, 1.5, 5.9),
         vel_sigma=(0.054, 0.135, 0.110), vel_tau_s=(3.0, 3.0, 3.5), rho=0.68,
         tilt_fuse_tau_s=(1.0, 1.0, 0.0), tilt_bias_tau_s=(10.0, 10.0, np.inf),
-        pos_indep_tau_s=(4.67, 2.0, 7.96),   # N, D as the pos_tau_s rule gives; E fitted (above)
+        pos_indep_tau_s=(np.nan, 2.0, np.nan),   # E fitted (above); N, D from the pos_tau_s rule
         vel_leak_tau_s=(15.0, 15.0, 5.3), hover_err_mean=HOVER_ERR_MEAN, hover_err_sigma=HOVER_ERR_SIGMA,
         origin_sigma=_ORIGIN_SIGMA, att_sigma_rad=(_D(0.62), _D(0.28), _D(0.75)), att_tau_s=(1.5, 1.3, 18.8)),
     # PX4 out of the box (EKF2_ACC_NOISE 0.35, EKF2_GYR_NOISE 0.015)
