@@ -21,8 +21,8 @@ from fleetctl.link.mavlink import CMD_ARM, CMD_LAND
 from fleetctl.mission import mission_from_dict
 from fleetctl.runtime import preflight
 from fleetctl.runtime.law import flight_controller
-from fleetctl.runtime.context import EventLog, FleetStatus, FlightContext, Interrupt, agent_kinds
-from fleetctl.runtime.formup import RampedHold, fly_to
+from fleetctl.runtime.context import Abort, EventLog, FleetStatus, FlightContext, Interrupt, agent_kinds
+from fleetctl.runtime.formup import RampedHold, fly_to, formup
 from fleetctl.runtime.landing import end_flight
 from fleetctl.runtime.live import LiveView
 from fleetctl.runtime.loop import LoopParams, OuterLoop
@@ -342,6 +342,31 @@ def test_fly_to_waits_until_the_vehicles_are_there():
     assert ctx.clock.t - t0 == pytest.approx(1.6, abs=0.2)   # 1.6 m to go at 1 m/s
     ok, _ = fly_to(ctx, hold, target + [50.0, 0, 0], 2.0)
     assert not ok
+
+
+def test_a_form_up_that_does_not_converge_names_the_vehicles_off_their_positions():
+    """A vehicle that does not follow its setpoints (here sysid 2, stuck where it is) ends the
+    form-up with an Abort naming it and how far off it was, horizontally and vertically; the
+    vehicles that arrived are not named."""
+    ctx = context(flock())
+    stuck = ctx.link.keys[1]
+    send = ctx.link.send_setpoints
+
+    def send_but_not_to_2(keys, **kw):
+        send(keys, **kw)
+        ctx.link.vehicles[stuck].sp = None
+
+    ctx.link.send_setpoints = send_but_not_to_2
+    p3 = ctx.states.read().p3
+    hold = RampedHold(ctx, p3, p3)
+    ctx.link.streamer = hold
+    target = p3[:, :2] + [3.0, 0.0]
+    with pytest.raises(Abort) as err:
+        formup(ctx, hold, target, np.full(3, ALT), np.arange(3))
+    msg = str(err.value)
+    assert "form-up did not converge" in msg
+    assert "vehicle 2 off by 3.00 m (horizontal 3.00, vertical 0.00)" in msg
+    assert "vehicle 1" not in msg and "vehicle 3" not in msg
 
 
 def test_match_kinds_pairs_agents_with_vehicles_of_their_kind():

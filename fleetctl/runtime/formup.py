@@ -114,11 +114,12 @@ def formup(ctx: FlightContext, hold: RampedHold, target_p: np.ndarray, final_z: 
     a[movers, :2] = tgt[movers, :2]
     dist = float(np.max(np.linalg.norm(a - ctx.states.read().p3, axis=1)))
     ctx.log.say(f"form-up: flying {len(movers)} vehicle(s) up to {dist:.1f} m in their layers")
-    ok, _ = fly_to(ctx, hold, a, 30 + 2 * dist / speed)
+    ok, snap = fly_to(ctx, hold, a, 30 + 2 * dist / speed)
     if not ok:
         if ctx.interrupt.count:
             raise Interrupted()
-        raise Abort("form-up did not converge (vehicles not at their mission positions)")
+        raise Abort("form-up did not converge (vehicles not at their mission positions: "
+                    f"{_off_by(ctx, snap, a)})")
     # B: vertical to the mission altitude
     b = a.copy()
     b[:, 2] = final_z
@@ -126,10 +127,29 @@ def formup(ctx: FlightContext, hold: RampedHold, target_p: np.ndarray, final_z: 
     if not ok:
         if ctx.interrupt.count:
             raise Interrupted()
-        raise Abort("form-up did not converge (altitude)")
+        raise Abort(f"form-up did not converge (altitude: {_off_by(ctx, snap, b)})")
     ctx.log.event("formed up", detail={"max_error_m": float(np.max(np.linalg.norm(snap.p3 - b, axis=1)))})
     if settle_at_target:
         _settle(ctx, hold, target_p, final_z)
+
+
+def _off_by(ctx: FlightContext, snap, target: np.ndarray) -> str:
+    """Which vehicles were off ``target`` (N, 3) [m] by :data:`ARRIVED_M` or more in ``snap``
+    (the last state read), as "vehicle 3 off by 0.52 m (horizontal 0.31, vertical 0.42), ..."."""
+    if snap is None:
+        return "no state read"
+    d = snap.p3 - target
+    off = np.flatnonzero(np.linalg.norm(d, axis=1) >= ARRIVED_M)
+    try:
+        labels = list(ctx.sysids)
+    except (AttributeError, TypeError):
+        labels = []
+    parts = []
+    for i in off:
+        who = f"vehicle {labels[i]}" if i < len(labels) else f"agent {i + 1}"
+        parts.append(f"{who} off by {float(np.linalg.norm(d[i])):.2f} m (horizontal "
+                     f"{float(np.linalg.norm(d[i, :2])):.2f}, vertical {float(abs(d[i, 2])):.2f})")
+    return ", ".join(parts) if parts else "all within the tolerance at the last reading"
 
 
 def _settle(ctx: FlightContext, hold: RampedHold, target_p: np.ndarray, final_z: np.ndarray) -> None:
