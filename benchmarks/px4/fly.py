@@ -14,7 +14,10 @@ fleet (``fleetctl run MISSION --connect px4-sitl:N@14540+FIRST --out OUT/<missio
 plain``; the runs arm at different moments, so each sees another noise realisation), and stops
 the fleet. ``--mock`` flies the bundled mock instead (``fleetctl run`` without ``--connect``, the
 mock's ``--estimator`` set to ``--tuning``, mock seed 100 + run number, so the runs differ as PX4's
-do and repeat per seed); its rows say ``tuning: mock-<tuning>``. ``--set PATH=VALUE`` (repeatable; VALUE is YAML) flies a variant of each mission
+do and repeat per seed); its rows say ``tuning: mock-<tuning>``. ``--mock-spawn home`` spawns the
+mock's vehicles all at one spot, as PX4 SITL boots them, so the take-off and form-up fly as on
+PX4 (by default the mock spawns at the mission's positions and there is no form-up to fly); its
+runs are labelled ``home-spawn`` unless ``--label`` says otherwise. ``--set PATH=VALUE`` (repeatable; VALUE is YAML) flies a variant of each mission
 (written to ``OUT/missions/``), e.g. the outer loop with one of its choices switched off.
 Every run's summary.json stays in its directory; ``OUT/runs.jsonl`` gets one line
 per run (the figures of :func:`figures`). ``--table`` prints the per-mission distributions; ``--json FILE``
@@ -158,7 +161,18 @@ def variant(path: str, sets: list, out: Path, label: str) -> str:
     return str(dst)
 
 
+def home_spawn(mission: Path) -> str:
+    """The mock's ``--spawn`` for every vehicle of ``mission`` at the mock's home: where every
+    PX4 SITL instance boots (px4-sitl README), so the run takes off and forms up as on PX4."""
+    import yaml
+
+    n = int(yaml.safe_load(Path(mission).read_text())["agents"]["count"])
+    return ";".join(["0,0,0"] * n)
+
+
 def fly(args) -> int:
+    if args.mock and args.mock_spawn == "home" and not args.label:
+        args.label = "home-spawn"  # its own rows in --table
     out = Path(args.out).resolve()
     out.mkdir(parents=True, exist_ok=True)
     params = dict(p.split("=", 1) for p in args.param)
@@ -184,6 +198,8 @@ def fly(args) -> int:
                            "--wait", "60"]
                     if args.mock:
                         cmd += [f"--mock-arg={a}" for a in ("--estimator", args.tuning, "--seed", str(100 + k + 1))]
+                        if args.mock_spawn == "home":
+                            cmd += ["--mock-arg=--spawn", f"--mock-arg={home_spawn(m)}"]
                         cmd.append("--no-figures")
                     else:
                         cmd += ["--connect", f"px4-sitl:{args.vehicles}@{14540 + args.first}"]
@@ -309,6 +325,9 @@ def main(argv=None) -> int:
                     help="fly this variant too, interleaved run by run with the others")
     ap.add_argument("--label", default="", help="label of this batch in runs.jsonl (e.g. the loop variant)")
     ap.add_argument("--mock", action="store_true", help="fly the bundled mock (estimator = --tuning) instead of PX4")
+    ap.add_argument("--mock-spawn", choices=("mission", "home"), default="mission",
+                    help="with --mock: spawn at the mission's positions (fleetctl run's default) or all at "
+                         "home, as PX4 SITL boots every instance, so the form-up flies as on PX4")
     ap.add_argument("--table", nargs="+", metavar="OUT", help="tabulate earlier OUT directories")
     ap.add_argument("--json", metavar="FILE", help="with --table: write the distributions as JSON too")
     ap.add_argument("--json-labels", nargs="+", default=[""], metavar="LABEL",
