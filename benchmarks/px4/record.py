@@ -645,16 +645,18 @@ def write_run(path: str, arrays: dict, meta: dict):
 
 
 # ---------------------------------------------------------------------------------------------
-def arm_slots(rng: random.Random, count: int, step: float) -> list[float]:
-    """``count`` arming slots, s: a random permutation of 0, step, 2 step, ... plus U(0, 0.25 step).
+def arm_slots(rng: random.Random, count: int, step: float, offset: float = 0.0) -> list[float]:
+    """``count`` arming slots, s: a random permutation of offset + (0, step, 2 step, ...) plus
+    U(0, 0.25 step).
 
     SIH seeds its noise generator with a constant, so the noise at a given PX4 boot time is the
     same in every boot: two flights whose manoeuvres start at boot times less than ~1 s apart see
     nearly the same noise (their estimate errors correlated up to 1.0, median 0.37), while 2 s or
     more apart they are as uncorrelated as unrelated records. Distinct slots keep every flight
-    of one invocation apart.
+    of one invocation apart; ``offset`` keeps a new invocation's flights apart from earlier
+    recordings of the same manoeuvre (e.g. offset 12 s after six flights in 0..10.5 s).
     """
-    slots = [k * step for k in range(count)]
+    slots = [offset + k * step for k in range(count)]
     rng.shuffle(slots)
     return [round(x + rng.uniform(0.0, 0.25 * step), 2) for x in slots]
 
@@ -763,6 +765,9 @@ def main(argv=None) -> int:
     ap.add_argument("--vehicles", "-n", type=int, default=6, help="co-located PX4 instances per batch (1..10)")
     ap.add_argument("--first", type=int, default=0, help="first PX4 instance number (ports 14540+i)")
     ap.add_argument("--batches", "-b", type=int, default=1, help="batches (boots) per manoeuvre")
+    ap.add_argument("--arm-slot-offset", type=float, default=0.0,
+                    help="first slot, s: more flights of a manoeuvre already recorded, with noise of their own "
+                         "(slots >= 2 s from the earlier ones)")
     ap.add_argument("--arm-slot-step", type=float, default=2.0,
                     help="flights arm at PX4 boot time 8 s + a slot: distinct slots 0, step, 2 step, ... "
                          "(+ up to 0.25 step), shuffled over all flights of this invocation; 6 flights: 0..10.5 s")
@@ -807,8 +812,8 @@ def main(argv=None) -> int:
     if not (1 <= args.vehicles and 0 <= args.first and args.first + args.vehicles <= 10):
         print(f"record.py: --first/--vehicles: instances {args.first}..{args.first + args.vehicles - 1} must lie in 0..9", file=sys.stderr)
         return 2
-    if args.batches < 1 or args.arm_slot_step < 0 or args.boot_stagger < 0 or args.takeoff_alt < 1.0:
-        print("record.py: --batches >= 1, --arm-slot-step >= 0, --boot-stagger >= 0 and --takeoff-alt >= 1 m required",
+    if args.batches < 1 or args.arm_slot_step < 0 or args.arm_slot_offset < 0 or args.boot_stagger < 0 or args.takeoff_alt < 1.0:
+        print("record.py: --batches >= 1, --arm-slot-step >= 0, --arm-slot-offset >= 0, --boot-stagger >= 0 and --takeoff-alt >= 1 m required",
               file=sys.stderr)
         return 2
     if not os.access(os.path.join(PX4_SITL, "start"), os.X_OK):
@@ -828,7 +833,7 @@ def main(argv=None) -> int:
     n_ok, failed = 0, 0
     try:
         for m in args.manoeuvre:
-            slots = arm_slots(rng, args.batches * args.vehicles, args.arm_slot_step)
+            slots = arm_slots(rng, args.batches * args.vehicles, args.arm_slot_step, args.arm_slot_offset)
             for b in range(args.batches):
                 try:
                     n_ok += len(run_batch(args, m, b, rng, log, slots[b * args.vehicles:(b + 1) * args.vehicles]))
