@@ -91,7 +91,9 @@ def test_projection_scale_and_roundtrip():
     assert np.max(np.abs(n - x)) < 1e-6 and np.max(np.abs(e - y)) < 1e-6
 
 
-RECORDINGS = sorted(DATA.glob("*/*/*.npz"))
+#: the main set, which stats.json describes, and the later flights under more/ (same form)
+MAIN_SET = sorted(DATA.glob("*/*/*.npz"))
+RECORDINGS = MAIN_SET + sorted(DATA.glob("more/*/*/*.npz"))
 
 
 @pytest.mark.skipif(not RECORDINGS, reason="no recordings committed")
@@ -124,7 +126,7 @@ def test_recordings_have_the_documented_form():
 def test_stats_json_describes_the_committed_recordings():
     stats = json.loads((DATA / "stats.json").read_text())
     counts = {}
-    for f in RECORDINGS:
+    for f in MAIN_SET:
         with np.load(f) as z:
             meta = json.loads(str(z["meta"]))
         if meta.get("boot_stagger_s"):
