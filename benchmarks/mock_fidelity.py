@@ -149,6 +149,41 @@ def hover_loop(runs) -> dict:
                  "corr_true_err": float(med[k, 2]), "pos_fast_m": float(med[k, 3])} for k, ax in enumerate("NE")}
 
 
+def consistency(runs, lags=(1.0, 5.0)) -> dict:
+    """Per axis N, E, D and lag T (s): RMS over runs and times of p̂(t + T) - p̂(t) - ∫v̂ over
+    [t, t + T] (m), t >= 0: how far the reported position moves other than by the reported
+    velocity. An EKF's is small (its position integrates its velocity between GPS fixes); a
+    position error that copies the velocity error makes it large, and a position loop acts on it."""
+    out = {}
+    for T in lags:
+        rows = []
+        for r in runs:
+            m = r.t >= 0
+            t = r.t[m].astype(float)
+            p = r.a["est_pos"][m].astype(float)
+            v = r.a["est_vel"][m].astype(float)
+            cum = np.concatenate([np.zeros((1, 3)), np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(t)[:, None], 0)])
+            k = max(int(round(T / float(np.median(np.diff(t))))), 1)
+            rows.append((p[k:] - p[:-k]) - (cum[k:] - cum[:-k]))
+        d = np.concatenate(rows)
+        out[f"{T:g}s"] = {ax: float(np.sqrt(np.mean(d[:, i] ** 2))) for i, ax in enumerate("NED")}
+    return out
+
+
+def hold_wander(runs, after_s: float = 3.0) -> dict:
+    """Per axis N, E, D: RMS (m) over runs of the reported position minus the position-hold
+    setpoint (the reported position at t = 0) from ``after_s`` to the end of a ``hover_pos``: how
+    far the estimate the loop holds wanders from its setpoint (the form-up's arrival test sees it)."""
+    rows = []
+    for r in runs:
+        t = r.t.astype(float)
+        p = r.a["est_pos"].astype(float)
+        p0 = np.array([np.interp(0.0, t, p[:, k]) for k in range(3)])
+        rows.append(p[t >= after_s] - p0)
+    d = np.concatenate(rows)
+    return {ax: float(np.sqrt(np.mean(d[:, i] ** 2))) for i, ax in enumerate("NED")}
+
+
 def origin_sigma(n: int, seed: int) -> dict:
     o = np.concatenate([EstimatorBank(1, t, seed=seed + i).origin_offset for i in range(n) for t in TUNINGS])
     return {ax: float(o[:, k].std()) for k, ax in enumerate("NED")}
@@ -157,7 +192,7 @@ def origin_sigma(n: int, seed: int) -> dict:
 def run(k: int = 12, seed: int = 1000, data=None, manoeuvres=MANOEUVRES, tunings=TUNINGS, log=print) -> dict:
     data = data or reference_dir()
     res = {"k": k, "seed": seed, "manoeuvres": {}, "estimate_error": {}, "hover_drift": {},
-           "hover_loop": {}}
+           "hover_loop": {}, "consistency": {}, "hold_wander": {}}
     for tun in tunings:
         for man in manoeuvres:
             t0 = time.perf_counter()
@@ -172,6 +207,9 @@ def run(k: int = 12, seed: int = 1000, data=None, manoeuvres=MANOEUVRES, tunings
             if man == "hover":
                 res["estimate_error"][tun] = {"px4": gm_table(px4), "mock": gm_table(mock)}
                 res["hover_loop"][tun] = {"px4": hover_loop(px4), "mock": hover_loop(mock)}
+                res["consistency"][tun] = {"px4": consistency(px4), "mock": consistency(mock)}
+            if man == "hover_pos":
+                res["hold_wander"][tun] = {"px4": hold_wander(px4), "mock": hold_wander(mock)}
             if man in ("hover", "hover_pos"):
                 dp, dm = analyse.hover_drift(px4)[man], analyse.hover_drift(mock)[man]
                 res["hover_drift"].setdefault(tun, {})[man] = {
@@ -223,6 +261,15 @@ def markdown(res: dict) -> str:
                      f"{a['est_rms_m_s']:.3f} / {b['est_rms_m_s']:.3f} | "
                      f"{a['corr_true_err']:+.2f} / {b['corr_true_err']:+.2f} | "
                      f"{a['pos_fast_m']:.3f} / {b['pos_fast_m']:.3f} |")
+    if res.get("consistency"):
+        L += ["", "| tuning | p̂ - ∫v̂ over 1 s, N / E / D, PX4 (m) | mock | over 5 s, PX4 | mock | "
+              "hold wander N / E / D, PX4 (m) | mock |", "|---|---|---|---|---|---|---|"]
+        for tun, d in res["consistency"].items():
+            def f3(x):
+                return " / ".join(f"{x[ax]:.2f}" for ax in "NED")
+            hw = res["hold_wander"].get(tun, {})
+            L.append(f"| {tun} | {f3(d['px4']['1s'])} | {f3(d['mock']['1s'])} | {f3(d['px4']['5s'])} | "
+                     f"{f3(d['mock']['5s'])} | {f3(hw['px4']) if hw else '-'} | {f3(hw['mock']) if hw else '-'} |")
     return "\n".join(L) + "\n"
 
 

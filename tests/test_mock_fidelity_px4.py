@@ -44,6 +44,8 @@ FITTED_MEAN = {"vel_step", "vel_step_ff"}
 MEAN_TARGET = [("tuned", "hover_pos"), ("tuned", "mixed"), ("px4-default", "hover_pos")]
 #: the tunings whose position error's fast part is held to PX4's (see the test)
 POS_FAST_TARGET = ("tuned",)
+#: the axis per tuning whose position error's consistency with the velocity was fitted
+CONSISTENCY_FITTED = {"px4-default": "D"}
 
 
 @pytest.mark.timeout(900)
@@ -103,6 +105,22 @@ def test_mock_matches_px4_sih_as_distributions():
             if tun in POS_FAST_TARGET and not 0.7 <= b["pos_fast_m"] / a["pos_fast_m"] <= 1.3:
                 bad.append(f"{tun} hover {ax} position error fast part mock {b['pos_fast_m']:.3f} "
                            f"px4 {a['pos_fast_m']:.3f}")
+    # the reported position's consistency with the reported velocity (p_hat - int v_hat over 1 s)
+    # within 50 % on every axis, and within 30 % where it was fitted (the default tuning's
+    # vertical, whose position error is an integral of the velocity error: as a copy it was
+    # 0.23 m against PX4's 0.13); so is the default vertical's position-hold wander (0.21 m as a
+    # copy, PX4 0.13 m), what a position loop and the form-up's arrival test act on
+    for tun, d in res["consistency"].items():
+        for ax in "NED":
+            r = d["mock"]["1s"][ax] / d["px4"]["1s"][ax]
+            lim = 0.3 if CONSISTENCY_FITTED.get(tun) == ax else 0.5
+            if not 1 - lim <= r <= 1 + lim:
+                bad.append(f"{tun} p_hat - int v_hat over 1 s {ax} mock {d['mock']['1s'][ax]:.3f} "
+                           f"px4 {d['px4']['1s'][ax]:.3f}")
+    for tun, ax in CONSISTENCY_FITTED.items():
+        hw = res["hold_wander"][tun]
+        if not 0.7 <= hw["mock"][ax] / hw["px4"][ax] <= 1.3:
+            bad.append(f"{tun} position-hold wander {ax} mock {hw['mock'][ax]:.3f} px4 {hw['px4'][ax]:.3f}")
     assert not bad, "; ".join(bad)
 
 

@@ -40,7 +40,13 @@ ground truth (``tests/data/px4_sih``, figures in ``docs/px4_reference.md``):
   0.88 / 0.58; ``benchmarks/mock_fidelity.py``, "pos fast"). The default tuning's fast part is
   still 2-3x PX4's (the copy of its faster velocity error), not refitted.
   It is bounded (GPS fusion keeps the estimate on the truth) and correlated with the velocity
-  error (measured zero-lag correlation ``rho``: 0.68 tuned, 0.84 px4-default), not its integral;
+  error (measured zero-lag correlation ``rho``: 0.68 tuned, 0.84 px4-default). On the axes
+  where ``pos_int_tau_s`` is given, its correlated part is the leaky integral ``I`` of the
+  velocity error (``I' = e_vel - I / tau_i``) over its stationary SD instead of a copy of
+  ``e_vel``: the default tuning's vertical (tau_i 2 s), where the copy moved the position with
+  the velocity error at once (p_hat - int v_hat over 1 s 0.23 m against PX4's 0.13, in-hover
+  corr(e_p, e_v) 0.97 against 0.70, a position hold's estimate 0.21 m RMS off its setpoint
+  against 0.13) and the integral gives PX4's (0.126, 0.71, 0.13 m);
 - **origin offset**: each vehicle's EKF origin (GPS_GLOBAL_ORIGIN) is off its true start point
   by a constant N(0, ``origin_sigma``) per axis, drawn at boot;
 - **attitude error**: GM roll / pitch / yaw errors (body axes) of ``att_sigma_rad`` and
@@ -97,6 +103,7 @@ class EstimatorProfile:
     tilt_fuse_tau_s: tuple = (0.0, 0.0, 0.0)      # 0 = no tilt part on that axis
     tilt_bias_tau_s: tuple = (np.inf, np.inf, np.inf)
     pos_indep_tau_s: tuple = (np.nan, np.nan, np.nan)  # NaN: from pos_tau_s (see pos_tau_p)
+    pos_int_tau_s: tuple = (np.nan, np.nan, np.nan)    # NaN: the rho part copies e_vel (see int_sigma)
 
     @property
     def ideal(self) -> bool:
@@ -120,6 +127,31 @@ class EstimatorProfile:
         """(3,) m/s: σ of the exogenous part of the velocity error, what the tilt part leaves of
         ``vel_sigma`` in a level hover (so the whole error's stationary σ is ``vel_sigma``)."""
         return np.sqrt(np.maximum(np.square(np.asarray(self.vel_sigma, float)) - self.tilt_var_hover(), 0.0))
+
+    @property
+    def pos_int(self) -> np.ndarray:
+        """(3,) bool: axes whose position error's correlated part is the leaky integral of the
+        velocity error (``pos_int_tau_s`` given) instead of a scaled copy of it."""
+        return ~np.isnan(np.asarray(self.pos_int_tau_s, float))
+
+    def int_sigma(self) -> np.ndarray:
+        """(3,) m: stationary SD of the leaky integral (time constant ``pos_int_tau_s``) of the
+        exogenous velocity error, per axis where it is on (1 elsewhere): the exogenous part's
+        spectrum (unit GM z of ``vel_tau_s`` minus its low-pass of ``vel_leak_tau_s``) through
+        ``tau_i / (1 + i w tau_i)``, integrated numerically. Only on axes without a tilt part."""
+        out = np.ones(3)
+        w = np.concatenate([[0.0], np.geomspace(1e-6, 1e3, 20000)])  # rad/s
+        for k in np.flatnonzero(self.pos_int):
+            if self.tilt_fuse_tau_s[k] > 0:
+                raise ValueError(f"estimator profile {self.name}: pos_int_tau_s on axis {'NED'[k]}, which has a tilt part")
+            ti, tv, tw = float(self.pos_int_tau_s[k]), float(self.vel_tau_s[k]), float(self.vel_leak_tau_s[k])
+            c2 = (tv + tw) / tw if math.isfinite(tw) else 1.0
+            psd = 2.0 * tv / (1.0 + (w * tv) ** 2) * c2 * float(self.exo_sigma[k]) ** 2
+            if math.isfinite(tw):
+                psd = psd * (w * tw) ** 2 / (1.0 + (w * tw) ** 2)
+            y = psd * ti * ti / (1.0 + (w * ti) ** 2)
+            out[k] = math.sqrt(0.5 * float(np.sum((y[1:] + y[:-1]) * np.diff(w))) / math.pi)
+        return out
 
     def tilt_var_hover(self) -> np.ndarray:
         """(3,) (m/s)^2: stationary variance of the tilt part in a level hover (N from the pitch
@@ -168,6 +200,7 @@ PROFILES = {
         "px4-default", pos_sigma=(0.097, 0.222, 0.268), pos_tau_s=(7.8, 5.1, 22.7),
         vel_sigma=(0.131, 0.314, 0.156), vel_tau_s=(8.0, 6.0, 6.8), rho=0.84,
         tilt_fuse_tau_s=(1.0, 2.0, 0.0), tilt_bias_tau_s=(10.0, 10.0, np.inf),
+        pos_int_tau_s=(np.nan, np.nan, 2.0),     # D: an integral of e_vel, not a copy (above)
         vel_leak_tau_s=(10.0, 10.0, 4.8), hover_err_mean=HOVER_ERR_MEAN, hover_err_sigma=HOVER_ERR_SIGMA,
         origin_sigma=_ORIGIN_SIGMA, att_sigma_rad=(_D(1.09), _D(0.85), _D(2.07)), att_tau_s=(4.4, 23.1, 11.9)),
     "ideal": EstimatorProfile("ideal"),
@@ -191,7 +224,7 @@ def profile(p) -> EstimatorProfile:
 
 @njit(**_JIT)
 def _gm_step(z, w, a, b, aw, noise, c, sexo, svel, spos, satt, rho, rho_c, quat, acc, tilt,
-             etilt, bias, ab, af, gf, pos_err, vel_err, att_err):
+             etilt, bias, ab, af, gf, inton, iint, ai, gi, sint, pos_err, vel_err, att_err):
     """One step of every error state, in place, and the outputs.
 
     z (n, 9) unit GM states (exact step), w (n, 3) the low-pass of z_v; the tilt part (if
@@ -199,6 +232,8 @@ def _gm_step(z, w, a, b, aw, noise, c, sexo, svel, spos, satt, rho, rho_c, quat,
     (m/s^2), etilt (n, 3) the tilt part of the velocity error (NED m/s), bias (n, 3) the slow
     part of the EKF's acceleration error (m/s^2); ab, af, gf (3,): the bias low-pass's step
     gain, the fusion decay and the input gain (exact for an input constant over the step).
+    On the axes ``inton`` (3,) bool, iint (n, 3) is the leaky integral of the velocity error
+    (decay ai, input gain gi), and the position error's correlated part is iint / sint.
     """
     n = z.shape[0]
     R = np.empty((3, 3))
@@ -239,7 +274,12 @@ def _gm_step(z, w, a, b, aw, noise, c, sexo, svel, spos, satt, rho, rho_c, quat,
         for k in range(3):
             ev = sexo[k] * c[k] * (z[i, k] - w[i, k]) + ve[k]
             vel_err[i, k] = ev
-            pos_err[i, k] = spos[k] * (rho * ev / svel[k] + rho_c * z[i, 3 + k])
+            if inton[k]:
+                iint[i, k] = ai[k] * iint[i, k] + gi[k] * ev
+                base = iint[i, k] / sint[k]
+            else:
+                base = ev / svel[k]
+            pos_err[i, k] = spos[k] * (rho * base + rho_c * z[i, 3 + k])
 
 
 class EstimatorBank:
@@ -291,6 +331,16 @@ class EstimatorBank:
         self._svel_n = np.where(self._svel > 0.0, self._svel, 1.0)  # normalises e_vel for pos_err
         self._rho = float(P.rho)
         self._rho_c = math.sqrt(max(1.0 - self._rho ** 2, 0.0))
+        # the position error's correlated part as a leaky integral of the velocity error (where
+        # pos_int_tau_s is given): started in its stationary SD; the 3 extra draws are made only
+        # then, so the other profiles' noise streams stay as they were
+        self._inton = P.pos_int
+        self._ti = np.where(self._inton, np.nan_to_num(np.asarray(P.pos_int_tau_s, float), nan=1.0), 1.0)
+        self._sint = P.int_sigma()
+        self._int = np.zeros((self.n, 3))
+        if self._inton.any():
+            extra = np.array([g.standard_normal(3) for g in self._rngs])
+            self._int[:] = np.where(self._inton, extra * self._sint, 0.0)
         # the tilt part: its state, the slow part of its input (set at the first step), gains
         self._tilt = P.tilt
         self.vel_err_tilt = np.zeros((self.n, 3))
@@ -307,8 +357,8 @@ class EstimatorBank:
         z = self._z
         np.multiply(self._c * (z[:, 0:3] - self._w), self._sexo, out=self.vel_err)
         self.vel_err += self.vel_err_tilt
-        np.multiply(self._rho * self.vel_err / self._svel_n + self._rho_c * z[:, 3:6], self._spos,
-                    out=self.pos_err)
+        base = np.where(self._inton, self._int / self._sint, self.vel_err / self._svel_n)
+        np.multiply(self._rho * base + self._rho_c * z[:, 3:6], self._spos, out=self.pos_err)
         np.multiply(z[:, 6:9], self._satt, out=self.att_err)
 
     def step(self, dt: float, quat=None, acc_ned=None) -> None:
@@ -330,6 +380,8 @@ class EstimatorBank:
             self._af = np.where(on, np.exp(-dt / tf), 0.0)
             self._gf = np.where(on, tf * (1.0 - self._af), 0.0)
             self._ab = np.where(np.isfinite(self._tb), 1.0 - np.exp(-dt / self._tb), 0.0)
+            self._ai = np.exp(-dt / self._ti)
+            self._gi = self._ti * (1.0 - self._ai)
         if self._k >= BLOCK_STEPS:
             self._block = np.ascontiguousarray(
                 np.stack([g.standard_normal((BLOCK_STEPS, 9)) for g in self._rngs], axis=1))
@@ -342,5 +394,6 @@ class EstimatorBank:
                  self._sexo, self._svel_n, self._spos, self._satt, self._rho, self._rho_c,
                  self._level_quat if quat is None else quat,
                  self._still if acc_ned is None else acc_ned, self._tilt, self.vel_err_tilt,
-                 self._bias, ab, self._af, self._gf, self.pos_err, self.vel_err, self.att_err)
+                 self._bias, ab, self._af, self._gf, self._inton, self._int, self._ai, self._gi,
+                 self._sint, self.pos_err, self.vel_err, self.att_err)
         self._k += 1
