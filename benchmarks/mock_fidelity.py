@@ -129,6 +129,12 @@ def _fast_part_sd(t: np.ndarray, x: np.ndarray, window: float = FAST_WINDOW_S) -
     return float(fast.std())
 
 
+def _from_start(r, *keys):
+    """A run's times and the arrays ``keys`` from t = 0 on (the manoeuvre), as floats."""
+    m = r.t >= 0
+    return (r.t[m].astype(float), *[r.a[k][m].astype(float) for k in keys])
+
+
 def hover_loop(runs) -> dict:
     """Per axis N, E: median over runs of RMS true velocity, RMS estimated velocity (m/s),
     corr(true velocity, estimate error), over the manoeuvre (t >= 0), and the SD of the position
@@ -136,11 +142,8 @@ def hover_loop(runs) -> dict:
     relative position in a control loop (its slow part moves the pair together)."""
     rows = []
     for r in runs:
-        m = r.t >= 0
-        t = r.t[m].astype(float)
-        tv = r.a["truth_vel"][m].astype(float)
-        ev = r.a["est_vel"][m].astype(float)
-        pe = r.a["est_pos"][m].astype(float) - r.a["truth_pos"][m].astype(float)
+        t, tv, ev, p, tp = _from_start(r, "truth_vel", "est_vel", "est_pos", "truth_pos")
+        pe = p - tp
         rows.append([[float(np.sqrt(np.mean(tv[:, k] ** 2))), float(np.sqrt(np.mean(ev[:, k] ** 2))),
                       float(np.corrcoef(tv[:, k], ev[:, k] - tv[:, k])[0, 1]), _fast_part_sd(t, pe[:, k])]
                      for k in range(2)])
@@ -158,10 +161,7 @@ def consistency(runs, lags=(1.0, 5.0)) -> dict:
     for T in lags:
         rows = []
         for r in runs:
-            m = r.t >= 0
-            t = r.t[m].astype(float)
-            p = r.a["est_pos"][m].astype(float)
-            v = r.a["est_vel"][m].astype(float)
+            t, p, v = _from_start(r, "est_pos", "est_vel")
             cum = np.concatenate([np.zeros((1, 3)), np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(t)[:, None], 0)])
             k = max(int(round(T / float(np.median(np.diff(t))))), 1)
             rows.append((p[k:] - p[:-k]) - (cum[k:] - cum[:-k]))
