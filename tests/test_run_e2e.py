@@ -63,6 +63,12 @@ def spawn_of(d: dict, offset=(0.0, 0.0)) -> list:
     return [(x + offset[0], y + offset[1], 0.0) for x, y in d["agents"]["initial"]["position"]]
 
 
+#: PX4's offboard-loss time for flights that are not about it: COM_OF_LOSS_T is sim time, so at
+#: SPEED 3 the default 1 s is 0.33 s of wall time, which a loaded 2-core CI machine can stall
+#: fleetctl for (a CI flight went to Hold that way); 3 s sim is PX4's 1 s of wall time
+RELAXED_OF_LOSS = {"COM_OF_LOSS_T": 1.0 * SPEED}
+
+
 def start_fleet(d: dict, *, offset=(0.0, 0.0), **cfg) -> MockFleet:
     params = {"COM_OF_LOSS_T": 1.0}
     params.update(cfg.pop("params", {}))
@@ -166,7 +172,7 @@ def test_missions_fly_end_to_end(tmp_path, d):
         key = bytes(range(1, 33))
         (tmp_path / "key").write_text(key.hex())
         extra, cfg = ["--signing-key", str(tmp_path / "key")], {"signing_key": key}
-    fleet = start_fleet(d, **cfg)
+    fleet = start_fleet(d, params=RELAXED_OF_LOSS, **cfg)
     try:
         r, summ, out = fly(tmp_path, d, fleet, *extra)
         check_flight(r, summ, out, fleet, d)

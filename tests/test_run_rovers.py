@@ -12,7 +12,7 @@ import time
 import numpy as np
 
 from sitl_mock import MockConfig, MockFleet
-from test_run_e2e import HOME, SPEED, assert_landed, fly, read_record, run_cmd, write_mission
+from test_run_e2e import HOME, RELAXED_OF_LOSS, SPEED, assert_landed, fly, read_record, run_cmd, write_mission
 from test_run_failures import cli, one_error_line
 
 MIXED = {
@@ -33,7 +33,7 @@ def start_mixed(d, *, spawn=None, **cfg):
     quads = [(x, y, 0.0) for (x, y), k in zip(pos, kinds) if k == "quad"]
     rovers = [(x, y, 0.0) for (x, y), k in zip(pos, kinds) if k == "rover"]
     c = MockConfig(estimator="ideal", n_quads=len(quads), n_rovers=len(rovers), spawn_enu=quads + rovers, speed=SPEED, home=HOME,
-                   params={"COM_OF_LOSS_T": 1.0}, **cfg).with_free_ports()
+                   params=RELAXED_OF_LOSS, **cfg).with_free_ports()
     return MockFleet(c).start()
 
 
