@@ -63,7 +63,6 @@ class FakeLink:
                                             vehicle_type=(types or [2] * n)[i], sp=None, land_at=None)
                          for i, (k, p) in enumerate(zip(self.keys, p_ned))}
         self.silent_from = {}          # key -> clock time after which it sends nothing
-        self.mode_from = {}            # key -> (clock time, mode, STATUSTEXT): a failsafe from then on
         self.sent = []                 # (t, [sysids], pos, vel, acc)
         self.commands = []
         self.streamer = None
@@ -96,9 +95,6 @@ class FakeLink:
                 v.armed, v.landed_state = False, 1
             if t < self.silent_from.get(k, math.inf):
                 v.heartbeat_t = v.pos_t = v.last_rx_t = t
-            if k in self.mode_from and t >= self.mode_from[k][0] and v.mode == "OFFBOARD":
-                v.mode = self.mode_from[k][1]
-                v.statustext.append((t, 4, self.mode_from[k][2]))
 
     def pump(self, timeout):
         end = self.clock.t + timeout
@@ -239,29 +235,6 @@ def test_loop_lost_vehicle_policy_ends_the_flight():
     assert out.exit == "aborted" and out.policy == "land-all"
     assert out.message == "vehicle(s) 3 lost: policy land-all"
     assert events(ctx)[-1] == "policy" and "graph reduced" not in events(ctx)
-
-
-def test_a_vehicle_that_leaves_offboard_ends_the_flight_by_the_lost_policy_with_px4s_reason():
-    """PX4 leaves OFFBOARD on its own (offboard signal lost, geofence, battery, a pilot): the
-    law no longer commands that vehicle, although its telemetry keeps coming. The loop sees the
-    heartbeat's mode and handles it as lost: on_lost hold-all ends the flight naming the vehicle,
-    its mode and PX4's words (CI once flew 6 s 'successfully' against vehicles in Hold)."""
-    ctx = context(flock(duration=4.0))
-    ctx.link.mode_from[ctx.keys[1]] = (1.0, "HOLD", "Failsafe: offboard signal lost")
-    out, _ = fly(ctx)
-    assert out.exit == "aborted" and out.policy == "hold-all"
-    assert out.message == "vehicle(s) 2 left OFFBOARD (now HOLD: Failsafe: offboard signal lost): policy hold-all"
-    ev = next(e for e in ctx.log.events if e["what"] == "vehicle left offboard")
-    assert ev["vehicle"] == 2 and ev["t"] < 1.2
-
-
-def test_with_on_lost_continue_the_others_fly_on_without_the_vehicle_that_left_offboard():
-    ctx = context(flock(duration=4.0, flight={"on_lost": "continue"}))
-    ctx.link.mode_from[ctx.keys[2]] = (1.0, "LAND", "Failsafe: low battery")
-    out, _ = fly(ctx)
-    assert out.exit == "success" and list(out.alive) == [True, True, False]
-    after = [s for s in ctx.link.sent if s[2] is None and s[0] > 1.2]
-    assert after and all(s[1] == [1, 2] for s in after)  # no more setpoints to vehicle 3
 
 
 def test_loop_goal_ends_after_the_record_line_of_its_tick():

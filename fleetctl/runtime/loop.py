@@ -205,35 +205,16 @@ class OuterLoop:
         self.v_start = pre.target_v.copy() if self.shaping.mode == "velocity" else v.copy()
         return make_shaper(self.shaping, dim, self.final_z, self.v_start)
 
-    def _left_offboard(self) -> np.ndarray:
-        """Agents still in the law whose vehicle's heartbeat shows another mode than OFFBOARD, or
-        disarmed: a PX4 failsafe (offboard signal lost, geofence, battery), a pilot or a ground
-        station took it, and the law no longer commands it. (N_left,) agent indices."""
-        out = [i for i in np.flatnonzero(self.alive)
-               if self.ctx.tel(i).mode not in ("OFFBOARD", "?") or not self.ctx.tel(i).armed]
-        return np.asarray(out, int)
-
-    def _vehicles_lost(self, lost: np.ndarray, now: float, raw, snap, t: float, *, left_offboard: bool = False):
-        """Mark ``lost`` out (lost, or ``left_offboard``: out of OFFBOARD, handled as lost);
-        the policy hit ``(policy, reason)``, or None after removing them from the graph (the
-        same law on the others)."""
+    def _vehicles_lost(self, lost: np.ndarray, now: float, raw, snap, t: float):
+        """Mark ``lost`` out; the policy hit ``(policy, reason)``, or None after removing
+        them from the graph (the same law on the others)."""
         ctx, fl, log = self.ctx, self.ctx.flight, self.ctx.log
-        whats = []
         for i in lost:
             self.alive[i] = False
-            k = ctx.keys[i]
-            self.lost.append(ctx.name(k))
-            if left_offboard:
-                tel = ctx.tel(i)
-                what = f"{ctx.name(k)} left OFFBOARD (now {tel.mode}{'' if tel.armed else ', disarmed'}{ctx.why(k)})"
-                log.event("vehicle left offboard", vehicle=self.sysids[i], detail=what)
-            else:
-                what = ctx.name(k)
-                log.event("vehicle lost", vehicle=self.sysids[i], detail=self.watchdog.reason(i, now, raw.rx_t, raw.hb_t))
-            whats.append(what)
+            self.lost.append(ctx.name(ctx.keys[i]))
+            log.event("vehicle lost", vehicle=self.sysids[i], detail=self.watchdog.reason(i, now, raw.rx_t, raw.hb_t))
         if fl.on_lost != "continue":
-            return fl.on_lost, (f"vehicle(s) {', '.join(whats)}" if left_offboard
-                                else f"vehicle(s) {', '.join(whats)} lost")
+            return fl.on_lost, f"vehicle(s) {', '.join(ctx.name(ctx.keys[i]) for i in lost)} lost"
         keep = np.nonzero(self.alive)[0]
         try:
             sub = subset_mission(ctx.mission, keep)
@@ -311,11 +292,6 @@ class OuterLoop:
         lost = self.watchdog.update(now, raw.rx_t, raw.hb_t, raw.pos_t)
         if lost.size:
             hit = self._vehicles_lost(lost, now, raw, snap, t)
-            if hit is not None:
-                return self._policy(hit)
-        left = self._left_offboard()
-        if left.size:
-            hit = self._vehicles_lost(left, now, raw, snap, t, left_offboard=True)
             if hit is not None:
                 return self._policy(hit)
         law = self.law
