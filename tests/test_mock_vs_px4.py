@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+from concurrent.futures import ThreadPoolExecutor
 import subprocess
 import sys
 
@@ -69,8 +70,6 @@ def test_the_mock_ends_a_flight_mission_as_tuned_px4_does(mission, args, tmp_pat
     sums = []
     # the seeds fly at once, each its own fleetctl and bundled mock on free ports (real time, and
     # idle most of it: three after one another cost the suite ~4 min of a worker)
-    from concurrent.futures import ThreadPoolExecutor
-
     with ThreadPoolExecutor(len(SEEDS)) as ex:
         flights = list(ex.map(lambda seed: _fly_mock(mission, args, tmp_path / f"out{seed}", seed), SEEDS))
     for seed, (s, r) in zip(SEEDS, flights):

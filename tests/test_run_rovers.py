@@ -52,13 +52,9 @@ def test_mixed_fleet_flies_the_planar_law_with_rovers_on_the_ground(tmp_path):
         ticks = [x for x in read_record(out) if x["kind"] == "tick"]
         p0, p1 = np.asarray(ticks[0]["p"]), np.asarray(ticks[-1]["p"])
         dx = p1[:, 0] - p0[:, 0]
-        # (seen once in a full-suite CI run: dx all exactly 0 in a run that ended "success"; not
-        # reproduced in 7 runs alone and under load; the message says what the record held)
-        assert np.all(dx > 0.5 * 0.3 * MIXED["duration"]), (
-            f"dx {dx}: {len(ticks)} tick lines, t {ticks[0]['t']}..{ticks[-1]['t']}, "
-            f"ages first {ticks[0].get('telemetry_age_s')} last {ticks[-1].get('telemetry_age_s')}, "
-            f"p_raw first {ticks[0].get('p_raw')} last {ticks[-1].get('p_raw')}, summary {summ.get('duration_s')} s "
-            f"ticks {summ.get('ticks')}")
+        # (all exactly 0 once in a loaded CI run: the mock's offboard-loss failsafe had put the
+        # fleet in Hold, which the loop does not watch yet; RELAXED_OF_LOSS above)
+        assert np.all(dx > 0.5 * 0.3 * MIXED["duration"]), (dx, len(ticks))
         tr = assert_landed(fleet)
         for i in range(fleet.n):  # rovers (mock vehicles 2, 3) never left the ground
             zmax[i] = abs(tr[i]["position_ned"][2])

@@ -140,14 +140,9 @@ def _off_by(ctx: FlightContext, snap, target: np.ndarray) -> str:
         return "no state read"
     d = snap.p3 - target
     off = np.flatnonzero(np.linalg.norm(d, axis=1) >= ARRIVED_M)
-    try:
-        labels = list(ctx.sysids)
-    except (AttributeError, TypeError):
-        labels = []
     parts = []
     for i in off:
-        who = f"vehicle {labels[i]}" if i < len(labels) else f"agent {i + 1}"
-        parts.append(f"{who} off by {float(np.linalg.norm(d[i])):.2f} m (horizontal "
+        parts.append(f"vehicle {ctx.name(ctx.keys[i])} off by {float(np.linalg.norm(d[i])):.2f} m (horizontal "
                      f"{float(np.linalg.norm(d[i, :2])):.2f}, vertical {float(abs(d[i, 2])):.2f})")
     return ", ".join(parts) if parts else "all within the tolerance at the last reading"
 
