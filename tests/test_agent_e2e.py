@@ -11,8 +11,9 @@
   run's summary keys, the radio's loss seen in what the agents received.
 * leader_flock_5 with the mock in this process (its radio too, so faults are timed on the
   flight): agent 3's radio is cut mid-flight (it holds, then lands; the others drop it when
-  its states stop, the monitor says so) and agent 4's process is killed (its vehicle's offboard
-  failsafe takes over within COM_OF_LOSS_T; the rest fly on to the end).
+  its states stop, the monitor says so), agent 4's process is killed (its vehicle's offboard
+  failsafe takes over within COM_OF_LOSS_T) and a ground station switches agent 2's vehicle to
+  Hold (agent 2 sees the mode in the heartbeat, stops and lands it); the rest fly on to the end.
 * formation_6 (6 agents, a goal): the ground monitor decides the fleet's goal on what it hears
   and broadcasts the stop; every agent ends on it (ended_by "goal") near the time sim's ideal
   loop predicts, and lands.
@@ -42,6 +43,7 @@ from fleetctl.runtime.options import RunOptions
 from fleetctl.sim.summary import RUN_KEYS
 from sitl_mock import MockConfig, MockFleet
 from sitl_mock.radio import RadioConfig, SwarmRadio
+from sitl_mock.testing import GroundStation
 
 HOME = (47.397742, 8.545594, 488.0)
 ROOT = Path(__file__).resolve().parents[1]
@@ -179,6 +181,7 @@ def test_leader_flock_radio_cut_and_killed_agent(tmp_path):
     monitor = GroundMonitor(m, f"udp://127.0.0.1:{base + N}", GeoPoint(*HOME), timeout_s=0.5, log=lines.append).open()
     dur = 22.0
     monitor.duration = dur
+    gs = None
     try:
         for k in range(1, N + 1):
             cmd = [sys.executable, "-m", "fleetctl", "agent", str(path), "--vehicle", str(k),
@@ -194,7 +197,8 @@ def test_leader_flock_radio_cut_and_killed_agent(tmp_path):
             time.sleep(0.05)
         t0 = time.time() + 2.0
         monitor.send_start(t0)
-        cut_at = kill_at = failsafe_after = None
+        cut_at = kill_at = failsafe_after = held_at = None
+        gs = GroundStation(cfg.gcs_port, target=cfg.sysid(1))  # a ground station on PX4's GCS port
         while any(a.alive() for a in procs):
             assert time.monotonic() < t_end + 90, [a.last_line() for a in procs]
             monitor.poll()
@@ -209,6 +213,9 @@ def test_leader_flock_radio_cut_and_killed_agent(tmp_path):
             if kill_at is None and t >= 9.0:
                 os.kill(procs[3].proc.pid, signal.SIGKILL)   # agent 4's process dies
                 kill_at = time.monotonic()
+            if held_at is None and t >= 12.0:
+                gs.set_mode(4, 3)   # it switches agent 2's vehicle to Hold (AUTO.LOITER)
+                held_at = t
             if kill_at is not None and failsafe_after is None and fleet.truth(3)["failsafe"]:
                 failsafe_after = time.monotonic() - kill_at
             time.sleep(0.02)
@@ -225,8 +232,15 @@ def test_leader_flock_radio_cut_and_killed_agent(tmp_path):
         assert not tr["armed"] and tr["landed"], tr
         ev = [e["what"] for e in s3["events"]]
         assert "swarm link lost" in ev and "landed and disarmed" in ev
+        # agent 2: its vehicle left OFFBOARD (a ground station's Hold): it saw that in the
+        # heartbeat, stopped commanding it, said why, and landed it
+        s2 = sums[2]
+        assert s2["exit"] == "aborted" and s2["message"].startswith("own vehicle left OFFBOARD (now HOLD"), s2["message"]
+        assert s2["mission_time_end"] < held_at + 2.0
+        assert "vehicle left offboard" in [e["what"] for e in s2["events"]]
+        assert fleet.truth(1)["landed"] and not fleet.truth(1)["armed"]
         # the others flew on to the end and treated 3 and 4 as gone
-        for k in (1, 2, 5):
+        for k in (1, 5):
             s = sums[k]
             assert s["exit"] == "success" and s["ended_by"] == "duration", (k, s["message"])
             assert s["mission_time_end"] >= dur - 0.5
@@ -243,6 +257,8 @@ def test_leader_flock_radio_cut_and_killed_agent(tmp_path):
                 a.proc.wait(10)
             except Exception:
                 a.proc.kill()
+        if gs is not None:
+            gs.close()
         monitor.close()
         radio.stop()
         fleet.stop()

@@ -52,7 +52,7 @@ class FakeClock:
 class FakeLink:
     """Point vehicles on a manual clock (``pump`` advances it in 10 ms steps)."""
 
-    def __init__(self, clock, p_ned, *, types=None, disarm_after_land_s=0.5, refuse_land=()):
+    def __init__(self, clock, p_ned, *, types=None, disarm_after_land_s=0.5, refuse_land=(), of_loss_t=None):
         self.clock = clock
         n = len(p_ned)
         self.keys = [VehicleKey(0, i + 1) for i in range(n)]
@@ -60,9 +60,11 @@ class FakeLink:
         self.vehicles = {k: SimpleNamespace(key=k, pos_ned=tuple(map(float, p)), vel_ned=(0.0, 0.0, 0.0),
                                             heartbeat_t=0.0, pos_t=0.0, last_rx_t=0.0, armed=True, landed_state=2,
                                             mode="OFFBOARD", loss_ratio=0.0, statustext=[],
-                                            vehicle_type=(types or [2] * n)[i], sp=None, land_at=None)
+                                            vehicle_type=(types or [2] * n)[i], sp=None, land_at=None,
+                                            sp_t=0.0)
                          for i, (k, p) in enumerate(zip(self.keys, p_ned))}
         self.silent_from = {}          # key -> clock time after which it sends nothing
+        self.mode_from = {}            # key -> (clock time, mode, STATUSTEXT): a failsafe from then on
         self.sent = []                 # (t, [sysids], pos, vel, acc)
         self.commands = []
         self.streamer = None
@@ -70,6 +72,7 @@ class FakeLink:
         self._next_stream = 0.0
         self.disarm_after = disarm_after_land_s
         self.refuse_land = set(refuse_land)
+        self.of_loss_t = of_loss_t     # PX4's COM_OF_LOSS_T: no setpoint for longer -> HOLD (None: off)
 
     def describe(self, k):
         return str(k.sysid)
@@ -95,14 +98,28 @@ class FakeLink:
                 v.armed, v.landed_state = False, 1
             if t < self.silent_from.get(k, math.inf):
                 v.heartbeat_t = v.pos_t = v.last_rx_t = t
+            if k in self.mode_from and t >= self.mode_from[k][0] and v.mode == "OFFBOARD":
+                v.mode = self.mode_from[k][1]
+                v.statustext.append((t, 4, self.mode_from[k][2]))
+            if self.of_loss_t is not None and v.mode == "OFFBOARD" and t - v.sp_t > self.of_loss_t:
+                v.mode = "HOLD"
+                v.statustext.append((t, 4, "Failsafe: offboard signal lost"))
+
+    def stall(self, seconds):
+        """fleetctl busy for ``seconds`` (no pump): the vehicles fly on, nothing is streamed."""
+        end = self.clock.t + seconds
+        while self.clock.t < end - 1e-12:
+            self._step(min(0.01, end - self.clock.t))
 
     def pump(self, timeout):
         end = self.clock.t + timeout
-        while self.clock.t < end - 1e-12:
-            self._step(min(0.01, end - self.clock.t))
+        while True:  # as the MAVLink link: the streamer runs when due, also at timeout 0
             if self.streamer is not None and self.clock.t >= self._next_stream:
                 self._next_stream = self.clock.t + self.stream_period
                 self.streamer()
+            if self.clock.t >= end - 1e-12:
+                return
+            self._step(min(0.01, end - self.clock.t))
 
     def drain(self, budget_s=None):
         pass
@@ -110,6 +127,7 @@ class FakeLink:
     def send_setpoints(self, keys, *, pos=None, vel=None, acc=None, yaw=None):
         self.sent.append((self.clock.t, [k.sysid for k in keys], pos, vel, acc))
         for j, k in enumerate(keys):
+            self.vehicles[k].sp_t = self.clock.t
             self.vehicles[k].sp = (None if pos is None else pos[j], None if vel is None else vel[j],
                                    None if acc is None else acc[j])
 
@@ -235,6 +253,103 @@ def test_loop_lost_vehicle_policy_ends_the_flight():
     assert out.exit == "aborted" and out.policy == "land-all"
     assert out.message == "vehicle(s) 3 lost: policy land-all"
     assert events(ctx)[-1] == "policy" and "graph reduced" not in events(ctx)
+
+
+def test_a_vehicle_that_leaves_offboard_ends_the_flight_by_the_lost_policy_with_px4s_reason():
+    """PX4 leaves OFFBOARD on its own (offboard signal lost, geofence, battery, a pilot): the
+    law no longer commands that vehicle, although its telemetry keeps coming. The loop sees the
+    heartbeat's mode and handles it as lost: on_lost hold-all ends the flight naming the vehicle,
+    its mode and PX4's words (CI once flew 6 s 'successfully' against vehicles in Hold)."""
+    ctx = context(flock(duration=4.0))
+    ctx.link.mode_from[ctx.keys[1]] = (1.0, "HOLD", "Failsafe: offboard signal lost")
+    out, _ = fly(ctx)
+    assert out.exit == "aborted" and out.policy == "hold-all"
+    assert out.message == "vehicle(s) 2 left OFFBOARD (now HOLD: Failsafe: offboard signal lost): policy hold-all"
+    ev = next(e for e in ctx.log.events if e["what"] == "vehicle left offboard")
+    assert ev["vehicle"] == 2 and ev["t"] < 1.2
+
+
+def test_with_on_lost_continue_the_others_fly_on_without_the_vehicle_that_left_offboard():
+    ctx = context(flock(duration=4.0, flight={"on_lost": "continue"}))
+    ctx.link.mode_from[ctx.keys[2]] = (1.0, "LAND", "Failsafe: low battery")
+    out, _ = fly(ctx)
+    assert out.exit == "success" and list(out.alive) == [True, True, False]
+    after = [s for s in ctx.link.sent if s[2] is None and s[0] > 1.2]
+    assert after and all(s[1] == [1, 2] for s in after)  # no more setpoints to vehicle 3
+
+
+def _holding(ctx):
+    """Install a position-hold streamer (take-off's / form-up's) and stream it for 2 s."""
+    link = ctx.link
+    hold = [v.pos_ned for v in link.vehicles.values()]
+    link.streamer = lambda: link.send_setpoints(link.keys, pos=hold)
+    link.pump(2.0)
+
+
+def test_the_loop_start_keeps_the_hold_stream_alive_through_slow_steps(monkeypatch):
+    """PX4 drops out of OFFBOARD after COM_OF_LOSS_T without setpoints. The loop's start (the
+    theorem check on the measured state, the initial graph) once stalled the stream past it on
+    a loaded CI machine: a vehicle was in Hold at the first tick. Each step may be slow; the hold
+    streamer runs between them, so no gap reaches the sum."""
+    import fleetctl.runtime.loop as loop_mod
+
+    ctx = context(flock(duration=2.0), of_loss_t=1.0)
+    _holding(ctx)
+    real_check = loop_mod.check_theorems
+
+    def slow_check(c, state):
+        ctx.link.stall(0.6)
+        return real_check(c, state)
+
+    monkeypatch.setattr(loop_mod, "check_theorems", slow_check)
+    ctrl = flight_controller(ctx.mission)
+    real_init = ctrl.init_topology
+
+    def slow_init(state):
+        ctx.link.stall(0.6)
+        return real_init(state)
+
+    monkeypatch.setattr(ctrl, "init_topology", slow_init)
+    loop = OuterLoop(ctx, start_of(ctx), ctrl, np.full(ctx.n, ALT), FleetStatus(), observers=[],
+                     params=LoopParams(ctx.rate_hz, ctx.duration, gc_freeze=False))
+    out = loop.run()
+    assert out.exit == "success", out.message
+    assert all(v.mode == "OFFBOARD" for v in ctx.link.vehicles.values())
+    t = np.array([s[0] for s in ctx.link.sent])
+    assert np.diff(t).max() < 0.65
+
+
+def test_the_loop_start_runs_no_full_garbage_collection(monkeypatch):
+    """gc.freeze wants a full collection first; it runs before arming
+    (collect_garbage_before_arming), not at the loop's start where nothing streams."""
+    import fleetctl.runtime.loop as loop_mod
+
+    ctx = context(flock(duration=2.0), of_loss_t=1.0)
+    _holding(ctx)
+    monkeypatch.setattr(loop_mod.gc, "collect", lambda *a: ctx.link.stall(1.2))
+    monkeypatch.setattr(loop_mod.gc, "freeze", lambda: None)
+    loop = OuterLoop(ctx, start_of(ctx), flight_controller(ctx.mission), np.full(ctx.n, ALT), FleetStatus(),
+                     observers=[], params=LoopParams(ctx.rate_hz, ctx.duration, gc_freeze=True))
+    out = loop.run()
+    assert out.exit == "success", out.message
+    assert max(np.diff([s[0] for s in ctx.link.sent])) < 0.2
+
+
+def test_a_vehicle_in_hold_from_the_offboard_loss_failsafe_ends_the_flight():
+    """The failsafe itself, end to end on the fake link: fleetctl stalls 1.5 s mid-flight
+    (longer than COM_OF_LOSS_T), PX4 holds, and the loop says so instead of flying on."""
+    ctx = context(flock(duration=4.0), of_loss_t=1.0)
+    _holding(ctx)
+    stalled = []
+
+    def on_idle(k):
+        if ctx.clock.t > 3.0 and not stalled:
+            stalled.append(ctx.clock.t)
+            ctx.link.stall(1.5)
+
+    out, _ = fly(ctx, [Counting(on_idle)])
+    assert out.exit == "aborted" and out.policy == "hold-all"
+    assert "left OFFBOARD (now HOLD: Failsafe: offboard signal lost)" in out.message
 
 
 def test_loop_goal_ends_after_the_record_line_of_its_tick():

@@ -59,6 +59,7 @@ from fleetctl.runtime.formup import formup
 from fleetctl.runtime.landing import end_after, end_flight, join_messages
 from fleetctl.runtime.live import LiveView
 from fleetctl.runtime.options import RunOptions
+from fleetctl.runtime.safety import out_of_offboard, out_of_offboard_text
 from fleetctl.runtime.session import Session
 from fleetctl.runtime.shaping import ShapingParams, make_shaper
 from fleetctl.runtime.states import make_state_filter
@@ -336,6 +337,11 @@ class AgentLoop:
                 self.exit, self.message = "aborted", f"own vehicle silent for {now - float(raw.rx_t[0]):.1f} s"
                 log.event("vehicle lost", vehicle=ctx.sysids[0], detail=self.message)
                 return
+            tel = ctx.tel(0)
+            if out_of_offboard(tel):  # a PX4 failsafe, a pilot, a ground station: not ours now
+                self.exit, self.message = "aborted", f"own vehicle {out_of_offboard_text(tel, ctx.why(ctx.keys[0]))}"
+                log.event("vehicle left offboard", vehicle=ctx.sysids[0], detail=self.message)
+                return
             if self.swarm_silent():
                 self.exit = "aborted"
                 self.ended_by = "swarm_lost"
@@ -546,6 +552,7 @@ def _run_agent(mission, opts: AgentOptions, interrupt: Interrupt) -> AgentResult
         rep = preflight.check_theorems(_CheckCtx(mission, log), FleetState(0.0, st, np.zeros((N, dim))))
         log.event("theorem check on the heard state", detail={"all_hold": None if rep is None else rep.get("all_hold"),
                                                              "heard": sorted(j + 1 for j in heard)}, show=False)
+        ctx.link.pump(0)  # the hold's setpoint after the check, right before the loop's first
         ctx.link.streamer = None
         loop.run()
         exit, message = loop.exit, loop.message

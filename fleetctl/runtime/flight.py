@@ -41,7 +41,7 @@ from fleetctl.runtime.figures import flight_figures
 from fleetctl.runtime.formup import formup
 from fleetctl.runtime.landing import end_after, end_flight, join_messages
 from fleetctl.runtime.live import LiveView
-from fleetctl.runtime.loop import OuterLoop
+from fleetctl.runtime.loop import OuterLoop, collect_garbage_before_arming
 from fleetctl.runtime.options import EXIT_CODES, RunOptions, RunResult
 from fleetctl.runtime.session import Session
 from fleetctl.runtime.summary import compare_ideal, flight_summary, ideal_line, link_stats
@@ -109,6 +109,7 @@ def _run_mission(mission, opts: RunOptions, interrupt: Interrupt) -> RunResult:
         pre = preflight.prepare(ctx)
         ctrl = preflight.ready(ctx, pre)
         preflight.require_theorems(ctx, pre.theorem)
+        collect_garbage_before_arming()
         if interrupt.count:
             raise Interrupted()
         air = takeoff(ctx, pre.target_p, pre.alt, pre.formup, status)

@@ -36,7 +36,7 @@ from fleetctl.runtime.law import ActiveLaw, flight_controller, min_sigma
 from fleetctl.runtime.monitors import MonitorParams, SeparationWatch, breach_decision, true_min_separation
 from fleetctl.runtime.observers import Tick, default_observers
 from fleetctl.runtime.preflight import Preflight, check_theorems
-from fleetctl.runtime.safety import Watchdog, geofence_outside, subset_mission
+from fleetctl.runtime.safety import Watchdog, geofence_outside, out_of_offboard, out_of_offboard_text, subset_mission
 from fleetctl.runtime.shaping import ShapingParams, make_shaper
 from fleetctl.runtime.states import make_state_filter
 from fleetctl.runtime.stats import FleetStats, PhaseTimes, TickTimes
@@ -120,6 +120,12 @@ class LoopOutcome:
     v_start: np.ndarray | None
 
 
+def collect_garbage_before_arming() -> None:
+    """The full garbage collection before the loop's ``gc.freeze`` (0.05-0.1 s on an idle
+    machine, more under load), run before arming, where no setpoint stream waits on it."""
+    gc.collect()
+
+
 class OuterLoop:
     """The outer loop of one flight (see the module docstring); :meth:`run` once.
 
@@ -187,6 +193,7 @@ class OuterLoop:
         v = frames.flatten(snap.v3, dim)
         state = FleetState(0.0, p, v, np.zeros((N, dim)))
         measured = check_theorems(ctx, state)
+        ctx.link.pump(0)  # the hold streamer's setpoints between the start's steps (see run)
         if measured is not None:
             log.event("theorem check on the measured state", detail={"all_hold": measured.get("all_hold")}, show=False)
         # initial neighbour sets: those of the mission's positions when the fleet formed up
@@ -205,16 +212,34 @@ class OuterLoop:
         self.v_start = pre.target_v.copy() if self.shaping.mode == "velocity" else v.copy()
         return make_shaper(self.shaping, dim, self.final_z, self.v_start)
 
-    def _vehicles_lost(self, lost: np.ndarray, now: float, raw, snap, t: float):
-        """Mark ``lost`` out; the policy hit ``(policy, reason)``, or None after removing
-        them from the graph (the same law on the others)."""
+    def _left_offboard(self) -> np.ndarray:
+        """Agents still in the law whose vehicle's heartbeat shows another mode than OFFBOARD, or
+        disarmed: a PX4 failsafe (offboard signal lost, geofence, battery), a pilot or a ground
+        station took it, and the law no longer commands it. (N_left,) agent indices."""
+        out = [i for i in np.flatnonzero(self.alive) if out_of_offboard(self.ctx.tel(i))]
+        return np.asarray(out, int)
+
+    def _vehicles_lost(self, lost: np.ndarray, now: float, raw, snap, t: float, *, left_offboard: bool = False):
+        """Mark ``lost`` out (lost, or ``left_offboard``: out of OFFBOARD, handled as lost);
+        the policy hit ``(policy, reason)``, or None after removing them from the graph (the
+        same law on the others)."""
         ctx, fl, log = self.ctx, self.ctx.flight, self.ctx.log
+        whats = []
         for i in lost:
             self.alive[i] = False
-            self.lost.append(ctx.name(ctx.keys[i]))
-            log.event("vehicle lost", vehicle=self.sysids[i], detail=self.watchdog.reason(i, now, raw.rx_t, raw.hb_t))
+            k = ctx.keys[i]
+            self.lost.append(ctx.name(k))
+            if left_offboard:
+                tel = ctx.tel(i)
+                what = f"{ctx.name(k)} {out_of_offboard_text(tel, ctx.why(k))}"
+                log.event("vehicle left offboard", vehicle=self.sysids[i], detail=what)
+            else:
+                what = ctx.name(k)
+                log.event("vehicle lost", vehicle=self.sysids[i], detail=self.watchdog.reason(i, now, raw.rx_t, raw.hb_t))
+            whats.append(what)
         if fl.on_lost != "continue":
-            return fl.on_lost, f"vehicle(s) {', '.join(ctx.name(ctx.keys[i]) for i in lost)} lost"
+            return fl.on_lost, (f"vehicle(s) {', '.join(whats)}" if left_offboard
+                                else f"vehicle(s) {', '.join(whats)} lost")
         keep = np.nonzero(self.alive)[0]
         try:
             sub = subset_mission(ctx.mission, keep)
@@ -234,15 +259,20 @@ class OuterLoop:
         ctx, P = self.ctx, self.params
         log, clock, link, interrupt = ctx.log, ctx.clock, ctx.link, ctx.interrupt
         log.phase = "flying"
+        # the hold streamer (take-off's, form-up's) keeps PX4's setpoint stream alive until the
+        # first tick sends the law's: the start's steps pump between them, and the full garbage
+        # collection the freeze wants ran before arming (collect_garbage_before_arming). A
+        # stall here longer than COM_OF_LOSS_T is PX4's offboard-loss failsafe (CI once had a
+        # vehicle in Hold at the first tick: the start took over a second on a loaded machine)
         shaper = self._start()
+        link.pump(0)
         period = 1.0 / P.rate_hz
         budget = P.drain_budget_periods * period
-        link.streamer = None
         if P.gc_freeze:
             # everything allocated so far (modules, mission, controller) leaves the garbage
             # collector's view: collections during the loop then only scan the young objects
-            gc.collect()
             gc.freeze()
+        link.streamer = None
         t0 = clock.now()
         log.t0 = t0
         log.event("outer loop started", detail={"clock_t0": t0, "rate_hz": P.rate_hz}, show=False)
@@ -292,6 +322,11 @@ class OuterLoop:
         lost = self.watchdog.update(now, raw.rx_t, raw.hb_t, raw.pos_t)
         if lost.size:
             hit = self._vehicles_lost(lost, now, raw, snap, t)
+            if hit is not None:
+                return self._policy(hit)
+        left = self._left_offboard()
+        if left.size:
+            hit = self._vehicles_lost(left, now, raw, snap, t, left_offboard=True)
             if hit is not None:
                 return self._policy(hit)
         law = self.law

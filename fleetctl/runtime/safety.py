@@ -46,6 +46,21 @@ def geofence_outside(geofence, p3: np.ndarray, dim: int, margin: float = 0.0) ->
     return np.nonzero(out)[0]
 
 
+def out_of_offboard(tel) -> bool:
+    """True when a vehicle's telemetry ``tel`` (heartbeat mode, armed) shows another mode than
+    OFFBOARD, or disarmed: a PX4 failsafe (offboard signal lost, geofence, battery), a pilot or
+    a ground station took it, and the law's setpoints no longer command it (its telemetry keeps
+    coming, so the watchdog cannot see it). An unknown mode ("?", no heartbeat decoded yet) is
+    not judged."""
+    return tel.mode not in ("OFFBOARD", "?") or not tel.armed
+
+
+def out_of_offboard_text(tel, why: str = "") -> str:
+    """``"left OFFBOARD (now HOLD: Failsafe: offboard signal lost)"``: the mode ``tel`` shows,
+    ", disarmed" when it is, and ``why`` (": <PX4's last words>" or "")."""
+    return f"left OFFBOARD (now {tel.mode}{'' if tel.armed else ', disarmed'}{why})"
+
+
 class Watchdog:
     """Per-vehicle telemetry watchdog on the run clock. ``update(now, rx_t, hb_t, pos_t)`` ->
     indices (0-based) of the vehicles newly lost at this call.
