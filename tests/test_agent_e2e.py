@@ -198,7 +198,6 @@ def test_leader_flock_radio_cut_and_killed_agent(tmp_path):
         t0 = time.time() + 2.0
         monitor.send_start(t0)
         cut_at = kill_at = failsafe_after = held_at = None
-        gs = GroundStation(cfg.gcs_port, target=cfg.sysid(1))  # a ground station on PX4's GCS port
         while any(a.alive() for a in procs):
             assert time.monotonic() < t_end + 90, [a.last_line() for a in procs]
             monitor.poll()
@@ -214,8 +213,12 @@ def test_leader_flock_radio_cut_and_killed_agent(tmp_path):
                 os.kill(procs[3].proc.pid, signal.SIGKILL)   # agent 4's process dies
                 kill_at = time.monotonic()
             if held_at is None and t >= 12.0:
-                gs.set_mode(4, 3)   # it switches agent 2's vehicle to Hold (AUTO.LOITER)
-                held_at = t
+                # a ground station on PX4's GCS port switches agent 2's vehicle to Hold
+                # (AUTO.LOITER); it listens only for that (its parser costs a worker CPU)
+                gs = GroundStation(cfg.gcs_port, target=cfg.sysid(1))
+                assert gs.set_mode(4, 3) is not None
+                gs.close()
+                gs, held_at = None, t
             if kill_at is not None and failsafe_after is None and fleet.truth(3)["failsafe"]:
                 failsafe_after = time.monotonic() - kill_at
             time.sleep(0.02)

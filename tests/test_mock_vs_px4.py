@@ -80,8 +80,11 @@ def test_the_mock_ends_a_flight_mission_as_tuned_px4_does(mission, args, tmp_pat
         # same outcome class in every run: a clean finish, no safety policy, connected, every vehicle down
         assert r.returncode == 0 and s["exit"] == "success", r.stdout[-2000:] + r.stderr[-2000:]
         assert s["ended_by"] in ("duration", "goal") and s["connected_throughout"] is True
-        # the loop held its rate (as PX4's reference runs did, >= 19 Hz): the figures are the flight's
-        assert 1.0 / s["loop"]["period_s_mean"] >= 19.0, s["loop"]
+        # the loop held its rate, within 10 % (PX4's reference runs, quiet machine: >= 19 Hz; these
+        # three flights at once, quiet: 20.0 Hz; beside the other worker of a full 2-core run:
+        # 18.4 and 18.9 Hz once, every tick's phases 10x slower): the figures are the flight's
+        assert 1.0 / s["loop"]["period_s_mean"] >= 18.0, s["loop"]
+        assert s["loop"]["late_setpoints"] == 0, s["loop"]
         assert all(lk["armed"] is False for lk in s["links"])
         assert min(ref["edges_lost"]) <= s["edges_lost"] <= max(ref["edges_lost"]) + 1, (s["edges_lost"], ref["edges_lost"])
         # the bundled mock is gone with the run (no stray process keeps its ports)
