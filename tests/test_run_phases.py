@@ -269,6 +269,17 @@ def test_a_vehicle_that_leaves_offboard_ends_the_flight_by_the_lost_policy_with_
     assert ev["vehicle"] == 2 and ev["t"] < 1.2
 
 
+def test_a_vehicle_switched_to_hold_without_a_word_is_not_cited_with_an_old_message():
+    """A ground station's (or pilot's) switch comes with no STATUSTEXT: the message names the
+    mode only, not what PX4 said at take-off (on PX4 SITL it once read 'now HOLD: Takeoff
+    detected')."""
+    ctx = context(flock(duration=4.0))
+    ctx.link.vehicles[ctx.keys[1]].statustext.append((0.0, 6, "Takeoff detected"))
+    ctx.link.mode_from[ctx.keys[1]] = (3.0, "HOLD", "")
+    out, _ = fly(ctx)
+    assert out.message == "vehicle(s) 2 left OFFBOARD (now HOLD): policy hold-all"
+
+
 def test_with_on_lost_continue_the_others_fly_on_without_the_vehicle_that_left_offboard():
     ctx = context(flock(duration=4.0, flight={"on_lost": "continue"}))
     ctx.link.mode_from[ctx.keys[2]] = (1.0, "LAND", "Failsafe: low battery")

@@ -58,6 +58,7 @@ from fleetctl.runtime.context import Abort, EventLog, FleetStatus, Interrupt, In
 from fleetctl.runtime.formup import formup
 from fleetctl.runtime.landing import end_after, end_flight, join_messages
 from fleetctl.runtime.live import LiveView
+from fleetctl.runtime.loop import REASON_WINDOW_S
 from fleetctl.runtime.options import RunOptions
 from fleetctl.runtime.safety import out_of_offboard, out_of_offboard_text
 from fleetctl.runtime.session import Session
@@ -339,7 +340,7 @@ class AgentLoop:
                 return
             tel = ctx.tel(0)
             if out_of_offboard(tel):  # a PX4 failsafe, a pilot, a ground station: not ours now
-                self.exit, self.message = "aborted", f"own vehicle {out_of_offboard_text(tel, ctx.why(ctx.keys[0]))}"
+                self.exit, self.message = "aborted", f"own vehicle {out_of_offboard_text(tel, ctx.why(ctx.keys[0], since=now - REASON_WINDOW_S))}"
                 log.event("vehicle left offboard", vehicle=ctx.sysids[0], detail=self.message)
                 return
             if self.swarm_silent():

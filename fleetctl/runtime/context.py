@@ -246,9 +246,14 @@ class FlightContext:
         """Telemetry of agent i's vehicle."""
         return self.link.vehicles[self.keys[i]]
 
-    def why(self, k) -> str:
-        """``": <PX4's reason>"`` of vehicle k (:func:`reason_text`), or "" (for refusal messages)."""
-        txt = reason_text(self.link.vehicles[k].statustext)
+    def why(self, k, since: float | None = None) -> str:
+        """``": <PX4's reason>"`` of vehicle k (:func:`reason_text`), or "" (for refusal
+        messages); with ``since`` (run clock), only from what it said since then (a mode change
+        cites what PX4 said at the change, not a take-off message of a minute ago)."""
+        texts = self.link.vehicles[k].statustext
+        if since is not None:
+            texts = [x for x in texts if x[0] >= since]
+        txt = reason_text(texts)
         return f": {txt}" if txt else ""
 
     def by_kind(self):

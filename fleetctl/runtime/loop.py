@@ -120,6 +120,11 @@ class LoopOutcome:
     v_start: np.ndarray | None
 
 
+#: a vehicle that leaves OFFBOARD is cited with what PX4 said in this window before [s] (its
+#: failsafe text comes with the switch; a ground station's switch comes with none)
+REASON_WINDOW_S = 2.0
+
+
 def collect_garbage_before_arming() -> None:
     """The full garbage collection before the loop's ``gc.freeze`` (0.05-0.1 s on an idle
     machine, more under load), run before arming, where no setpoint stream waits on it."""
@@ -231,7 +236,7 @@ class OuterLoop:
             self.lost.append(ctx.name(k))
             if left_offboard:
                 tel = ctx.tel(i)
-                what = f"{ctx.name(k)} {out_of_offboard_text(tel, ctx.why(k))}"
+                what = f"{ctx.name(k)} {out_of_offboard_text(tel, ctx.why(k, since=now - REASON_WINDOW_S))}"
                 log.event("vehicle left offboard", vehicle=self.sysids[i], detail=what)
             else:
                 what = ctx.name(k)
