@@ -280,6 +280,17 @@ def test_a_vehicle_switched_to_hold_without_a_word_is_not_cited_with_an_old_mess
     assert out.message == "vehicle(s) 2 left OFFBOARD (now HOLD): policy hold-all"
 
 
+def test_vehicles_that_left_offboard_alike_are_named_in_one_clause():
+    """PX4's failsafe takes a whole fleet at once (fleetctl stalled): one clause per state, not
+    the same words seven times (as flown on PX4 SITL, POSCTL 'Failsafe activated')."""
+    ctx = context(flock(duration=4.0))
+    for j, mode in ((0, "POSCTL"), (1, "POSCTL"), (2, "LAND")):
+        ctx.link.mode_from[ctx.keys[j]] = (1.0, mode, "Failsafe activated")
+    out, _ = fly(ctx)
+    assert out.message == ("vehicle(s) 1, 2 left OFFBOARD (now POSCTL: Failsafe activated); "
+                           "vehicle(s) 3 left OFFBOARD (now LAND: Failsafe activated): policy hold-all")
+
+
 def test_with_on_lost_continue_the_others_fly_on_without_the_vehicle_that_left_offboard():
     ctx = context(flock(duration=4.0, flight={"on_lost": "continue"}))
     ctx.link.mode_from[ctx.keys[2]] = (1.0, "LAND", "Failsafe: low battery")

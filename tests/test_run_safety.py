@@ -93,6 +93,37 @@ def test_vehicle_stops_answering(tmp_path, policy):
         fleet.stop()
 
 
+def test_a_stalled_fleetctl_says_so_and_names_the_failsafe_it_caused(tmp_path):
+    """fleetctl itself stops for 2.5 s wall mid-flight (SIGSTOP: what CPU starvation, swap or a
+    debugger do). PX4's offboard-loss failsafe holds every vehicle meanwhile; on resume the loop
+    reads all that queued before judging anyone (the budgeted drain alone left most sockets
+    unread and called the vehicles silent), says it stalled, and ends the flight on the modes
+    the failsafe left, with PX4's words; the fleet lands. Flown on PX4 SITL the same stall read
+    "vehicle(s) 1, 2, 3, 4, 5, 7 lost" before."""
+    d = json.loads(json.dumps(FLOCK))
+    d["name"] = "stall"
+    d["duration"] = 60.0
+    fleet = start_fleet(d)
+    try:
+        p, out = popen(tmp_path, d, fleet)
+        wait_offboard(fleet, p)
+        fleet.wait_sim_time(fleet.sim_time + 2.0, timeout=20)
+        os.kill(p.pid, signal.SIGSTOP)
+        time.sleep(2.5)
+        assert all(fleet.truth(i)["mode"] != "OFFBOARD" for i in range(fleet.n))  # the failsafe
+        os.kill(p.pid, signal.SIGCONT)
+        rc, text = finish(p)
+        s = summary(out)
+        assert rc == 3 and s["exit"] == "aborted", text[-2000:]
+        assert s["message"].startswith("after fleetctl stalled "), s["message"]
+        assert "left OFFBOARD (now HOLD: " in s["message"] and " lost" not in s["message"], s["message"]
+        ev = [e["what"] for e in s["events"]]
+        assert "outer loop stalled" in ev and "vehicle lost" not in ev
+        assert_landed(fleet, timeout=30)
+    finally:
+        fleet.stop()
+
+
 def test_sigint_lands_everyone_and_tlog_has_the_whole_flight(tmp_path):
     d = json.loads(json.dumps(FLOCK))
     d["name"] = "sigint"

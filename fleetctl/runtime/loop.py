@@ -125,6 +125,10 @@ class LoopOutcome:
 REASON_WINDOW_S = 2.0
 
 
+#: after a stall of fleetctl, the wall seconds it listens before judging any vehicle silent
+STALL_REFRESH_S = 0.2
+
+
 def collect_garbage_before_arming() -> None:
     """The full garbage collection before the loop's ``gc.freeze`` (0.05-0.1 s on an idle
     machine, more under load), run before arming, where no setpoint stream waits on it."""
@@ -181,6 +185,7 @@ class OuterLoop:
         self.fence_margin = np.sqrt(2.0) * u  # 2u/√2: one vehicle's share of the pair's 2u
         self.a_prev = np.zeros((N, ctx.dim))  # (N, dim) last accelerations sent [m/s²] (the neighbours' a_j)
         self.last_send = None                 # run-clock time of the last setpoints
+        self.stall_s = None                   # this tick: wall seconds fleetctl stalled before it, or None
         self.ideal_p0 = None
         self.v_start = None
         self.exit = self.ended_by = self.policy = None
@@ -229,22 +234,21 @@ class OuterLoop:
         the policy hit ``(policy, reason)``, or None after removing them from the graph (the
         same law on the others)."""
         ctx, fl, log = self.ctx, self.ctx.flight, self.ctx.log
-        whats = []
+        groups: dict = {}   # what happened -> the vehicles it happened to (one clause each)
         for i in lost:
             self.alive[i] = False
             k = ctx.keys[i]
             self.lost.append(ctx.name(k))
             if left_offboard:
-                tel = ctx.tel(i)
-                what = f"{ctx.name(k)} {out_of_offboard_text(tel, ctx.why(k, since=now - REASON_WINDOW_S))}"
-                log.event("vehicle left offboard", vehicle=self.sysids[i], detail=what)
+                what = out_of_offboard_text(ctx.tel(i), ctx.why(k, since=now - REASON_WINDOW_S))
+                log.event("vehicle left offboard", vehicle=self.sysids[i], detail=f"{ctx.name(k)} {what}")
             else:
-                what = ctx.name(k)
+                what = "lost"
                 log.event("vehicle lost", vehicle=self.sysids[i], detail=self.watchdog.reason(i, now, raw.rx_t, raw.hb_t))
-            whats.append(what)
+            groups.setdefault(what, []).append(ctx.name(k))
         if fl.on_lost != "continue":
-            return fl.on_lost, (f"vehicle(s) {', '.join(whats)}" if left_offboard
-                                else f"vehicle(s) {', '.join(whats)} lost")
+            after = "" if self.stall_s is None else f"after fleetctl stalled {self.stall_s:.1f} s, "
+            return fl.on_lost, after + "; ".join(f"vehicle(s) {', '.join(names)} {what}" for what, names in groups.items())
         keep = np.nonzero(self.alive)[0]
         try:
             sub = subset_mission(ctx.mission, keep)
@@ -283,6 +287,8 @@ class OuterLoop:
         log.event("outer loop started", detail={"clock_t0": t0, "rate_hz": P.rate_hz}, show=False)
         t_next, last_t = t0, 0.0
         self.last_send = clock.now()
+        stall_wall = clock.wall_timeout(self.watchdog.timeout)
+        w_prev = time.perf_counter()
         going = True
         while going:
             # wait for the tick, receiving meanwhile
@@ -292,6 +298,20 @@ class OuterLoop:
             check_mock(ctx.mock)
             w0 = time.perf_counter()
             link.drain(budget)
+            self.stall_s = None
+            if w0 - w_prev > stall_wall:
+                self.stall_s = w0 - w_prev
+                # fleetctl itself stalled past the watchdog's limit (CPU starvation, swap, a
+                # stopped process): read all that queued meanwhile before judging any vehicle
+                # silent (the budgeted drain leaves most sockets unread); a PX4 offboard-loss
+                # failsafe the stall caused then shows in the vehicles' modes
+                link.drain()
+                # and a fresh sample of every vehicle on the caught-up clock (the vehicle clock
+                # stamps what it reads first of the backlog with the stale time)
+                link.pump(STALL_REFRESH_S)
+                log.event("outer loop stalled", detail=f"{w0 - w_prev:.2f} s (wall) since the last tick: fleetctl "
+                          "itself did not run; the telemetry queued meanwhile was read before judging the vehicles")
+            w_prev = w0
             w_dr = time.perf_counter() - w0
             self.phases.add("drain", w_dr)
             now = clock.now()
