@@ -86,11 +86,14 @@ def test_offboard_switch_needs_stream_and_loss_triggers_hold(fleet):
         t_lost = fleet.sim_time
         assert 0.9 <= t_lost - t_stop <= 1.6  # COM_OF_LOSS_T = 1 s (sim), +- one stream period
         tr = fleet.truth(0)
-        assert tr["mode"] == "HOLD" and tr["failsafe"] and tr["armed"]
-        st = gs.recv("STATUSTEXT", cond=lambda m: "offboard" in m.text.lower())
-        assert st is not None
+        # as PX4 SIH does (COM_OBL_RC_ACT 0): Position mode, "Failsafe activated" (CRITICAL),
+        # base_mode 209 (armed, manual input, stabilised, custom); and it holds
+        assert tr["mode"] == "POSCTL" and tr["failsafe"] and tr["armed"]
+        st = gs.recv("STATUSTEXT", cond=lambda m: m.text.startswith("Failsafe activated"))
+        assert st is not None and st.severity == 2
         hb = gs.recv("HEARTBEAT")
         assert hb.system_status == 5  # CRITICAL while in failsafe
+        assert (hb.custom_mode >> 16) & 0xFF == 3 and hb.base_mode == 209
         # Hold really holds: the vehicle brakes and stays near where it was
         p0 = fleet.truth(0)["position_ned"].copy()
         fleet.wait_sim_time(fleet.sim_time + 4.0)

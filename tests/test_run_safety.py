@@ -116,7 +116,7 @@ def test_a_stalled_fleetctl_says_so_and_names_the_failsafe_it_caused(tmp_path):
         s = summary(out)
         assert rc == 3 and s["exit"] == "aborted", text[-2000:]
         assert s["message"].startswith("after fleetctl stalled "), s["message"]
-        assert "left OFFBOARD (now HOLD: " in s["message"] and " lost" not in s["message"], s["message"]
+        assert "left OFFBOARD (now POSCTL: Failsafe activated)" in s["message"] and " lost" not in s["message"], s["message"]
         ev = [e["what"] for e in s["events"]]
         assert "outer loop stalled" in ev and "vehicle lost" not in ev
         assert_landed(fleet, timeout=30)
@@ -182,7 +182,7 @@ def test_sigkill_offboard_failsafe_takes_over(tmp_path):
             time.sleep(0.01)
         t_out = fleet.sim_time
         modes = [fleet.truth(i)["mode"] for i in range(fleet.n)]
-        assert all(m in ("HOLD", "LAND", "RTL") for m in modes), modes
+        assert all(m in ("POSCTL", "HOLD", "LAND", "RTL") for m in modes), modes  # PX4: POSCTL (COM_OBL_RC_ACT 0)
         assert t_out - t_kill <= 1.0 + 0.3, (t_kill, t_out)
         assert all(fleet.truth(i)["failsafe"] for i in range(fleet.n))
         # logs written so far are intact: at most the last flush interval is lost

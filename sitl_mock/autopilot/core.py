@@ -25,7 +25,7 @@ import math
 import numpy as np
 
 from . import px4
-from .px4 import HOLD, LAND, OFFBOARD, RTL, TAKEOFF
+from .px4 import HOLD, LAND, OFFBOARD, POSCTL, RTL, TAKEOFF
 
 __all__ = ["Autopilot", "OFFBOARD_STREAM_MAX_AGE_S", "SETPOINT_POS_MAX_M", "SETPOINT_VEL_MAX",
            "SETPOINT_ACC_MAX"]
@@ -120,7 +120,7 @@ class Autopilot:
         self.events.append((i, severity, text))
 
     def _enter(self, i: int, mode: int, pos_ned: np.ndarray, yaw: float, t: float) -> None:
-        if mode == HOLD:
+        if mode in (HOLD, POSCTL):
             self.hold_ned[i] = pos_ned[i]
             self.hold_yaw[i] = yaw
         elif mode == TAKEOFF:
@@ -137,7 +137,7 @@ class Autopilot:
             self.hold_yaw[i] = yaw
         self.dirty = True
         self.repo_active[i] = False
-        if self.mode[i] != mode:
+        if self.mode[i] != mode and mode != POSCTL:  # PX4's failsafe POSCTL says only "Failsafe activated"
             self._event(i, f"{px4.MODE_NAMES[mode].capitalize()} mode")
         self.mode[i] = mode
         self.failsafe[i] = False
@@ -302,12 +302,12 @@ class Autopilot:
         lost = np.nonzero((mode == OFFBOARD) & armed & ((t - self.off_last_t) > self.of_loss_t))[0]
         for i in lost:
             act = px4.OBL_ACTION.get(int(self.obl_act[i]), HOLD)
-            self._event(int(i), "Failsafe: offboard signal lost", 2)
+            self._event(int(i), "Failsafe activated", 2)   # PX4 SIH's words (its tlog, 24 Dec)
             if act == "disarm":
                 self._enter(int(i), HOLD, pos_ned, float(yaw[i]), t)
                 self._disarm(int(i), "Failsafe: disarming")
             else:
-                if act == LAND and self.is_rover[i]:
+                if act in (LAND, POSCTL) and self.is_rover[i]:
                     act = HOLD
                 self._enter(int(i), act, pos_ned, float(yaw[i]), t)
             self.failsafe[i] = True
@@ -331,7 +331,7 @@ class Autopilot:
 
         mode = self.mode
         # Hold (flying first to a DO_REPOSITION target at its speed, if one is pending)
-        m = mode == HOLD
+        m = (mode == HOLD) | (mode == POSCTL)   # POSCTL without sticks holds (the failsafe's)
         sp_pos[m] = self.hold_ned[m]
         sp_yaw[m] = self.hold_yaw[m]
         for i in np.flatnonzero(m & self.repo_active):

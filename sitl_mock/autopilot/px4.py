@@ -11,8 +11,8 @@ import math
 from dataclasses import dataclass
 
 # --- our flight modes (index into MODES) -------------------------------------------------------
-HOLD, TAKEOFF, LAND, RTL, OFFBOARD = 0, 1, 2, 3, 4
-MODE_NAMES = ("HOLD", "TAKEOFF", "LAND", "RTL", "OFFBOARD")
+HOLD, TAKEOFF, LAND, RTL, OFFBOARD, POSCTL = 0, 1, 2, 3, 4, 5
+MODE_NAMES = ("HOLD", "TAKEOFF", "LAND", "RTL", "OFFBOARD", "POSCTL")
 
 # PX4 main modes / AUTO sub modes (px4_custom_mode.h)
 MAIN_MANUAL, MAIN_ALTCTL, MAIN_POSCTL, MAIN_AUTO, MAIN_ACRO, MAIN_OFFBOARD, MAIN_STABILIZED = 1, 2, 3, 4, 5, 6, 7
@@ -25,8 +25,11 @@ PX4_MODE = {
     LAND: (MAIN_AUTO, SUB_LAND),
     RTL: (MAIN_AUTO, SUB_RTL),
     OFFBOARD: (MAIN_OFFBOARD, 0),
+    # Position mode: only as PX4's offboard-loss failsafe enters it (COM_OBL_RC_ACT 0; PX4 SIH,
+    # no sticks: it holds position). Not selectable by command (no manual control here)
+    POSCTL: (MAIN_POSCTL, 0),
 }
-FROM_PX4 = {v: k for k, v in PX4_MODE.items()}
+FROM_PX4 = {v: k for k, v in PX4_MODE.items() if k != POSCTL}
 
 
 def custom_mode(mode: int) -> int:
@@ -45,6 +48,7 @@ MODE_FLAG_CUSTOM_MODE_ENABLED = 1
 MODE_FLAG_GUIDED = 8
 MODE_FLAG_AUTO = 4
 MODE_FLAG_STABILIZE = 16
+MODE_FLAG_MANUAL_INPUT_ENABLED = 64
 MODE_FLAG_SAFETY_ARMED = 128
 
 
@@ -53,6 +57,8 @@ def base_mode(mode: int, armed: bool) -> int:
     b = MODE_FLAG_CUSTOM_MODE_ENABLED | MODE_FLAG_STABILIZE
     if mode in (HOLD, TAKEOFF, LAND, RTL, OFFBOARD):
         b |= MODE_FLAG_AUTO | MODE_FLAG_GUIDED
+    elif mode == POSCTL:
+        b |= MODE_FLAG_MANUAL_INPUT_ENABLED   # PX4 SIH in its failsafe POSCTL: base_mode 209 armed
     if armed:
         b |= MODE_FLAG_SAFETY_ARMED
     return b
@@ -115,7 +121,7 @@ CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
 ARM_FORCE_MAGIC = 21196
 
 # COM_OBL_RC_ACT -> our action
-OBL_ACTION = {0: HOLD, 1: HOLD, 2: HOLD, 3: RTL, 4: LAND, 5: HOLD, 6: "disarm", 7: "disarm"}
+OBL_ACTION = {0: POSCTL, 1: HOLD, 2: HOLD, 3: RTL, 4: LAND, 5: HOLD, 6: "disarm", 7: "disarm"}
 
 PARAM_INT32, PARAM_REAL32 = 6, 9
 
@@ -139,7 +145,7 @@ class ParamSpec:
 LIVE_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("COM_DISARM_LAND", PARAM_REAL32, "s", -1, 20, "auto-disarm delay after landing"),
     ParamSpec("COM_DISARM_PRFLT", PARAM_REAL32, "s", -1, 20, "auto-disarm if no takeoff after arming"),
-    ParamSpec("COM_OBL_RC_ACT", PARAM_INT32, "", 0, 7, "offboard-loss action: 0-2,5 Hold, 3 Return, 4 Land, 6-7 Disarm"),
+    ParamSpec("COM_OBL_RC_ACT", PARAM_INT32, "", 0, 7, "offboard-loss action: 0 Position (holds), 1-2,5 Hold, 3 Return, 4 Land, 6-7 Disarm"),
     ParamSpec("COM_OF_LOSS_T", PARAM_REAL32, "s", 0, 60, "offboard setpoint timeout"),
     ParamSpec("MIS_TAKEOFF_ALT", PARAM_REAL32, "m", 0, 80, "takeoff altitude above home"),
     ParamSpec("MPC_ACC_HOR_MAX", PARAM_REAL32, "m/s^2", 2, 15, "horizontal acceleration setpoint limit"),

@@ -136,9 +136,11 @@ def _heartbeat(S: Snapshot, r):
 
 
 def _base_vec(mode, armed):
-    """base_mode as px4.base_mode: every mode the mock has is an auto/guided, stabilised one."""
+    """base_mode as px4.base_mode: auto/guided and stabilised, but POSCTL (manual input, stabilised)."""
     b = np.full(len(mode), px4.MODE_FLAG_CUSTOM_MODE_ENABLED | px4.MODE_FLAG_STABILIZE
                 | px4.MODE_FLAG_AUTO | px4.MODE_FLAG_GUIDED, dtype=np.uint8)
+    pos = mode == px4.POSCTL
+    b[pos] = (px4.MODE_FLAG_CUSTOM_MODE_ENABLED | px4.MODE_FLAG_STABILIZE | px4.MODE_FLAG_MANUAL_INPUT_ENABLED)
     b[armed] |= px4.MODE_FLAG_SAFETY_ARMED
     return b
 
