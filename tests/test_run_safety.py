@@ -37,6 +37,23 @@ def wait_offboard(fleet, p, timeout=90.0):
     raise AssertionError("never reached OFFBOARD")
 
 
+def flying_flock(tmp_path, name):
+    """The 3-vehicle flock (60 s) flown by a ``fleetctl run`` subprocess, 2 s (sim) into its
+    outer loop: (fleet, process, out). The caller stops the fleet."""
+    d = json.loads(json.dumps(FLOCK))
+    d["name"] = name
+    d["duration"] = 60.0
+    fleet = start_fleet(d)
+    try:
+        p, out = popen(tmp_path, d, fleet)
+        wait_offboard(fleet, p)
+        fleet.wait_sim_time(fleet.sim_time + 2.0, timeout=20)
+    except BaseException:
+        fleet.stop()
+        raise
+    return fleet, p, out
+
+
 def finish(p, timeout=120.0):
     try:
         text, _ = p.communicate(timeout=timeout)
@@ -100,14 +117,8 @@ def test_a_stalled_fleetctl_says_so_and_names_the_failsafe_it_caused(tmp_path):
     unread and called the vehicles silent), says it stalled, and ends the flight on the modes
     the failsafe left, with PX4's words; the fleet lands. Flown on PX4 SITL the same stall read
     "vehicle(s) 1, 2, 3, 4, 5, 7 lost" before."""
-    d = json.loads(json.dumps(FLOCK))
-    d["name"] = "stall"
-    d["duration"] = 60.0
-    fleet = start_fleet(d)
+    fleet, p, out = flying_flock(tmp_path, "stall")
     try:
-        p, out = popen(tmp_path, d, fleet)
-        wait_offboard(fleet, p)
-        fleet.wait_sim_time(fleet.sim_time + 2.0, timeout=20)
         os.kill(p.pid, signal.SIGSTOP)
         time.sleep(2.5)
         assert all(fleet.truth(i)["mode"] != "OFFBOARD" for i in range(fleet.n))  # the failsafe
@@ -125,14 +136,8 @@ def test_a_stalled_fleetctl_says_so_and_names_the_failsafe_it_caused(tmp_path):
 
 
 def test_sigint_lands_everyone_and_tlog_has_the_whole_flight(tmp_path):
-    d = json.loads(json.dumps(FLOCK))
-    d["name"] = "sigint"
-    d["duration"] = 60.0
-    fleet = start_fleet(d)
+    fleet, p, out = flying_flock(tmp_path, "sigint")
     try:
-        p, out = popen(tmp_path, d, fleet)
-        wait_offboard(fleet, p)
-        fleet.wait_sim_time(fleet.sim_time + 2.0, timeout=20)
         p.send_signal(signal.SIGINT)
         rc, text = finish(p)
         assert rc == 130, text[-2000:]

@@ -58,9 +58,8 @@ from fleetctl.runtime.context import Abort, EventLog, FleetStatus, Interrupt, In
 from fleetctl.runtime.formup import formup
 from fleetctl.runtime.landing import end_after, end_flight, join_messages
 from fleetctl.runtime.live import LiveView
-from fleetctl.runtime.loop import REASON_WINDOW_S
 from fleetctl.runtime.options import RunOptions
-from fleetctl.runtime.safety import out_of_offboard, out_of_offboard_text
+from fleetctl.runtime.safety import REASON_WINDOW_S, out_of_offboard, out_of_offboard_text
 from fleetctl.runtime.session import Session
 from fleetctl.runtime.shaping import ShapingParams, make_shaper
 from fleetctl.runtime.states import make_state_filter

@@ -36,7 +36,8 @@ from fleetctl.runtime.law import ActiveLaw, flight_controller, min_sigma
 from fleetctl.runtime.monitors import MonitorParams, SeparationWatch, breach_decision, true_min_separation
 from fleetctl.runtime.observers import Tick, default_observers
 from fleetctl.runtime.preflight import Preflight, check_theorems
-from fleetctl.runtime.safety import Watchdog, geofence_outside, out_of_offboard, out_of_offboard_text, subset_mission
+from fleetctl.runtime.safety import (REASON_WINDOW_S, Watchdog, geofence_outside, out_of_offboard, out_of_offboard_text,
+                                     subset_mission)
 from fleetctl.runtime.shaping import ShapingParams, make_shaper
 from fleetctl.runtime.states import make_state_filter
 from fleetctl.runtime.stats import FleetStats, PhaseTimes, TickTimes
@@ -118,11 +119,6 @@ class LoopOutcome:
     lost: list
     ideal_p0: np.ndarray | None
     v_start: np.ndarray | None
-
-
-#: a vehicle that leaves OFFBOARD is cited with what PX4 said in this window before [s] (its
-#: failsafe text comes with the switch; a ground station's switch comes with none)
-REASON_WINDOW_S = 2.0
 
 
 #: after a stall of fleetctl, the wall seconds it listens before judging any vehicle silent

@@ -46,6 +46,11 @@ def geofence_outside(geofence, p3: np.ndarray, dim: int, margin: float = 0.0) ->
     return np.nonzero(out)[0]
 
 
+#: a vehicle that leaves OFFBOARD is cited with what PX4 said in this window before [s] (its
+#: failsafe text comes with the switch; a ground station's switch comes with none)
+REASON_WINDOW_S = 2.0
+
+
 def out_of_offboard(tel) -> bool:
     """True when a vehicle's telemetry ``tel`` (heartbeat mode, armed) shows another mode than
     OFFBOARD, or disarmed: a PX4 failsafe (offboard signal lost, geofence, battery), a pilot or
