@@ -227,3 +227,27 @@ def test_auto_disarm_without_takeoff_and_forced_disarm_in_the_air():
         assert gs.command(400, 0, 21196).result == 0  # forced disarm in the air: motors off
         wait_for(lambda: f.truth(0)["landed"], 10, "fall to the ground")
         assert not f.truth(0)["armed"]
+
+
+def test_statustext_says_what_px4_sitl_says_over_a_flight():
+    """Arm, take off, Offboard, Hold, Land, auto-disarm: the STATUSTEXT sequence PX4 SITL sent in
+    its tlogs (24 Dec), heard on the GCS link: no text for the commanded mode changes (PX4 sends
+    none; the mock used to say "<Mode> mode"), "Takeoff detected" once airborne, "Landing at
+    current position" on Land, "Landing detected" at touchdown, "Disarmed by landing" after it."""
+    cfg = MockConfig(estimator="ideal", n_quads=1, speed=2.0, params={"COM_DISARM_LAND": 1.0}).with_free_ports()
+    with MockFleet(cfg) as f, GroundStation(cfg.gcs_port) as mon, GroundStation(f.api_port(0)) as gs:
+        takeoff(f, gs, 0)
+        with Streamer(gs, lambda g: g.velocity_ned(0.0, 0.0, 0.0, 0.0)):
+            time.sleep(0.3)
+            assert gs.set_mode(6).result == 0
+            wait_for(lambda: f.truth(0)["mode"] == "OFFBOARD", 5, "Offboard")
+            assert gs.set_mode(4, 3).result == 0                      # AUTO.LOITER (Hold)
+            wait_for(lambda: f.truth(0)["mode"] == "HOLD", 5, "Hold")
+        assert gs.command(21).result == 0                              # NAV_LAND
+        wait_for(lambda: not f.truth(0)["armed"], 40, "landed and auto-disarmed")
+        time.sleep(0.3)
+        texts = []
+        while (m := mon.recv("STATUSTEXT", timeout=0.5)) is not None:
+            texts.append(m.text)
+    assert texts == ["Armed by external command", "Takeoff detected", "Landing at current position",
+                     "Landing detected", "Disarmed by landing"], texts

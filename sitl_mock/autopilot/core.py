@@ -137,8 +137,10 @@ class Autopilot:
             self.hold_yaw[i] = yaw
         self.dirty = True
         self.repo_active[i] = False
-        if self.mode[i] != mode and mode != POSCTL:  # PX4's failsafe POSCTL says only "Failsafe activated"
-            self._event(i, f"{px4.MODE_NAMES[mode].capitalize()} mode")
+        # PX4 SITL says nothing when a command switches the mode (Takeoff, Hold, Offboard, a
+        # ground station's Hold: its tlogs, 24 Dec); its navigator announces a landing
+        if self.mode[i] != mode and mode == LAND:
+            self._event(i, "Landing at current position")
         self.mode[i] = mode
         self.failsafe[i] = False
 
@@ -314,6 +316,8 @@ class Autopilot:
 
         # auto-disarm: never took off within COM_DISARM_PRFLT, or landed for COM_DISARM_LAND
         airborne = armed & ~landed
+        for i in np.nonzero(airborne & ~self.took_off & ~self.is_rover)[0]:
+            self._event(int(i), "Takeoff detected")     # PX4's land detector, as commander says it
         self.took_off |= airborne
         idle = np.nonzero(armed & landed & ~self.took_off & (self.disarm_prflt > 0)
                           & ((t - self.armed_t) > self.disarm_prflt) & ~self.is_rover)[0]
@@ -321,11 +325,13 @@ class Autopilot:
             self._disarm(int(i), "Disarmed: no takeoff after arming")
         td = armed & landed & self.took_off & ~self.is_rover
         newly = td & np.isnan(self.touchdown_t)
+        for i in np.nonzero(newly)[0]:
+            self._event(int(i), "Landing detected")
         self.touchdown_t[newly] = t
         self.touchdown_t[~td] = np.nan
         done = np.nonzero(td & (self.disarm_land >= 0) & ((t - self.touchdown_t) > self.disarm_land))[0]
         for i in done:
-            self._disarm(int(i), "Landing detected, disarmed")
+            self._disarm(int(i), "Disarmed by landing")   # COM_DISARM_LAND after "Landing detected"
             if self.mode[i] in (LAND, RTL):
                 self._enter(int(i), HOLD, pos_ned, float(yaw[i]), t)
 
