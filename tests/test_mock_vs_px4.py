@@ -32,18 +32,22 @@ _spec = importlib.util.spec_from_file_location("px4_fly", REPO / "benchmarks" / 
 fly = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(fly)   # the figures are computed by the code that computed PX4's
 #: the mock's estimator seeds: its runs differ by seed as PX4's differ by arming time, so a figure
-#: is compared as the median of three runs (one seed alone put leader_flock_5's min separation at
-#: 5.41 m, above PX4's 5.00-5.27 m; the seeds' median 5.18 m, 24 Dec)
+#: is compared as the median of three runs (one seed alone put the former leader_flock_5's min
+#: separation at 5.41 m, above PX4's 5.00-5.27 m then; the seeds' median 5.18 m)
 SEEDS = (101, 102, 103)
 FLOOR = {"min_sep": 0.05, "v_spread": 0.05}
 #: a figure the mock is known to fly on the harsh side of PX4's range, checked one-sided (the mock
 #: no kinder than PX4: a mission that passes on the mock then has PX4's margin or more) with the
 #: measured gap. leader_flock_5 as redesigned on 24 Dec (0.4 m/s leader, r = 16 m): the mock's
-#: flock contracts more than PX4's, min separation 5.03 [4.99, 5.38] m on seeds 101-103 against
-#: 5.44 [5.23, 5.62] m over 6 tuned PX4 runs (true separation too: 5.09 vs 5.44), outcome class
-#: the same (every run clean); the velocity spread stays two-sided (0.18-0.22 vs 0.16-0.21 m/s). An
-#: open gap of the honest-mock issue, not a tolerance.
-HARSH_SIDE_ONLY = {("leader_flock_5", "min_sep"): 0.41}
+#: flock contracts more than PX4's, min separation 5.11-5.15 [4.71, 5.34] m over mock seeds 101-112 (two flights each)
+#: against 5.43 [5.23, 5.63] m over 10 tuned PX4 runs (Mann-Whitney p = 0.001; true separation
+#: too), outcome class the same (every run clean); the velocity spread stays two-sided (0.18-0.22
+#: vs 0.16-0.24 m/s). The gap is the medians' 0.29-0.32 m (the two flights of the seeds; 0.32 here). Where it comes from, measured in
+#: the flights' own truth (benchmarks/px4/inflight_errors.py, docs/mock_fidelity.md): in this
+#: flight the mock's east velocity error, integrated over 10 s, is 0.80 m RMS against PX4's 0.54,
+#: its per-vehicle (differential) part 0.66 against 0.38. An open gap of the honest-mock issue,
+#: not a tolerance.
+HARSH_SIDE_ONLY = {("leader_flock_5", "min_sep"): 0.32}
 
 
 def band(values, floor):
