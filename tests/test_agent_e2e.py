@@ -12,8 +12,9 @@
 * leader_flock_5 with the mock in this process (its radio too, so faults are timed on the
   flight): agent 3's radio is cut mid-flight (it holds, then lands; the others drop it when
   its states stop, the monitor says so), agent 4's process is killed (its vehicle's offboard
-  failsafe takes over within COM_OF_LOSS_T) and a ground station switches agent 2's vehicle to
-  Hold (agent 2 sees the mode in the heartbeat, stops and lands it); the rest fly on to the end.
+  failsafe takes over within COM_OF_LOSS_T), a ground station switches agent 2's vehicle to
+  Hold (agent 2 sees the mode in the heartbeat, stops and lands it) and agent 5's process is
+  stopped for 2.5 s (it reads its radio before judging it, and flies on); the rest fly on to the end.
 * formation_6 (6 agents, a goal): the ground monitor decides the fleet's goal on what it hears
   and broadcasts the stop; every agent ends on it (ended_by "goal") near the time sim's ideal
   loop predicts, and lands.
@@ -168,6 +169,9 @@ def test_leader_flock_radio_cut_and_killed_agent(tmp_path):
     cfg = MockConfig(n_quads=N, spawn_enu=[(float(x), float(y), 0.0) for x, y in p0],
                      params={"COM_OF_LOSS_T": 1.0}, seed=5).with_free_ports()
     fleet = MockFleet(cfg).start()
+    # agent 5's vehicle tolerates a 5 s setpoint gap, so a stall of agent 5's own process (below)
+    # is not its vehicle's failsafe but only what agent 5 makes of its radio afterwards
+    fleet.set_param(4, "COM_OF_LOSS_T", 5.0)
     base = _free_port_base(N + 1)
 
     def truth():
@@ -197,7 +201,7 @@ def test_leader_flock_radio_cut_and_killed_agent(tmp_path):
             time.sleep(0.05)
         t0 = time.time() + 2.0
         monitor.send_start(t0)
-        cut_at = kill_at = failsafe_after = held_at = None
+        cut_at = kill_at = failsafe_after = held_at = stall_at = None
         while any(a.alive() for a in procs):
             assert time.monotonic() < t_end + 90, [a.last_line() for a in procs]
             monitor.poll()
@@ -219,6 +223,14 @@ def test_leader_flock_radio_cut_and_killed_agent(tmp_path):
                 assert gs.set_mode(4, 3) is not None
                 gs.close()
                 gs, held_at = None, t
+            if stall_at is None and t >= 15.0:
+                # agent 5's process stops for 2.5 s (a loaded machine), longer than its 2 s radio
+                # timeout: what queued on its radio socket meanwhile is read before the radio is
+                # judged, so it flies on (a CI run once aborted all 7 quick-start agents this way)
+                os.kill(procs[4].proc.pid, signal.SIGSTOP)
+                time.sleep(2.5)
+                os.kill(procs[4].proc.pid, signal.SIGCONT)
+                stall_at = t
             if kill_at is not None and failsafe_after is None and fleet.truth(3)["failsafe"]:
                 failsafe_after = time.monotonic() - kill_at
             time.sleep(0.02)
@@ -242,7 +254,8 @@ def test_leader_flock_radio_cut_and_killed_agent(tmp_path):
         assert s2["mission_time_end"] < held_at + 2.0
         assert "vehicle left offboard" in [e["what"] for e in s2["events"]]
         assert fleet.truth(1)["landed"] and not fleet.truth(1)["armed"]
-        # the others flew on to the end and treated 3 and 4 as gone
+        # the others flew on to the end and treated 3 and 4 as gone; agent 5 too, after its stall
+        assert stall_at is not None and "swarm link lost" not in [e["what"] for e in sums[5]["events"]]
         for k in (1, 5):
             s = sums[k]
             assert s["exit"] == "success" and s["ended_by"] == "duration", (k, s["message"])

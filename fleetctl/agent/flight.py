@@ -316,6 +316,11 @@ class AgentLoop:
             check_mock(ctx.mock)
             w0 = time.perf_counter()
             link.drain()
+            # the radio is read before anything is judged on it: after a stall of this process
+            # (a loaded machine) its socket holds what arrived meanwhile, and the last datagram's
+            # time from before the stall would read as a silent radio (a CI run: all 7 agents
+            # stopped for a moment at once, all aborted "swarm radio silent")
+            heard = self.heard()
             now = clock.now()
             t = time.time() - self.start_at
             self.t_last = t
@@ -352,7 +357,6 @@ class AgentLoop:
             snap = self.filter.estimate(raw, now)
             p = frames.flatten(snap.p3[0], self.dim)
             v = frames.flatten(snap.v3[0], self.dim)
-            heard = self.heard()
             members, joined, left = self.hyst.update(p, {j: h.p for j, h in heard.items()})
             for j in sorted(joined):
                 self.edges_added += 1
