@@ -92,11 +92,18 @@ def test_quickstart_decentralized_matches_run(tmp_path):
 
     m = _quickstart_ideal_estimates(tmp_path)
     dur = 20.0
+    # this test compares what the agents fly with run and sim, not the radio watchdog (the
+    # radio-cut test below keeps its default): in 2 full-suite runs on 2 busy cores (24 Dec) all
+    # 7 agents of the ideal-radio flight found the radio silent for more than the default 2 s at
+    # once and held and landed (swarm_lost), as they should; never when run alone, quiet or
+    # beside two CPU hogs (4 runs). The cause is not found; a radio that stays dead still fails here
+    slack = ("--swarm-timeout", "6")
     dec = run_decentralized(m, RunOptions(out=str(tmp_path / "dec"), duration=dur, live="off", wait_s=60),
-                            network=LOSSY)
+                            network=LOSSY, agent_args=slack)
     ref = run_mission(m, RunOptions(out=str(tmp_path / "run"), duration=dur, live="off", figures=False, wait_s=60))
     # the ideal link (no delay, no loss, unlimited range): the agents fly what `run` flies
-    ideal = run_decentralized(m, RunOptions(out=str(tmp_path / "ideal"), duration=dur, live="off", wait_s=60))
+    ideal = run_decentralized(m, RunOptions(out=str(tmp_path / "ideal"), duration=dur, live="off", wait_s=60),
+                              agent_args=slack)
     si = ideal.summary
     assert ideal.exit == "success", si["message"]
     assert si["network"]["latency_ms"] == 0.0 and si["network"]["loss"] == 0.0
