@@ -384,6 +384,38 @@ def test_fast_path_multi_packet_datagrams_loss_and_crc(udp_ports, tmp_path):
     assert types.count("LOCAL_POSITION_NED") == 1 and "HIGHRES_IMU" in types and "COMMAND_ACK" in types
 
 
+def test_a_backlog_read_after_a_stall_is_fresh_on_the_vehicle_clock(udp_ports):
+    """This process stops for 2.5 s (a loaded machine) while its vehicle streams on: the socket
+    holds 2.5 s of LOCAL_POSITION_NED when it resumes. On the vehicle clock that backlog moves the
+    clock as it is read; the newest telemetry is stamped with the clock as it reads it, so it is
+    as fresh as it is (an agent stopped 2.5 s found its own vehicle "silent for 2.5 s" and landed
+    it when one reading from before the batch stamped the whole batch)."""
+    from fleetctl.runtime.clock import VehicleClock
+
+    (port,) = udp_ports(1)
+    clock = VehicleClock(speed_hint=1.0)
+    link = MavlinkFleetLink([f"udpin://127.0.0.1:{port}"], clock=clock).open()
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    mav = mavlink.MAVLink(None, srcSystem=3, srcComponent=1)
+    try:
+        s.sendto(mav.heartbeat_encode(2, 12, 1, 0, 3).pack(mav), ("127.0.0.1", port))
+        s.sendto(mav.local_position_ned_encode(10000, 0.0, 0, -5, 0, 0, 0).pack(mav), ("127.0.0.1", port))
+        assert link.wait_for(lambda: (0, 3) in link.vehicles and link.vehicles[(0, 3)].pos_boot_ms == 10000, 3.0)
+        for k in range(1, 251):   # the stall: 2.5 s of 100 Hz telemetry queue unread
+            s.sendto(mav.local_position_ned_encode(10000 + 10 * k, 0.01 * k, 0, -5, 1.0, 0, 0).pack(mav),
+                     ("127.0.0.1", port))
+        time.sleep(0.1)
+        link.drain()
+        t = link.vehicles[(0, 3)]
+        assert t.pos_boot_ms == 12500 and t.rx_packets == 252 and t.rx_lost == 0
+        now = clock.now()
+        assert now == pytest.approx(12.5, abs=0.3)
+        assert now - t.last_rx_t < 0.1 and now - t.pos_t < 0.1, (now, t.last_rx_t, t.pos_t)
+    finally:
+        link.close()
+        s.close()
+
+
 def test_a_drain_budget_leaves_the_rest_queued_and_nothing_is_lost(udp_ports):
     """drain(budget_s) over many real sockets with a burst waiting on each: it stops after about
     its budget (a drain without one, or a wait however short, reads everything), the rest stays in

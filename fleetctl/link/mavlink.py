@@ -430,8 +430,12 @@ class MavlinkFleetLink:
     def _drain(self, lk: _Link) -> None:
         chunks = lk.transport.recv()
         fast = self.fast and self.signing_key is None and not lk.transport.stream
-        now = self.clock.now()
         for data, addr in chunks:
+            # read per datagram, not once per batch: on a vehicle clock the batch itself moves
+            # the clock (its LOCAL_POSITION_NED), and after a stall of this process the batch is
+            # the backlog: one reading from before it stamped the newest telemetry seconds old
+            # (an agent stopped for 2.5 s then found its own vehicle "silent for 2.5 s")
+            now = self.clock.now()
             self.rx_bytes += len(data)
             mav = lk.parser_for(addr)
             if not fast:
