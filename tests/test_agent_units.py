@@ -275,6 +275,37 @@ def test_stop_broadcast_says_whether_the_goal_ended_the_flight(goal):
     tx.close(), rx.close()
 
 
+def test_radio_silence_is_elapsed_time_not_the_wall_clock(monkeypatch):
+    """An agent judges its radio on the time since its last RADIO_STATUS on a monotonic clock:
+    a step of the system's wall clock (NTP, a VM's clock sync) is no silence, and a radio that
+    does go quiet is found on that clock."""
+    from types import SimpleNamespace
+
+    from fleetctl.agent.flight import AgentLoop
+    from pymavlink.dialects.v20 import common as mavlink
+
+    mono = {"t": 100.0}
+    rx = SwarmLink("udp://127.0.0.1:9", agent=2, sysid=2, ref=REF, clock=lambda: mono["t"]).open()
+    loop = SimpleNamespace(swarm=rx, opened_t=mono["t"], swarm_timeout=2.0)
+    modem = mavlink.MAVLink(None, srcSystem=2, srcComponent=68)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        tx.sendto(modem.radio_status_encode(200, 200, 100, 20, 20, 0, 0).pack(modem), rx.sock.getsockname())
+        end = time.monotonic() + 2.0
+        while rx.radio_t is None and time.monotonic() < end:
+            rx.poll()
+            time.sleep(0.01)
+        assert rx.radio_t == 100.0
+        wall = time.time()
+        monkeypatch.setattr(time, "time", lambda: wall + 30.0)   # the wall clock steps 30 s ahead
+        mono["t"] += 0.5
+        assert not AgentLoop.swarm_silent(loop)
+        mono["t"] += 1.6                                          # 2.1 s since the last RADIO_STATUS
+        assert AgentLoop.swarm_silent(loop)
+    finally:
+        tx.close(), rx.close()
+
+
 def _formation_monitor():
     from fleetctl.agent.monitor import GroundMonitor
 

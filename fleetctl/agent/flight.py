@@ -236,9 +236,11 @@ class AgentLoop:
         return self.table.current()
 
     def swarm_silent(self) -> bool:
+        """Nothing from the radio (its RADIO_STATUS once heard, else any datagram) for
+        ``swarm_timeout`` [s] of the swarm link's clock (monotonic: elapsed time, not the wall)."""
         last = self.swarm.radio_t if self.swarm.radio_t is not None else self.swarm.rx_t
         ref = last if last is not None else self.opened_t
-        return time.time() - ref > self.swarm_timeout
+        return self.swarm.clock() - ref > self.swarm_timeout
 
     def local_goal(self, t: float, p, v, heard: dict, leader) -> None:
         """The mission's goal on what this agent knows at mission time ``t`` [s]: its own
@@ -511,7 +513,7 @@ def _run_agent(mission, opts: AgentOptions, interrupt: Interrupt) -> AgentResult
                       layer_offset=fleet_top - own_top + gap * me)
         loop = AgentLoop(ctx, mission, me, law, swarm, table, hyst, opts.start_at, duration, net, opts,
                          air.plan.final_z, target_p, target_v)
-        loop.opened_t = time.time()
+        loop.opened_t = swarm.clock()
         # the hold streams our setpoints while we form up and wait; we broadcast meanwhile
         hold = air.hold
         inner = hold.__call__

@@ -95,9 +95,13 @@ class Heard:
 
 class SwarmLink:
     """The agent's radio socket. ``ref`` (GeoPoint) is the mission frame's geodetic origin.
-    Constructors open nothing: :meth:`open`."""
+    ``clock()`` [s] times what arrives (:attr:`radio_t`, :attr:`rx_t`, :attr:`stop_t`): the
+    link's health is elapsed time, on a monotonic clock by default, never the wall clock (a step
+    of the system clock would read as a silent radio); the broadcasts' stamps and the start time
+    are wall time, the clock the agents share. Constructors open nothing: :meth:`open`."""
 
-    def __init__(self, url: str, *, agent: int, sysid: int, ref, tlog=None, send_acc: bool = False):
+    def __init__(self, url: str, *, agent: int, sysid: int, ref, tlog=None, send_acc: bool = False,
+                 clock=time.monotonic):
         self.host, self.port = parse_swarm_url(url)
         self.url = url
         self.agent = int(agent)
@@ -109,9 +113,10 @@ class SwarmLink:
         self.mav = mavlink.MAVLink(None, srcSystem=self.sysid, srcComponent=COMP_ONBOARD)
         self.parser = mavlink.MAVLink(None)
         self.parser.robust_parsing = True
-        self.radio_t = None   # wall time (time.time) of the last RADIO_STATUS
-        self.rx_t = None      # wall time of the last datagram from the radio
-        self.stop_t = None    # wall time a stop broadcast arrived
+        self.clock = clock
+        self.radio_t = None   # clock() of the last RADIO_STATUS
+        self.rx_t = None      # clock() of the last datagram from the radio
+        self.stop_t = None    # clock() when a stop broadcast arrived
         self.stop_goal = False  # that stop said the mission's goal was reached (param3 = 1)
         self.start_at = None  # start time [s since epoch] from a start broadcast
         self.tx = 0
@@ -177,7 +182,7 @@ class SwarmLink:
                 break
             except OSError:
                 break
-            now = time.time()
+            now = self.clock()
             self.rx_t = now
             if len(data) >= 12 and data[0] == 0xFD and data[7] | (data[8] << 8) | (data[9] << 16) == MSG_UTM \
                     and len(data) == 12 + data[1] + (13 if data[2] & 1 else 0):
