@@ -232,11 +232,7 @@ def main(argv=None) -> int:
     if rcfg is not None:
         from .radio import SwarmRadio
 
-        def _truth():
-            with fleet._lock:
-                return fleet.world_pos().copy()
-
-        radio = SwarmRadio(rcfg, _truth, clock=lambda: fleet.sim_time)
+        radio = SwarmRadio(rcfg, fleet.true_positions, clock=lambda: fleet.sim_time)
         try:
             radio.start()
         except OSError as exc:

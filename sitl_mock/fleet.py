@@ -349,6 +349,7 @@ class MockFleet:
         self.error: BaseException | None = None
         self.real_time_factor = float("nan")
         self._next_net = 0.0
+        self._truth_pos: np.ndarray | None = None   # published by the loop thread, read lock-free
 
     # ------------------------------------------------------------------ physics
     def _build_physics(self) -> None:
@@ -388,6 +389,19 @@ class MockFleet:
     def world_pos(self) -> np.ndarray:
         """(n, 3) world NED positions (m) from the common home."""
         return self._field("pos_ned")
+
+    def true_positions(self) -> np.ndarray:
+        """(n, 3) true world NED positions [m], as of the last telemetry tick (``1/net_hz`` of sim
+        time old at most): a copy the loop thread publishes, read without the fleet's lock.
+
+        For other threads that must never wait on the physics (the swarm radio's range test): the
+        loop re-takes its lock at once after every step, and a thread blocked on it can starve for
+        seconds while the loop runs behind real time on a loaded machine."""
+        p = self._truth_pos
+        if p is None:
+            with self._lock:
+                p = self._truth_pos = self.world_pos().copy()
+        return p
 
     def est_pos(self) -> np.ndarray:
         """(n, 3) estimated world NED positions (m): what the vehicle believes (truth + its
@@ -623,6 +637,7 @@ class MockFleet:
                         self._deliver(L, *item)
                 self._step()
                 if self.t + 1e-9 >= self._next_net:
+                    self._truth_pos = self.world_pos().copy()
                     self._telemetry()
                     self._params()
                     self._next_net += net_dt

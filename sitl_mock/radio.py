@@ -89,7 +89,10 @@ class RadioConfig:
 
 class SwarmRadio:
     """The radio (see the module docstring). ``positions()`` -> (n, 3) true positions [m] in
-    any Cartesian frame; ``clock()`` -> seconds (fault times). Constructors open nothing:
+    any Cartesian frame, read only when the radio has a range and never under a lock the
+    simulator's loop holds (:meth:`sitl_mock.fleet.MockFleet.true_positions`: a radio blocked on
+    the physics forwards nothing and sends no RADIO_STATUS, and every companion finds its radio
+    silent at once); ``clock()`` -> seconds (fault times). Constructors open nothing:
     :meth:`start` binds and runs a thread, :meth:`stop` ends it."""
 
     def __init__(self, config: RadioConfig, positions, clock=time.monotonic):
@@ -257,9 +260,9 @@ class SwarmRadio:
                 self.counters["over_bandwidth"] += 1
                 return
             self._tokens[i] -= bits
-        pos = self._true_positions()
         others = np.array([j for j in range(c.n) if j != i], dtype=np.int64)
         if c.range_m is not None and others.size:
+            pos = self._true_positions()
             d = np.linalg.norm(pos[others] - pos[i], axis=1)
             near = d <= c.range_m
             self.counters["out_of_range"] += int((~near).sum())

@@ -181,12 +181,8 @@ def test_leader_flock_radio_cut_and_killed_agent(tmp_path):
     fleet.set_param(4, "COM_OF_LOSS_T", 5.0)
     base = _free_port_base(N + 1)
 
-    def truth():
-        with fleet._lock:
-            return fleet.world_pos().copy()
-
     radio = SwarmRadio(RadioConfig(n=N, base_port=base, monitor_port=base + N, sysids=[cfg.sysid(i) for i in range(N)]),
-                       truth, clock=lambda: fleet.sim_time).start()
+                       fleet.true_positions, clock=lambda: fleet.sim_time).start()
     lines: list = []
     procs = []
     monitor = GroundMonitor(m, f"udp://127.0.0.1:{base + N}", GeoPoint(*HOME), timeout_s=0.5, log=lines.append).open()

@@ -157,6 +157,62 @@ def test_radio_range_loss_latency_and_cut():
             s.close()
 
 
+def test_radio_never_waits_on_the_mocks_physics():
+    """The bundled mock's radio reads the vehicles' true positions (its range test) from a copy
+    the loop publishes, never under the loop's lock: a loop behind real time on a loaded machine
+    re-takes that lock at once after every step, and a radio blocked on it forwarded nothing and
+    sent no RADIO_STATUS, so every agent found its radio silent at once (two CI runs, 24 Dec).
+    Here the loop is held on its lock for 2.5 s: the radio forwards and reports meanwhile."""
+    import threading
+
+    from fleetctl.agent.launch import free_udp_range
+    from pymavlink.dialects.v20 import common as mavlink
+    from sitl_mock import MockConfig, MockFleet
+
+    cfg = MockConfig(n_quads=2, speed=1.0, seed=3, spawn_enu=[(0, 0, 0), (4, 0, 0)]).with_free_ports()
+    with MockFleet(cfg) as fleet:
+        radio = SwarmRadio(RadioConfig(n=2, base_port=free_udp_range(2), range_m=50.0, sysids=[1, 2]),
+                           fleet.true_positions, clock=lambda: fleet.sim_time).start()
+        socks = []
+        try:
+            for i in range(2):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                s.bind(("127.0.0.1", 0))
+                s.sendto(b"hello", ("127.0.0.1", radio.cfg.port(i)))
+                socks.append(s)
+            # the published truth is the physics' and follows it
+            assert fleet.wait_sim_time(0.5)
+            first = fleet.true_positions()
+            assert fleet.wait_sim_time(fleet.sim_time + 0.2)
+            with fleet._lock:
+                np.testing.assert_allclose(fleet.true_positions(), fleet.world_pos(), atol=1e-6)
+            assert fleet.true_positions() is not first
+            with fleet._lock:   # the loop stalls on its lock
+                t_sim = fleet.sim_time
+                t0 = time.monotonic()
+                socks[0].sendto(b"\xfe\x00state-of-0", ("127.0.0.1", radio.cfg.port(0)))
+                socks[1].settimeout(0.1)
+                got, status = [], 0
+                parser = mavlink.MAVLink(None)
+                parser.robust_parsing = True
+                while time.monotonic() - t0 < 2.5:
+                    try:
+                        data, _ = socks[1].recvfrom(1000)
+                    except socket.timeout:
+                        continue
+                    if data.startswith(b"\xfe\x00"):
+                        got.append(time.monotonic() - t0)
+                    else:
+                        status += sum(m.get_msgId() == 109 for m in parser.parse_buffer(data) or [])
+                assert fleet.sim_time == t_sim   # the physics did stand still
+            assert got and got[0] < 0.5, got
+            assert status >= 2, status        # RADIO_STATUS once a second went on
+        finally:
+            radio.stop()
+            for s in socks:
+                s.close()
+
+
 def test_radio_loss_rate():
     pos = np.zeros((2, 3))
     base = 42000 + int(time.time() * 1000) % 5000
