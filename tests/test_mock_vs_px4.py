@@ -27,6 +27,11 @@ import pytest
 
 from conftest import MISSIONS, REPO
 
+# on the PX4 tests' worker (xdist group "px4"), so never beside a PX4 fleet: its check that the
+# outer loop held 20 Hz is about the mock's flights, and three of them beside seven PX4 SIH
+# instances on 2 cores dropped the loop to 16.7-17.4 Hz in a full run (24 Dec)
+pytestmark = pytest.mark.xdist_group("px4")
+
 REF = json.loads((REPO / "tests" / "data" / "px4_outcomes.json").read_text())
 _spec = importlib.util.spec_from_file_location("px4_fly", REPO / "benchmarks" / "px4" / "fly.py")
 fly = importlib.util.module_from_spec(_spec)

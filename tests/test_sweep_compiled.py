@@ -214,8 +214,10 @@ def test_results_are_bit_identical_at_every_vector_width():
         for label, (extra, _) in variants.items():  # concurrently: compiling is most of the time
             env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CPU_FEATURES", "FLEETCTL_VECTOR_WIDTH")}
             env.update(extra)
+            # at nice 10: compiling saturates the machine's cores for a minute, and real-time
+            # flights of the other worker (mock, PX4) must keep their 20 Hz beside it
             procs[label] = subprocess.Popen([sys.executable, "-c", _BITS], env=env, stdout=subprocess.PIPE,
-                                            stderr=subprocess.PIPE, text=True)
+                                            stderr=subprocess.PIPE, text=True, preexec_fn=lambda: os.nice(10))
         for label, proc in procs.items():
             stdout, stderr = proc.communicate(timeout=1100)
             assert proc.returncode == 0, f"{label}: {stderr[-2000:]}"
