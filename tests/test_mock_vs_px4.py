@@ -53,6 +53,8 @@ FLOOR = {"min_sep": 0.05, "v_spread": 0.05}
 #: its per-vehicle (differential) part 0.66 against 0.38. An open gap of the honest-mock issue,
 #: not a tolerance.
 HARSH_SIDE_ONLY = {("leader_flock_5", "min_sep"): 0.32}
+#: the outer loop's rate a flight must hold to count (PX4's reference runs: >= 19 Hz; 20 Hz less 10 %)
+MIN_RATE_HZ = 18.0
 
 
 def band(values, floor):
@@ -81,8 +83,19 @@ def test_the_mock_ends_a_flight_mission_as_tuned_px4_does(mission, args, tmp_pat
     # idle most of it: three after one another cost the suite ~4 min of a worker)
     with ThreadPoolExecutor(len(SEEDS)) as ex:
         flights = list(ex.map(lambda seed: _fly_mock(mission, args, tmp_path / f"out{seed}", seed), SEEDS))
+    # a flight whose loop could not hold its rate measured the machine, not the mock (three at
+    # once beside the other worker's flights on 2 cores: 17.2 Hz once, every phase of the tick
+    # 10x its quiet cost): it is flown again, alone, once; the checks below hold for that flight
+    outs = {seed: tmp_path / f"out{seed}" for seed in SEEDS}
+    for i, seed in enumerate(SEEDS):
+        lp = flights[i][0].get("loop") or {}
+        if lp.get("period_s_mean") and (1.0 / lp["period_s_mean"] < MIN_RATE_HZ or lp.get("late_setpoints", 0) > 0):
+            print(f"{mission} seed {seed}: loop at {1.0 / lp['period_s_mean']:.1f} Hz, {lp.get('late_setpoints', 0)} "
+                  "late setpoints among three; flown again alone")
+            outs[seed] = tmp_path / f"out{seed}-alone"
+            flights[i] = _fly_mock(mission, args, outs[seed], seed)
     for seed, (s, r) in zip(SEEDS, flights):
-        out = tmp_path / f"out{seed}"
+        out = outs[seed]
         assert f"starting the bundled mock: {s['n_agents']} vehicles" in r.stderr and s["clock"] == "vehicle"
         v_tail = fly.tail_velocity_spread(out)
         print(mission, seed, {k: s.get(k) for k in ("exit", "min_physical_separation", "edges_lost")}, v_tail)
@@ -92,7 +105,7 @@ def test_the_mock_ends_a_flight_mission_as_tuned_px4_does(mission, args, tmp_pat
         # the loop held its rate, within 10 % (PX4's reference runs, quiet machine: >= 19 Hz; these
         # three flights at once, quiet: 20.0 Hz; beside the other worker of a full 2-core run:
         # 18.4 and 18.9 Hz once, every tick's phases 10x slower): the figures are the flight's
-        assert 1.0 / s["loop"]["period_s_mean"] >= 18.0, s["loop"]
+        assert 1.0 / s["loop"]["period_s_mean"] >= MIN_RATE_HZ, s["loop"]
         assert s["loop"]["late_setpoints"] == 0, s["loop"]
         assert all(lk["armed"] is False for lk in s["links"])
         assert min(ref["edges_lost"]) <= s["edges_lost"] <= max(ref["edges_lost"]) + 1, (s["edges_lost"], ref["edges_lost"])

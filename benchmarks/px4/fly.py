@@ -13,7 +13,7 @@ every console says "Ready for takeoff", then flies each mission ``--runs`` times
 fleet (``fleetctl run MISSION --connect px4-sitl:N@14540+FIRST --out OUT/<mission>/rK --live
 plain``; the runs arm at different moments, so each sees another noise realisation), and stops
 the fleet. ``--mock`` flies the bundled mock instead (``fleetctl run`` without ``--connect``, the
-mock's ``--estimator`` set to ``--tuning``, mock seed 100 + run number, so the runs differ as PX4's
+mock's ``--estimator`` set to ``--tuning``, mock seed ``--seed-base`` (100) + run number, so the runs differ as PX4's
 do and repeat per seed); its rows say ``tuning: mock-<tuning>``. ``--mock-spawn home`` spawns the
 mock's vehicles all at one spot, as PX4 SITL boots them, so the take-off and form-up fly as on
 PX4 (by default the mock spawns at the mission's positions and there is no form-up to fly); its
@@ -197,7 +197,7 @@ def fly(args) -> int:
                     cmd = [sys.executable, "-m", "fleetctl", "run", str(m), "--out", str(rd), "--live", "plain",
                            "--wait", "60"]
                     if args.mock:
-                        cmd += [f"--mock-arg={a}" for a in ("--estimator", args.tuning, "--seed", str(100 + k + 1))]
+                        cmd += [f"--mock-arg={a}" for a in ("--estimator", args.tuning, "--seed", str(args.seed_base + k + 1))]
                         if args.mock_spawn == "home":
                             cmd += ["--mock-arg=--spawn", f"--mock-arg={home_spawn(m)}"]
                         cmd.append("--no-figures")
@@ -328,6 +328,9 @@ def main(argv=None) -> int:
     ap.add_argument("--mock-spawn", choices=("mission", "home"), default="mission",
                     help="with --mock: spawn at the mission's positions (fleetctl run's default) or all at "
                          "home, as PX4 SITL boots every instance, so the form-up flies as on PX4")
+    ap.add_argument("--seed-base", type=int, default=100,
+                    help="with --mock: run k (1-based) flies mock seed SEED_BASE + k (two batches side by side: "
+                         "--seed-base 100 and 103 fly seeds 101-106)")
     ap.add_argument("--table", nargs="+", metavar="OUT", help="tabulate earlier OUT directories")
     ap.add_argument("--json", metavar="FILE", help="with --table: write the distributions as JSON too")
     ap.add_argument("--json-labels", nargs="+", default=[""], metavar="LABEL",
