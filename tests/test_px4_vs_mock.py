@@ -29,7 +29,10 @@ from conftest import MISSIONS, REPO
 
 # on the PX4 tests' worker (xdist group "px4"), so never beside a PX4 fleet: its check that the
 # outer loop held 20 Hz is about the mock's flights, and three of them beside seven PX4 SIH
-# instances on 2 cores dropped the loop to 16.7-17.4 Hz in a full run (24 Dec)
+# instances on 2 cores dropped the loop to 16.7-17.4 Hz in a full run (24 Dec). The file's name
+# puts it last in that group (collection order), away from the suite's start, where the other
+# worker flies the decentralised quick start's 7 agents: beside them all three quick-start
+# seeds fell below 18 Hz and were flown again alone (+200 s of the suite)
 pytestmark = pytest.mark.xdist_group("px4")
 
 REF = json.loads((REPO / "tests" / "data" / "px4_outcomes.json").read_text())
