@@ -333,9 +333,10 @@ def test_formation_goal_ends_the_decentralised_flight(tmp_path):
         else:
             assert a["mission_time_end"] <= s["goal_reached_t"] + 0.3, (loc, a["mission_time_end"])
         assert loc["values"]["position_spread"] < g.position_spread and loc["values"]["velocity_spread"] < g.velocity_spread
-    met = [json.loads((tmp_path / "dec" / f"agent-{k}" / "agent.json").read_text())["goal_local"]["reached_t"]
-           for k in range(1, 7)]
-    assert any(t is not None for t in met), met   # (5 of 6 met it first when measured)
+    # which of the two, an agent's own evaluation or the monitor's stop, comes first is a race of
+    # a few ms on the same data (5 of 6 agents met the goal first when first measured; in a
+    # fresh-clone run of 24 Dec none did: the stop reached all six 4-27 ms after the monitor's
+    # decision, each view holding the goal), so the test asks for either, agent by agent (above)
 
 
 def _descendants(pid: int) -> set:
