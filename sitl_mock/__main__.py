@@ -64,6 +64,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--estimator", choices=("tuned", "px4-default", "ideal"), default="tuned",
                    help="EKF2 estimate-error profile measured on PX4 SIH: tuned (default, matched "
                         "EKF2), px4-default (PX4 out of the box: drifts), ideal (exact states)")
+    p.add_argument("--estimator-shared", type=float, default=0.0, metavar="KAPPA",
+                   help="fraction 0..1 of the estimate errors' noise the fleet shares, as PX4 SIH "
+                        "instances share one noise seed (default 0: independent vehicles, as a real "
+                        "fleet; 0.7 measured on SIH fleets booted 3 s apart)")
+    p.add_argument("--estimator-stagger", type=float, default=3.3, metavar="S",
+                   help="with --estimator-shared: vehicle i's delay on the shared noise, i * S (s; "
+                        "PX4 SIH's boot offsets; default 3.3)")
     r = p.add_argument_group("swarm radio (vehicle-to-vehicle network, sitl_mock.radio)")
     r.add_argument("--radio-base-port", type=int, default=None,
                    help="enable the swarm radio: vehicle i's modem is UDP port BASE+i (default: no radio)")
@@ -185,6 +192,7 @@ def config_from_args(args):
         params=params, signing_key=key, loss=args.loss, latency_ms=args.latency_ms,
         jitter_ms=args.jitter_ms, wind_ned=_floats(args.wind, 3, "--wind"), gust_m_s=args.gust,
         noise_pos_m=args.noise, seed=args.seed, estimator=args.estimator,
+        estimator_shared=args.estimator_shared, estimator_stagger_s=args.estimator_stagger,
         sysid_wrap=args.sysid_wrap)
     cfg.validate()
     faults = [_fault(s) for s in args.fault]

@@ -99,6 +99,11 @@ class MockConfig:
     - ``estimator``: the quadrotors' EKF2 error profile (:mod:`sitl_mock.physics.estimator`):
       ``"tuned"`` (default, PX4 SIH with a matched EKF2), ``"px4-default"`` (PX4 out of the
       box, drifting) or ``"ideal"`` (reports and controls on the exact true state).
+    - ``estimator_shared`` (0..1, default 0: every vehicle's own noise, as a real fleet's) and
+      ``estimator_stagger_s`` (3.3): the fraction of the estimate errors' noise the fleet
+      shares, vehicle ``i`` delayed ``i * estimator_stagger_s`` on the shared stream: what PX4
+      SIH instances do (one constant noise seed, instances booted apart; 0.70 and 3.3 s measured
+      for ``benchmarks/px4/fly.py``'s 3 s boot stagger, :mod:`sitl_mock.physics.estimator`).
     """
 
     n_quads: int = 1
@@ -125,6 +130,8 @@ class MockConfig:
     noise_vel_m_s: float = 0.0
     seed: int = 0
     estimator: str = "tuned"
+    estimator_shared: float = 0.0
+    estimator_stagger_s: float = 3.3
     sysid_wrap: int = _SYSID_WRAP
 
     @property
@@ -209,6 +216,11 @@ class MockConfig:
         from .physics.estimator import PROFILES
         if self.estimator not in PROFILES:
             raise ConfigError(f"estimator: expected one of {', '.join(PROFILES)}, got {self.estimator!r}")
+        if not (isinstance(self.estimator_shared, (int, float)) and 0.0 <= self.estimator_shared <= 1.0):
+            raise ConfigError(f"estimator_shared: must be within 0..1, got {self.estimator_shared!r}")
+        if not (isinstance(self.estimator_stagger_s, (int, float)) and math.isfinite(self.estimator_stagger_s)
+                and self.estimator_stagger_s >= 0):
+            raise ConfigError(f"estimator_stagger_s: must be a finite number >= 0, got {self.estimator_stagger_s!r}")
         for k, v in self.params.items():
             _check_param(k, v)
         if self.signing_key is not None and len(self.signing_key) != 32:
@@ -358,7 +370,8 @@ class MockFleet:
         cfg, nq, nr = self.cfg, self.cfg.n_quads, self.cfg.n_rovers
         qp = QuadParams().per_vehicle(nq) if nq else QuadParams()
         self.quads = QuadBank(nq, params=qp, spawn_ned=self.spawn[:nq], seed=cfg.seed,
-                               estimator=cfg.estimator) if nq else None
+                               estimator=cfg.estimator, estimator_shared=cfg.estimator_shared,
+                               estimator_stagger_s=cfg.estimator_stagger_s) if nq else None
         self.rovers = (RoverBank(nr, params=RoverParams(), spawn_ned=self.spawn[nq:], seed=cfg.seed + 1)
                        if nr else None)
         if nq:

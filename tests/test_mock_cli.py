@@ -55,6 +55,8 @@ def test_cli_runs_prints_vehicle_lines_and_stops_on_sigint():
     (["--vehicles", "2", "--spawn", "1,2,3"], "--spawn"),
     (["--param", "NOPE=1"], "params.NOPE"),
     (["--loss", "1.5"], "loss"),
+    (["--estimator-shared", "1.5"], "estimator_shared"),
+    (["--estimator-shared", "0.7", "--estimator-stagger", "-1"], "estimator_stagger_s"),
     (["--home", "47,8"], "--home"),
     (["--fault", "vehicle=9,loss=0.1"], "--fault"),
     (["--signing-key", "/nonexistent/key"], "signing key"),
@@ -64,6 +66,17 @@ def test_cli_bad_input_is_one_line_exit_2(args, needle, capsys):
     assert main(args) == 2  # the same entry point as python -m sitl_mock, in-process
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and needle in err[0] and err[0].startswith("sitl_mock: error:")
+
+
+def test_cli_shared_noise_reaches_the_fleets_estimator():
+    from sitl_mock import MockFleet
+    from sitl_mock.__main__ import build_parser, config_from_args
+    cfg, _ = config_from_args(build_parser().parse_args(
+        ["--vehicles", "3", "--estimator-shared", "0.7", "--estimator-stagger", "2.5"]))
+    est = MockFleet(cfg).quads.estimator
+    assert (est.shared, est.stagger_s) == (0.7, 2.5)
+    cfg, _ = config_from_args(build_parser().parse_args(["--vehicles", "3"]))
+    assert MockFleet(cfg).quads.estimator.shared == 0.0   # a real fleet's: every vehicle its own
 
 
 def test_cli_port_in_use_exit_1(capsys):

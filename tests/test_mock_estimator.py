@@ -49,6 +49,38 @@ def test_each_vehicle_has_its_own_stream_repeatable_for_a_seed():
     np.testing.assert_array_equal(first.origin_offset[0], EstimatorBank(3, "tuned", seed=5).origin_offset[2])
 
 
+def test_a_shared_realisation_is_the_fleets_noise_delayed_by_the_boot_stagger():
+    """PX4 SIH's instances share one noise seed: vehicle g's errors are vehicle 0's delayed by
+    g * stagger (kappa = 1 exactly; 0.7 as measured: correlated about kappa at that delay, not at
+    zero delay), per vehicle its own origin; another seed gives another stream; kappa 0 is the
+    independent default, unchanged."""
+    L = 250                                               # 1 s at 250 Hz
+    one = _run(EstimatorBank(4, "tuned", seed=5, shared=1.0, stagger_s=1.0), 4000)
+    for g in (1, 3):
+        np.testing.assert_allclose(one[g * L:, g], one[:-g * L, 0], atol=1e-3)  # the same, later
+        assert np.abs(one[:, g] - one[:, 0]).max() > 0.05                     # not at once
+    b = EstimatorBank(4, "tuned", seed=5, shared=1.0, stagger_s=1.0)
+    assert np.ptp(b.origin_offset, axis=0).min() > 0.0                         # origins still their own
+    other = _run(EstimatorBank(2, "tuned", seed=6, shared=1.0, stagger_s=1.0), 1000)
+    assert np.abs(other[:, 0] - one[:1000, 0]).max() > 0.01
+    np.testing.assert_array_equal(_run(EstimatorBank(3, "tuned", seed=5, shared=0.0), 300),
+                                  _run(EstimatorBank(3, "tuned", seed=5), 300))
+    # kappa 0.7, 2 s apart, 40 hovering pairs: the velocity errors' correlation at the delay
+    n, lag = 40, 2 * L
+    e = _run(EstimatorBank(2 * n, "tuned", seed=9, shared=0.7, stagger_s=0.0), 2500)[:, :, 3:]
+    d = _run(EstimatorBank(n, "tuned", seed=9, shared=0.7, stagger_s=2.0), 2500 + lag)[:, :, 3:]
+    r_lag = np.mean([np.corrcoef(d[lag:, g + 1, k], d[:-lag, g, k])[0, 1] for g in range(n - 1) for k in range(2)])
+    r_at_once = np.mean([np.corrcoef(d[:, g + 1, k], d[:, g, k])[0, 1] for g in range(n - 1) for k in range(2)])
+    r_now = np.mean([np.corrcoef(e[:, i, k], e[:, i + 1, k])[0, 1] for i in range(0, 2 * n, 2) for k in range(2)])
+    assert abs(r_now - 0.7) < 0.1, r_now                  # same delay (stagger 0): kappa
+    assert abs(r_lag - 0.7) < 0.1, r_lag                  # 2 s apart: kappa at the delay,
+    assert r_at_once < r_lag - 0.2, r_at_once             # less at once
+    with pytest.raises(ValueError, match="shared"):
+        EstimatorBank(2, "tuned", shared=1.2)
+    with pytest.raises(Exception, match="estimator_shared"):
+        MockConfig(estimator_shared=-0.1).validate()
+
+
 @pytest.mark.parametrize("name", ["tuned", "px4-default"])
 def test_stationary_sigma_and_origins_are_the_profiles(name):
     P = PROFILES[name]

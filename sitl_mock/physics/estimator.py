@@ -64,6 +64,21 @@ so its errors do not depend on how many vehicles fly, differ between vehicles an
 (like PX4 runs at different arming times) and repeat for a given seed. Noise is drawn per
 vehicle in blocks of :data:`BLOCK_STEPS` steps (one generator call per vehicle per block).
 
+**A shared realisation** (``shared`` > 0, off by default): PX4 SIH seeds its noise generator
+with a constant, so every instance of a SITL fleet draws the *same* sensor noise as a function of
+its time since boot, and its EKF error is nearly a function of that noise alone. Measured in the
+leader-flock flights (12 runs of 5 instances booted 3 s apart, ``benchmarks/px4/fly.py``): the
+velocity errors of two instances at the same wall time are uncorrelated (|r| < 0.1), but
+instance ``j``'s error is instance ``i``'s delayed by their boot offset (3.2-3.3 s per instance)
+at correlation 0.92 within groups of instances and 0.54 across them, 0.70 over all pairs. A real
+fleet's vehicles have independent noise (the default). With ``shared = kappa`` every unit noise
+of vehicle ``g`` (fleet index) is ``sqrt(kappa) S(k - g L) + sqrt(1 - kappa) n_g(k)``: ``S`` one
+stream of the fleet (drawn per block from ``default_rng([s, 0x5348, block])``), ``L`` the boot
+stagger ``stagger_s`` in steps, ``n_g`` the vehicle's own; so two vehicles' error processes are
+``stagger_s`` apart and correlated ``kappa`` at that delay, as PX4's. The error states are first
+run through :data:`SHARED_WARMUP_S` s of the stream (level and still, as before take-off) so that
+they start on it. Origins and hover-thrust beliefs stay per vehicle (PX4's differ too).
+
 The profile ``ideal`` has no error at all (the estimate is the truth, every origin the start
 point): the mock's old exact behaviour, for tests that need exact states.
 """
@@ -82,6 +97,9 @@ __all__ = ["EstimatorProfile", "PROFILES", "PROFILE_NAMES", "DEFAULT_PROFILE", "
            "profile"]
 
 BLOCK_STEPS = 256  # steps of noise drawn per vehicle at once
+SHARED_WARMUP_S = 60.0   # s of the shared stream run through before the first step (shared > 0)
+_SHARED_TAG = 0x5348     # the shared stream's generator key ([seed, tag, block])
+_BLOCK_BASE = 1 << 40    # block numbers offset to stay non-negative (the warm-up reads before 0)
 
 
 @dataclass(frozen=True)
@@ -292,9 +310,16 @@ class EstimatorBank:
     vehicle's generator ``default_rng([seed, first + i])``.
     """
 
-    def __init__(self, n: int, prof="tuned", seed: int = 0, first: int = 0):
+    def __init__(self, n: int, prof="tuned", seed: int = 0, first: int = 0, shared: float = 0.0,
+                 stagger_s: float = 3.3):
         self.n = int(n)
         self.profile = profile(prof)
+        if not (0.0 <= float(shared) <= 1.0):
+            raise ValueError(f"estimator shared: expected a fraction within 0..1, got {shared!r}")
+        if not (math.isfinite(float(stagger_s)) and float(stagger_s) >= 0.0):
+            raise ValueError(f"estimator stagger_s: expected a finite number of seconds >= 0, got {stagger_s!r}")
+        self.shared = float(shared)
+        self.stagger_s = float(stagger_s)
         self.pos_err = np.zeros((self.n, 3))
         self.vel_err = np.zeros((self.n, 3))
         self.att_err = np.zeros((self.n, 3))
@@ -304,13 +329,21 @@ class EstimatorBank:
         if not self.active:
             return
         P = self.profile
-        self._rngs = [np.random.default_rng([int(seed) & 0xFFFFFFFF, first + i]) for i in range(self.n)]
+        self._seed = int(seed) & 0xFFFFFFFF
+        self._rngs = [np.random.default_rng([self._seed, first + i]) for i in range(self.n)]
         first_draw = np.array([g.standard_normal(16) for g in self._rngs])
+        self._fleet_index = first + np.arange(self.n)
+        self._shared_blocks: dict[int, np.ndarray] = {}
+        self._kabs = 0               # absolute step index (the warm-up runs it from below 0)
+        self._warm = self.shared == 0.0
         self.origin_offset[:] = first_draw[:, 0:3] * np.asarray(P.origin_sigma)
         self.hover_err[:] = P.hover_err_mean + P.hover_err_sigma * first_draw[:, 3]
         # unit-variance states: z_v (3), z_p (3), z_att (3), started in their stationary law;
         # w (3), the low-pass of z_v, started in its own (variance tau / (tau + tau_w), correlated)
         self._z = first_draw[:, 4:13].copy()
+        if self.shared:  # start near each other (the warm-up puts them on the stream)
+            z0 = np.random.default_rng([self._seed, _SHARED_TAG]).standard_normal(9)
+            self._z = math.sqrt(self.shared) * z0 + math.sqrt(1.0 - self.shared) * self._z
         tv = np.asarray(P.vel_tau_s, float)
         tw = np.asarray(P.vel_leak_tau_s, float)
         self._leak = np.isfinite(tw)
@@ -361,30 +394,55 @@ class EstimatorBank:
         np.multiply(self._rho * base + self._rho_c * z[:, 3:6], self._spos, out=self.pos_err)
         np.multiply(z[:, 6:9], self._satt, out=self.att_err)
 
+    def _shared_block(self, b: int) -> np.ndarray:
+        """(BLOCK_STEPS, 9) block ``b`` of the fleet's shared unit-noise stream (cached)."""
+        blk = self._shared_blocks.get(b)
+        if blk is None:
+            blk = np.random.default_rng([self._seed, _SHARED_TAG, b + _BLOCK_BASE]).standard_normal((BLOCK_STEPS, 9))
+            self._shared_blocks[b] = blk
+        return blk
+
+    def _draw_block(self) -> np.ndarray:
+        """(BLOCK_STEPS, n, 9) unit noise of the next block: each vehicle's own, mixed with the
+        shared stream at its boot delay when ``shared`` > 0."""
+        own = np.stack([g.standard_normal((BLOCK_STEPS, 9)) for g in self._rngs], axis=1)
+        if not self.shared:
+            return np.ascontiguousarray(own)
+        lag = int(round(self.stagger_s / self._dt)) * self._fleet_index
+        start = self._kabs - lag                     # (n,) shared index of each vehicle's first step
+        sh = np.empty_like(own)
+        for i, s0 in enumerate(start):
+            b0 = int(s0 // BLOCK_STEPS)
+            off = int(s0 - b0 * BLOCK_STEPS)
+            two = np.concatenate([self._shared_block(b0), self._shared_block(b0 + 1)])
+            sh[:, i] = two[off:off + BLOCK_STEPS]
+        low = int((start.min()) // BLOCK_STEPS)
+        for b in [b for b in self._shared_blocks if b < low]:
+            del self._shared_blocks[b]
+        return np.ascontiguousarray(math.sqrt(self.shared) * sh + math.sqrt(1.0 - self.shared) * own)
+
     def step(self, dt: float, quat=None, acc_ned=None) -> None:
         """Advance every error process by ``dt`` s (exact GM discretisation).
 
         ``quat`` (n, 4) wxyz body FRD -> NED and ``acc_ned`` (n, 3) m/s^2 are the vehicles' true
         attitude and acceleration, what the tilt part of the velocity error is made from; None:
-        level and still (a hovering vehicle).
+        level and still (a hovering vehicle). With ``shared`` > 0 the first call first runs the
+        errors through :data:`SHARED_WARMUP_S` s of the shared stream, level and still.
         """
         if not self.active:
             return
+        if not self._warm:
+            self._warm = True
+            self._setup(dt)
+            steps = int(round(SHARED_WARMUP_S / dt))
+            self._kabs = -steps
+            self._k = BLOCK_STEPS
+            for _ in range(steps):
+                self.step(dt)
         if dt != self._dt:
-            self._dt = dt
-            self._a = np.exp(-dt / self._tau)
-            self._b = np.sqrt(1.0 - self._a * self._a)
-            self._aw = np.where(self._leak, 1.0 - np.exp(-dt / self._tw), 0.0)
-            on = self._tf > 0.0
-            tf = np.where(on, self._tf, 1.0)
-            self._af = np.where(on, np.exp(-dt / tf), 0.0)
-            self._gf = np.where(on, tf * (1.0 - self._af), 0.0)
-            self._ab = np.where(np.isfinite(self._tb), 1.0 - np.exp(-dt / self._tb), 0.0)
-            self._ai = np.exp(-dt / self._ti)
-            self._gi = self._ti * (1.0 - self._ai)
+            self._setup(dt)
         if self._k >= BLOCK_STEPS:
-            self._block = np.ascontiguousarray(
-                np.stack([g.standard_normal((BLOCK_STEPS, 9)) for g in self._rngs], axis=1))
+            self._block = self._draw_block()
             self._k = 0
         ab = self._ab
         if not self._bias_set:  # start with the slow part equal to the input: no start transient
@@ -397,3 +455,19 @@ class EstimatorBank:
                  self._bias, ab, self._af, self._gf, self._inton, self._int, self._ai, self._gi,
                  self._sint, self.pos_err, self.vel_err, self.att_err)
         self._k += 1
+        self._kabs += 1
+
+    def _setup(self, dt: float) -> None:
+        """The exact discretisation's gains for step ``dt``."""
+        if dt != self._dt:
+            self._dt = dt
+            self._a = np.exp(-dt / self._tau)
+            self._b = np.sqrt(1.0 - self._a * self._a)
+            self._aw = np.where(self._leak, 1.0 - np.exp(-dt / self._tw), 0.0)
+            on = self._tf > 0.0
+            tf = np.where(on, self._tf, 1.0)
+            self._af = np.where(on, np.exp(-dt / tf), 0.0)
+            self._gf = np.where(on, tf * (1.0 - self._af), 0.0)
+            self._ab = np.where(np.isfinite(self._tb), 1.0 - np.exp(-dt / self._tb), 0.0)
+            self._ai = np.exp(-dt / self._ti)
+            self._gi = self._ti * (1.0 - self._ai)

@@ -460,12 +460,15 @@ class QuadBank:
     ``estimator`` (a profile name of :mod:`~sitl_mock.physics.estimator` or an
     ``EstimatorProfile``; default ``"ideal"``): the cascade acts on the estimate
     ``est_pos_ned`` / ``est_vel_ned`` = truth + ``estimator.pos_err`` / ``vel_err`` (seeded per
-    vehicle by ``seed`` and the vehicle's fleet index ``first + i``); ``pos_ned`` etc. stay the
+    vehicle by ``seed`` and the vehicle's fleet index ``first + i``; ``estimator_shared`` and
+    ``estimator_stagger_s``: a noise realisation shared by the fleet as PX4 SIH's instances share
+    one, see :class:`~sitl_mock.physics.estimator.EstimatorBank`); ``pos_ned`` etc. stay the
     true state.
     """
 
     def __init__(self, n: int, params: QuadParams | None = None, spawn_ned=None, seed: int = 0,
-                 yaw0=None, estimator="ideal", first: int = 0):
+                 yaw0=None, estimator="ideal", first: int = 0, estimator_shared: float = 0.0,
+                 estimator_stagger_s: float = 3.3):
         if not isinstance(n, (int, np.integer)) or n < 0:
             raise ValueError(f"QuadBank.n: expected a non-negative integer, got {n!r}")
         self.n = int(n)
@@ -493,7 +496,8 @@ class QuadBank:
         self._P = np.empty((len(QuadParams._kernel_fields), self.n))
         self._zero_wind = np.zeros((self.n, 3))
         self.params.pack(self.n, self._P)  # validate now
-        self.estimator = EstimatorBank(self.n, estimator, seed=seed, first=first)
+        self.estimator = EstimatorBank(self.n, estimator, seed=seed, first=first, shared=estimator_shared,
+                                       stagger_s=estimator_stagger_s)
 
     @property
     def est_pos_ned(self) -> np.ndarray:
