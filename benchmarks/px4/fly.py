@@ -198,6 +198,9 @@ def fly(args) -> int:
                            "--wait", "60"]
                     if args.mock:
                         cmd += [f"--mock-arg={a}" for a in ("--estimator", args.tuning, "--seed", str(args.seed_base + k + 1))]
+                        if args.mock_shared:
+                            cmd += [f"--mock-arg={a}" for a in ("--estimator-shared", str(args.mock_shared),
+                                                                 "--estimator-stagger", str(args.mock_stagger))]
                         if args.mock_spawn == "home":
                             cmd += ["--mock-arg=--spawn", f"--mock-arg={home_spawn(m)}"]
                         cmd.append("--no-figures")
@@ -328,6 +331,12 @@ def main(argv=None) -> int:
     ap.add_argument("--mock-spawn", choices=("mission", "home"), default="mission",
                     help="with --mock: spawn at the mission's positions (fleetctl run's default) or all at "
                          "home, as PX4 SITL boots every instance, so the form-up flies as on PX4")
+    ap.add_argument("--mock-shared", type=float, default=0.0, metavar="KAPPA",
+                    help="with --mock: the fraction of the estimate errors' noise the fleet shares, as "
+                         "PX4 SIH instances do (0.7 measured for this script's boots; default 0)")
+    ap.add_argument("--mock-stagger", type=float, default=3.3, metavar="S",
+                    help="with --mock-shared: vehicle i's delay on the shared noise (s; 3.3 measured "
+                         "for --stagger 3)")
     ap.add_argument("--seed-base", type=int, default=100,
                     help="with --mock: run k (1-based) flies mock seed SEED_BASE + k (two batches side by side: "
                          "--seed-base 100 and 103 fly seeds 101-106)")
