@@ -21,16 +21,20 @@ NAN = float("nan")
 
 
 class Streamer:
-    """Sends one setpoint function at ~20 Hz wall from a thread until stopped."""
+    """Sends one setpoint function at ~20 Hz wall from a thread until stopped; ``clock`` (e.g.
+    the fleet's sim time) is read after each send into ``last_sent``."""
 
-    def __init__(self, gs: GroundStation, send):
-        self.gs, self.send = gs, send
+    def __init__(self, gs: GroundStation, send, clock=None):
+        self.gs, self.send, self.clock = gs, send, clock
+        self.last_sent = None
         self._stop = threading.Event()
         self.th = threading.Thread(target=self._run, daemon=True)
 
     def _run(self):
         while not self._stop.is_set():
             self.send(self.gs)
+            if self.clock is not None:
+                self.last_sent = self.clock()
             time.sleep(0.05)
 
     def __enter__(self):
@@ -74,14 +78,16 @@ def test_offboard_switch_needs_stream_and_loss_triggers_hold(fleet):
         ack = gs.set_mode(6)
         assert ack.result == 1  # TEMPORARILY_REJECTED: no setpoint stream
         assert fleet.truth(0)["mode"] == "HOLD"
-        with Streamer(gs, lambda g: g.velocity_ned(1.0, 0.0, 0.0, 0.0)):
+        with Streamer(gs, lambda g: g.velocity_ned(1.0, 0.0, 0.0, 0.0), clock=lambda: fleet.sim_time) as st:
             time.sleep(0.3)
             assert gs.set_mode(6).result == 0
             wait_for(lambda: fleet.truth(0)["velocity_ned"][0] > 0.8, 15, "flying north at ~1 m/s")
             assert fleet.truth(0)["mode"] == "OFFBOARD"
             hb = gs.recv("HEARTBEAT", cond=lambda m: (m.custom_mode >> 16) & 0xFF == 6)
             assert hb is not None and hb.base_mode & 128  # armed, main mode OFFBOARD
-        t_stop = fleet.sim_time
+        # timed from the last setpoint sent, not from the stream's stop: on a loaded machine the
+        # streamer thread can miss its period before the stop (CI of 331f8fa: 0.83 s from the stop)
+        t_stop = st.last_sent
         wait_for(lambda: fleet.truth(0)["mode"] != "OFFBOARD", 10, "offboard loss")
         t_lost = fleet.sim_time
         assert 0.9 <= t_lost - t_stop <= 1.6  # COM_OF_LOSS_T = 1 s (sim), +- one stream period
