@@ -8,7 +8,9 @@
 
 Boots ``--vehicles`` PX4 SIH instances one at a time (``<px4-sitl>/start 1 OUT/px4/iK K``,
 ``--stagger`` s apart: SIH seeds its noise with a constant, so instances booted at the same
-moment share their noise and their estimate errors; see docs/px4_reference.md), waits until
+moment share their noise and their estimate errors; booted apart they still carry one
+realisation, each delayed by its boot offset, ``benchmarks/px4/shared_noise.py``; see
+docs/px4_reference.md), waits until
 every console says "Ready for takeoff", then flies each mission ``--runs`` times on the same
 fleet (``fleetctl run MISSION --connect px4-sitl:N@14540+FIRST --out OUT/<mission>/rK --live
 plain``; the runs arm at different moments, so each sees another noise realisation), and stops
@@ -17,7 +19,9 @@ mock's ``--estimator`` set to ``--tuning``, mock seed ``--seed-base`` (100) + ru
 do and repeat per seed); its rows say ``tuning: mock-<tuning>``. ``--mock-spawn home`` spawns the
 mock's vehicles all at one spot, as PX4 SITL boots them, so the take-off and form-up fly as on
 PX4 (by default the mock spawns at the mission's positions and there is no form-up to fly); its
-runs are labelled ``home-spawn`` unless ``--label`` says otherwise. ``--set PATH=VALUE`` (repeatable; VALUE is YAML) flies a variant of each mission
+runs are labelled ``home-spawn`` unless ``--label`` says otherwise. ``--mock-shared KAPPA``
+gives the mock's fleet that delayed shared realisation (``sitl_mock --estimator-shared``, delay
+``--mock-stagger``, 3.3 s as measured for ``--stagger 3``). ``--set PATH=VALUE`` (repeatable; VALUE is YAML) flies a variant of each mission
 (written to ``OUT/missions/``), e.g. the outer loop with one of its choices switched off.
 Every run's summary.json stays in its directory; ``OUT/runs.jsonl`` gets one line
 per run (the figures of :func:`figures`). ``--table`` prints the per-mission distributions; ``--json FILE``
