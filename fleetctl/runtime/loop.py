@@ -236,7 +236,9 @@ class OuterLoop:
             k = ctx.keys[i]
             self.lost.append(ctx.name(k))
             if left_offboard:
-                what = out_of_offboard_text(ctx.tel(i), ctx.why(k, since=now - REASON_WINDOW_S))
+                # after a stall of fleetctl, PX4's words came during it: look back over it too
+                back = REASON_WINDOW_S + (self.stall_s or 0.0)
+                what = out_of_offboard_text(ctx.tel(i), ctx.why(k, since=now - back))
                 log.event("vehicle left offboard", vehicle=self.sysids[i], detail=f"{ctx.name(k)} {what}")
             else:
                 what = "lost"
