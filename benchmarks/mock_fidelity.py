@@ -136,7 +136,7 @@ def _from_start(r, *keys):
 
 
 def hover_loop(runs) -> dict:
-    """Per axis N, E: median over runs of RMS true velocity, RMS estimated velocity (m/s),
+    """Per axis N, E, D: median over runs of RMS true velocity, RMS estimated velocity (m/s),
     corr(true velocity, estimate error), over the manoeuvre (t >= 0), and the SD of the position
     error's fast part (m): the error minus its 2 s running mean, what jitters a neighbour's
     relative position in a control loop (its slow part moves the pair together)."""
@@ -146,10 +146,10 @@ def hover_loop(runs) -> dict:
         pe = p - tp
         rows.append([[float(np.sqrt(np.mean(tv[:, k] ** 2))), float(np.sqrt(np.mean(ev[:, k] ** 2))),
                       float(np.corrcoef(tv[:, k], ev[:, k] - tv[:, k])[0, 1]), _fast_part_sd(t, pe[:, k])]
-                     for k in range(2)])
+                     for k in range(3)])
     med = np.median(np.array(rows), axis=0)
     return {ax: {"true_rms_m_s": float(med[k, 0]), "est_rms_m_s": float(med[k, 1]),
-                 "corr_true_err": float(med[k, 2]), "pos_fast_m": float(med[k, 3])} for k, ax in enumerate("NE")}
+                 "corr_true_err": float(med[k, 2]), "pos_fast_m": float(med[k, 3])} for k, ax in enumerate("NED")}
 
 
 def consistency(runs, lags=(1.0, 5.0)) -> dict:
@@ -255,7 +255,7 @@ def markdown(res: dict) -> str:
     L += ["", "| tuning | axis | true velocity RMS PX4 / mock (m/s) | estimated velocity RMS PX4 / mock (m/s) | "
           "corr(truth, error) PX4 / mock | pos fast PX4 / mock (m) |", "|---|---|---|---|---|---|"]
     for tun, d in res["hover_loop"].items():
-        for ax in "NE":
+        for ax in "NED":
             a, b = d["px4"][ax], d["mock"][ax]
             L.append(f"| {tun} | {ax} | {a['true_rms_m_s']:.3f} / {b['true_rms_m_s']:.3f} | "
                      f"{a['est_rms_m_s']:.3f} / {b['est_rms_m_s']:.3f} | "

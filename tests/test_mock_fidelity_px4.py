@@ -39,13 +39,19 @@ FITTED_MEAN = {"vel_step", "vel_step_ff"}
 #: floor, the standard error of the two means, is below 0.5 m). Not tuned climb: PX4's mean drifts
 #: 0.9 m west there (6 runs, SE 0.12 m) after the 2 m/s vertical steps, with a mean roll error
 #: of +0.45-0.6 deg, a response of PX4's EKF attitude to vertical manoeuvres that the mock's
-#: zero-mean attitude error does not have; the mock's mean misses it by 0.57 m at K = 48 (and by
-#: 0.62 m before the tilt part: its 0.47 m at K = 12, seed 1000, was a lucky draw)
+#: zero-mean attitude error does not have; the mock's mean missed it by 0.57 m at K = 48 (and by
+#: 0.62 m before the tilt part: its 0.47 m at K = 12, seed 1000, was a lucky draw); redrawn by the
+#: 25 Dec vertical change, 0.52 m at K = 12 and 0.47 at K = 48: another draw, not a fix
 MEAN_TARGET = [("tuned", "hover_pos"), ("tuned", "mixed"), ("px4-default", "hover_pos")]
 #: the tunings whose position error's fast part is held to PX4's (see the test)
 POS_FAST_TARGET = ("tuned",)
-#: the axis per tuning whose position error's consistency with the velocity was fitted
-CONSISTENCY_FITTED = {"px4-default": "D"}
+#: the axis per tuning whose position error's consistency with the velocity was fitted (both
+#: vertical: an integral of the velocity error instead of a copy)
+CONSISTENCY_FITTED = {"px4-default": "D", "tuned": "D"}
+#: the axis per tuning whose position-hold wander is held to PX4's: the default vertical's (0.21 m
+#: as a copy, PX4 0.13). The tuned vertical's is below PX4's 0.15 m either way (0.12 as a copy,
+#: 0.10 as the integral): PX4's own position loop's, not the error's, so not asserted
+HOLD_FITTED = {"px4-default": "D"}
 
 
 @pytest.mark.timeout(900)
@@ -105,11 +111,17 @@ def test_mock_matches_px4_sih_as_distributions():
             if tun in POS_FAST_TARGET and not 0.7 <= b["pos_fast_m"] / a["pos_fast_m"] <= 1.3:
                 bad.append(f"{tun} hover {ax} position error fast part mock {b['pos_fast_m']:.3f} "
                            f"px4 {a['pos_fast_m']:.3f}")
+        # vertically within 50 % (tuned): as a copy of the velocity error it was twice PX4's
+        # (0.040 vs 0.020 m), what made fleetctl's altitude loop chase the estimate in flight
+        a, b = d["px4"]["D"], d["mock"]["D"]
+        if tun in POS_FAST_TARGET and not 0.5 <= b["pos_fast_m"] / a["pos_fast_m"] <= 1.5:
+            bad.append(f"{tun} hover D position error fast part mock {b['pos_fast_m']:.3f} "
+                       f"px4 {a['pos_fast_m']:.3f}")
     # the reported position's consistency with the reported velocity (p_hat - int v_hat over 1 s)
-    # within 50 % on every axis, and within 30 % where it was fitted (the default tuning's
-    # vertical, whose position error is an integral of the velocity error: as a copy it was
-    # 0.23 m against PX4's 0.13); so is the default vertical's position-hold wander (0.21 m as a
-    # copy, PX4 0.13 m), what a position loop and the form-up's arrival test act on
+    # within 50 % on every axis, and within 30 % where it was fitted (the vertical, whose position
+    # error is an integral of the velocity error: as a copy it was 0.23 m against PX4's 0.13 with
+    # the default tuning, 0.14 against 0.105 tuned); so is the default vertical's position-hold
+    # wander (0.21 m as a copy, PX4 0.13 m), what a position loop and the form-up's arrival test act on
     for tun, d in res["consistency"].items():
         for ax in "NED":
             r = d["mock"]["1s"][ax] / d["px4"]["1s"][ax]
@@ -117,7 +129,7 @@ def test_mock_matches_px4_sih_as_distributions():
             if not 1 - lim <= r <= 1 + lim:
                 bad.append(f"{tun} p_hat - int v_hat over 1 s {ax} mock {d['mock']['1s'][ax]:.3f} "
                            f"px4 {d['px4']['1s'][ax]:.3f}")
-    for tun, ax in CONSISTENCY_FITTED.items():
+    for tun, ax in HOLD_FITTED.items():
         hw = res["hold_wander"][tun]
         if not 0.7 <= hw["mock"][ax] / hw["px4"][ax] <= 1.3:
             bad.append(f"{tun} position-hold wander {ax} mock {hw['mock'][ax]:.3f} px4 {hw['px4'][ax]:.3f}")

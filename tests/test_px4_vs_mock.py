@@ -36,9 +36,15 @@ from conftest import MISSIONS, REPO
 pytestmark = pytest.mark.xdist_group("px4")
 
 REF = json.loads((REPO / "tests" / "data" / "px4_outcomes.json").read_text())
+#: how each vehicle's reported altitude moved under fleetctl's altitude loop in those missions on
+#: tuned PX4 SIH (``python benchmarks/px4/cruise_vertical.py OUT ... --names ... --json``)
+VERTICAL = json.loads((REPO / "tests" / "data" / "px4_cruise_vertical.json").read_text())
 _spec = importlib.util.spec_from_file_location("px4_fly", REPO / "benchmarks" / "px4" / "fly.py")
 fly = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(fly)   # the figures are computed by the code that computed PX4's
+_spec = importlib.util.spec_from_file_location("px4_cruise_vertical", REPO / "benchmarks" / "px4" / "cruise_vertical.py")
+cruise_vertical = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(cruise_vertical)
 #: the mock's estimator seeds: its runs differ by seed as PX4's differ by arming time, so a figure
 #: is compared as the median of three runs (one seed alone put the former leader_flock_5's min
 #: separation at 5.41 m, above PX4's 5.00-5.27 m then; the seeds' median 5.18 m)
@@ -81,7 +87,7 @@ def _fly_mock(mission, args, out, seed):
 def test_the_mock_ends_a_flight_mission_as_tuned_px4_does(mission, args, tmp_path):
     ref = REF[mission]["tuned"]
     assert set(ref["outcomes"]) == {"clean"}, ref["outcomes"]   # what PX4 did (every run)
-    sums = []
+    sums, vert = [], []
     # the seeds fly at once, each its own fleetctl and bundled mock on free ports (real time, and
     # idle most of it: three after one another cost the suite ~4 min of a worker)
     with ThreadPoolExecutor(len(SEEDS)) as ex:
@@ -117,6 +123,7 @@ def test_the_mock_ends_a_flight_mission_as_tuned_px4_does(mission, args, tmp_pat
 
         assert _free([int(lk["link"].rsplit(":", 1)[1]) for lk in s["links"]])
         sums.append((s["min_physical_separation"], v_tail))
+        vert += cruise_vertical.run_figures(out / "flight.tlog")
     # the figures as distributions: the mock's median over its seeds within PX4's run-to-run range
     med_sep, med_v = (float(np.median([x[k] for x in sums])) for k in range(2))
     lo, hi = band(ref["min_sep"], FLOOR["min_sep"])
@@ -126,6 +133,16 @@ def test_the_mock_ends_a_flight_mission_as_tuned_px4_does(mission, args, tmp_pat
     assert lo <= med_sep <= hi, (sums, (lo, hi), ref["min_sep"])
     lo, hi = band(ref["v_spread_tail"], FLOOR["v_spread"])
     assert lo <= med_v <= hi, (sums, (lo, hi), ref["v_spread_tail"])
+    # the reported altitude under fleetctl's altitude loop (a P loop on it, vertical velocity
+    # setpoints), mean over the seeds' vehicles: how far the reported vertical velocity misses the
+    # setpoint and how far the altitude moves off its velocity's integral over 1 s, within 30 % of
+    # PX4's. With the tuned vertical position error a copy of the velocity error they were 1.7x
+    # and 1.4x PX4's (docs/mock_fidelity.md, "Why the vertical position error is an integral")
+    px4v = VERTICAL[mission]
+    got = {k: float(np.mean([x[k] for x in vert])) for k in ("track", "incons_1s", "alt_sd")}
+    assert len(vert) == len(SEEDS) * s["n_agents"], vert
+    for k in ("track", "incons_1s"):
+        assert 0.7 <= got[k] / px4v[k] <= 1.3, (k, got, px4v)
 
 
 def test_the_reference_is_what_fly_py_writes():
