@@ -47,12 +47,13 @@ ground truth (``tests/data/px4_sih``, figures in ``docs/px4_reference.md``):
   the velocity error at once (p_hat - int v_hat over 1 s 0.23 m against PX4's 0.13, in-hover
   corr(e_p, e_v) 0.97 against 0.70, a position hold's estimate 0.21 m RMS off its setpoint
   against 0.13) and the integral gives PX4's (0.126, 0.71, 0.13 m); and the tuned vertical (tau_i
-  1 s, ``pos_sigma`` D 0.145 so that the measured σ stays PX4's), where the copy made the
-  position error's fast part twice PX4's (0.040 vs 0.020 m) and p_hat - int v_hat over 1 s
-  0.14 m against 0.105: in flight, holding altitude with fleetctl's P loop at 1 m/s cruise
-  (``flock_3``, 4 PX4 runs, 6 mock seeds), the copy made the estimated vertical velocity miss
-  its setpoint by 0.086 m/s RMS (PX4 0.051) and the vertical inconsistency 0.138 m (PX4 0.108);
-  the integral gives 0.056 and 0.110 (its in-hover corr(e_p, e_v) 0.59-0.63 against PX4's 0.70);
+  1 s), where the copy made the position error's fast part twice PX4's (0.040 vs 0.020 m) and
+  p_hat - int v_hat over 1 s 0.14 m against 0.105: in flight, holding altitude with fleetctl's
+  P loop (the shipped missions, tuned PX4 SIH's tlogs, ``benchmarks/px4/cruise_vertical.py``),
+  the copy made the estimated vertical velocity miss its setpoint by 0.086-0.088 m/s RMS (PX4
+  0.051-0.054) and the vertical inconsistency 0.133-0.144 m (PX4 0.096-0.113); the integral
+  brings both near PX4's (docs/mock_fidelity.md; in hover corr(e_p, e_v) 0.59-0.63 against
+  PX4's 0.70, and the 60 s hovers' σ 0.118 against 0.134 m: its slow part outlasts them);
 - **origin offset**: each vehicle's EKF origin (GPS_GLOBAL_ORIGIN) is off its true start point
   by a constant N(0, ``origin_sigma``) per axis, drawn at boot;
 - **attitude error**: GM roll / pitch / yaw errors (body axes) of ``att_sigma_rad`` and
@@ -213,11 +214,11 @@ HOVER_ERR_SIGMA = 0.0045
 PROFILES = {
     # EKF2_ACC_NOISE 1.0, EKF2_GYR_NOISE 0.09: 12 x 60 s hovers, median sigma, pooled tau
     "tuned": EstimatorProfile(
-        "tuned", pos_sigma=(0.044, 0.065, 0.145), pos_tau_s=(3.9, 1.5, 5.9),
+        "tuned", pos_sigma=(0.044, 0.065, 0.131), pos_tau_s=(3.9, 1.5, 5.9),
         vel_sigma=(0.054, 0.135, 0.110), vel_tau_s=(3.0, 3.0, 3.5), rho=0.68,
         tilt_fuse_tau_s=(1.0, 1.0, 0.0), tilt_bias_tau_s=(10.0, 10.0, np.inf),
         pos_indep_tau_s=(np.nan, 2.0, np.nan),   # E fitted (above); N, D from the pos_tau_s rule
-        pos_int_tau_s=(np.nan, np.nan, 1.0),     # D: an integral of e_vel (above); sigma D set for it
+        pos_int_tau_s=(np.nan, np.nan, 1.0),     # D: an integral of e_vel, not a copy (above)
         vel_leak_tau_s=(15.0, 15.0, 5.3), hover_err_mean=HOVER_ERR_MEAN, hover_err_sigma=HOVER_ERR_SIGMA,
         origin_sigma=_ORIGIN_SIGMA, att_sigma_rad=(_D(0.62), _D(0.28), _D(0.75)), att_tau_s=(1.5, 1.3, 18.8)),
     # PX4 out of the box (EKF2_ACC_NOISE 0.35, EKF2_GYR_NOISE 0.015)
