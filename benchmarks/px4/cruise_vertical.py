@@ -10,7 +10,7 @@ In a 2-D mission fleetctl holds each vehicle's altitude with a P loop on the rep
 other than by the reported vertical velocity (p̂ − ∫v̂ over 1 s, the estimate's inconsistency)
 is what that loop chases, and what a neighbour's 3-D separation sees. Per run directory (its
 ``flight.tlog``), over the outer loop's velocity-setpoint phase minus its first ``--skip`` s, per
-vehicle: RMS of (LOCAL_POSITION_NED.vz − the vz setpoint fleetctl sent), RMS of vz, SD of the
+vehicle (the tlog read by fleetctl's own TlogReader): RMS of (LOCAL_POSITION_NED.vz − the vz setpoint fleetctl sent), RMS of vz, SD of the
 reported altitude about its mean, and RMS of p̂_z − ∫v̂_z over 1 s; printed as the mean over
 vehicles and runs per OUT directory (and per run with ``--runs``). Never imports sitl_mock.
 """
@@ -23,7 +23,8 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from pymavlink import mavutil
+
+from fleetctl.logs.tlog_reader import TlogReader
 
 IGNORE_POS_XY = 1 | 2          # MAV_POSITION_TARGET_TYPEMASK: x, y ignored (a velocity setpoint)
 GRID_S = 0.05
@@ -32,20 +33,18 @@ GRID_S = 0.05
 def run_figures(tlog: Path, skip_s: float = 5.0) -> list[dict]:
     """Per vehicle (sysid order) of one run: ``track`` RMS(vz − vz_sp) [m/s], ``vz`` RMS vz
     [m/s], ``alt_sd`` SD of −z [m], ``incons_1s`` RMS of Δz − ∫vz over 1 s [m]."""
-    m = mavutil.mavlink_connection(str(tlog))
-    lpos: dict[int, list] = {}
-    sp: dict[int, list] = {}
-    while True:
-        msg = m.recv_match(type=["LOCAL_POSITION_NED", "SET_POSITION_TARGET_LOCAL_NED"])
-        if msg is None:
-            break
-        if msg.get_type() == "LOCAL_POSITION_NED":
-            lpos.setdefault(msg.get_srcSystem(), []).append((msg._timestamp, msg.z, msg.vz))
-        elif msg.type_mask & IGNORE_POS_XY == IGNORE_POS_XY:
-            sp.setdefault(msg.target_system, []).append((msg._timestamp, msg.vz))
+    wanted = ("LOCAL_POSITION_NED", "SET_POSITION_TARGET_LOCAL_NED")
+    got: dict[str, list] = {k: [] for k in wanted}
+    for b in TlogReader(tlog, messages=wanted).batches():
+        for k in wanted:
+            got[k].append(b.messages[k])
+    lp, st = (np.concatenate(got[k]) for k in wanted)
+    st = st[(st["type_mask"] & IGNORE_POS_XY) == IGNORE_POS_XY]
+    lpos = {int(s): np.stack([lp["t"], lp["z"], lp["vz"]], 1)[lp["sysid"] == s] for s in np.unique(lp["sysid"])}
+    sp = {int(s): np.stack([st["t"], st["vz"]], 1)[st["target_system"] == s] for s in np.unique(st["target_system"])}
     out = []
     for s in sorted(set(lpos) & set(sp)):
-        L, S = np.array(lpos[s]), np.array(sp[s])
+        L, S = lpos[s].astype(float), sp[s].astype(float)
         t0, t1 = S[0, 0] + skip_s, S[-1, 0]
         if t1 - t0 < 5.0:
             continue
