@@ -37,7 +37,10 @@ def run_figures(tlog: Path, skip_s: float = 5.0) -> list[dict]:
     got: dict[str, list] = {k: [] for k in wanted}
     for b in TlogReader(tlog, messages=wanted).batches():
         for k in wanted:
-            got[k].append(b.messages[k])
+            if k in b.messages:   # a chunk holds only the messages it has
+                got[k].append(b.messages[k])
+    if not all(got.values()):
+        return []
     lp, st = (np.concatenate(got[k]) for k in wanted)
     st = st[(st["type_mask"] & IGNORE_POS_XY) == IGNORE_POS_XY]
     lpos = {int(s): np.stack([lp["t"], lp["z"], lp["vz"]], 1)[lp["sysid"] == s] for s in np.unique(lp["sysid"])}
