@@ -118,7 +118,7 @@ def test_quickstart_decentralized_matches_run(tmp_path):
     print(f"min separation: decentralised {s['min_pair_distance']:.3f} m (ideal radio {si['min_pair_distance']:.3f}), "
           f"run {r['min_pair_distance']:.3f} m, "
           f"sim (same radio) {sim['min_pair_distance']:.3f} m; edges lost {s['edges_lost']}/{r['edges_lost']}/"
-          f"{sim['edges_lost']}")
+          f"{sim['edges_lost']}; monitor hearing gaps {s['heard_gaps']}")
     assert dec.exit == "success", s["message"]
     assert ref.exit == "success", r["message"]
     assert all(a["exit"] == "success" and a["ended_by"] == "duration" for a in s["agents"]), s["agents"]

@@ -471,6 +471,63 @@ def test_monitor_figures_end_with_the_stop():
         mon.close()
 
 
+def test_monitor_hearing_gap_is_not_a_lost_link_but_leaving_the_radius_is():
+    """The quick start's proximity graph (7 agents, sensing radius 8 m). An agent not heard for
+    longer than the timeout, then heard again: a gap (in ``gaps``, not in ``lost``), and, as run's
+    graph over the vehicles left, no link counted lost or added, and the graph over the agents
+    heard stays connected (a CI run on a loaded machine once counted 19 lost links from such
+    gaps). The same agent then 30 m out: its links are lost by the proximity rule."""
+    from fleetctl.agent.monitor import GroundMonitor, _heard_edges
+    from fleetctl.graph.neighbours import is_connected
+
+    m = load_mission("missions/quickstart.yaml")
+    mon = GroundMonitor(m, "udp://127.0.0.1:9", REF, timeout_s=0.5)
+    mon.open()
+    try:
+        p = np.asarray(m.model.agents.initial.position, float)
+        z = np.zeros_like(p)
+        mon.start_at = time.time() - 1.0
+        _hear(mon, p, z)
+        mon.stamp[:] = time.time()
+        t = 1.0
+        for _ in range(5):
+            mon.tick(t)
+            t += 0.05
+        nb = mon.topo.neighbours
+        n0 = mon.stats.totals().edges_initial   # links (undirected: one per pair)
+        # an agent whose removal leaves the rest connected, with links to lose
+        k = next(k for k in range(7) if is_connected(_heard_edges(nb, np.arange(7) != k))
+                 and np.any((nb.src == k) | (nb.dst == k)))
+        deg = int(np.sum((nb.src == k) | (nb.dst == k))) // 2   # its links (an edge each way)
+        mon.stamp[k] = time.time() - 1.0    # silent for 1 s (> 0.5 s)
+        mon.poll()
+        assert not mon.alive[k] and mon.gone == [k + 1] and mon.lost == [k + 1]
+        for _ in range(5):
+            mon.tick(t)
+            t += 0.05
+        mon.hear(Heard(k + 1, k + 1, time.time(), np.array([*p[k], 5.0]), np.zeros(3)))   # its next broadcast
+        mon.stamp[:] = time.time()
+        mon.poll()
+        assert mon.alive.all() and mon.lost == [] and [g["vehicle"] for g in mon.gaps] == [k + 1]
+        assert 0.9 < mon.gaps[0]["t_gone"] <= mon.gaps[0]["t_back"] < 5.0
+        for _ in range(5):
+            mon.tick(t)
+            t += 0.05
+        tot = mon.stats.totals()
+        assert tot.edges_lost == 0 and tot.edges_added == 0 and tot.n_switches == 0, tot
+        assert tot.connected is True and tot.edges_initial == tot.edges_final == n0
+        far = p.copy()
+        far[k] += 30.0
+        _hear(mon, far, z)
+        for _ in range(5):
+            mon.tick(t)
+            t += 0.05
+        tot = mon.stats.totals()
+        assert tot.edges_lost == deg and tot.edges_added == 0 and tot.connected is False, (tot, deg)
+    finally:
+        mon.close()
+
+
 def _cleanup_raises(monkeypatch):
     """Nothing opens (the first step fails with a LinkError) and the first cleanup step raises."""
     from fleetctl.errors import LinkError

@@ -6,9 +6,13 @@ hold), drops an agent whose newest state is older than the neighbour timeout (an
 gone"), and at the loop rate from the start on feeds the fleet figures of ``run``'s summary:
 
 * the proximity graph over the agents still heard, with the hysteresis of Definition 3.2 (the
-  mission's controller's ``init_topology`` / ``update_topology`` on the held states; a gone
-  agent's edges are removed), so ``edges_lost`` / ``edges_added`` / ``connected_throughout``
-  mean what they mean in ``run``;
+  mission's controller's ``init_topology`` / ``update_topology`` on the held states), so
+  ``edges_lost`` / ``edges_added`` / ``connected_throughout`` mean what they mean in ``run``:
+  links the proximity rule removed or added between agents heard on both ticks. When the set
+  of agents heard changes (one gone, or heard again), a graph over the new set starts, as
+  ``run``'s does over the vehicles left after a lost one: a gap in what the ground hears is
+  not a link the fleet lost (a gone agent is an event, and in ``lost_vehicles`` if it was
+  never heard again; a gap that ended is in :attr:`GroundMonitor.gaps`);
 * the minimum pair distance (dim) and the physical 3-D separation of the agents still heard;
 * the law's energy on the held states.
 
@@ -45,9 +49,13 @@ from fleetctl.runtime.stats import FleetStats
 from fleetctl.state import FleetState
 
 
-def _mask_edges(nb: Neighbours, alive: np.ndarray) -> Neighbours:
+def _heard_edges(nb: Neighbours, alive: np.ndarray) -> Neighbours:
+    """The links among the agents heard, over those agents only (re-indexed 0..n_heard-1 in
+    agent order), as ``run``'s graph over the vehicles left: a gone agent is not an isolated
+    vertex that breaks connectivity."""
     k = alive[nb.src] & alive[nb.dst]
-    return Neighbours(nb.n_agents, nb.src[k], nb.dst[k], nb.weight[k])
+    index = np.cumsum(alive) - 1
+    return Neighbours(int(alive.sum()), index[nb.src[k]], index[nb.dst[k]], nb.weight[k])
 
 
 class GroundMonitor:
@@ -67,7 +75,10 @@ class GroundMonitor:
         self.stamp = np.full(self.N, -np.inf)
         self.alive = np.zeros(self.N, dtype=bool)
         self.ever = np.zeros(self.N, dtype=bool)
-        self.gone: list = []
+        self.gone: list = []   # agents (1-based) that went silent during the flight, once per gap
+        self.gaps: list = []   # gaps that ended: {"vehicle", "t_gone", "t_back"} (mission time [s])
+        self._gone_t: dict = {}   # agent (0-based) -> mission time it went silent, while silent
+        self._heard_set = None    # the agents heard at the last tick's graph
         self.events: list = []
         self.topo = None
         self.last_hb = -np.inf
@@ -127,8 +138,17 @@ class GroundMonitor:
         """The fleet goal held for its hold_s on the heard states (False without a goal)."""
         return self.goal is not None and self.goal.reached_t is not None
 
+    def _t(self):
+        return None if self.start_at is None else round(time.time() - self.start_at, 3)
+
+    @property
+    def lost(self) -> list:
+        """Agents (1-based) that went silent during the flight and were not heard again: the
+        summary's ``lost_vehicles``, as ``run``'s vehicles lost for good."""
+        return sorted(j + 1 for j in self._gone_t)
+
     def event(self, what: str, agent=None, detail=None) -> None:
-        t = None if self.start_at is None else round(time.time() - self.start_at, 3)
+        t = self._t()
         self.events.append({"t": t, "what": what, "vehicle": agent, "detail": detail})
         self.log(f"[monitor t={t}] {what}" + (f" agent {agent}" if agent else "") + (f": {detail}" if detail else ""))
 
@@ -136,20 +156,28 @@ class GroundMonitor:
         """Take what arrived; mark agents gone / back."""
         self.heartbeat()
         for h in self.swarm.poll():
-            j = h.agent - 1
-            if 0 <= j < self.N and h.stamp > self.stamp[j]:
-                self.stamp[j] = h.stamp
-                self.p3[j], self.v3[j] = h.p, h.v
-                if not self.alive[j] and self.ever[j]:
-                    self.event("agent heard again", j + 1)
-                self.alive[j] = True
-                self.ever[j] = True
+            self.hear(h)
         now = time.time()
         for j in np.nonzero(self.alive & (now - self.stamp > self.timeout_s))[0]:
             self.alive[j] = False
             if self.start_at is not None and 0 <= now - self.start_at < self.duration:
                 self.gone.append(int(j) + 1)
+                self._gone_t[int(j)] = self._t()
             self.event("agent gone", int(j) + 1, f"not heard for {self.timeout_s:g} s")
+
+    def hear(self, h) -> None:
+        """One broadcast state (:class:`~fleetctl.agent.swarm.Heard`) taken: held if newer than
+        what is held; an agent heard again after a gap ends the gap (:attr:`gaps`)."""
+        j = h.agent - 1
+        if 0 <= j < self.N and h.stamp > self.stamp[j]:
+            self.stamp[j] = h.stamp
+            self.p3[j], self.v3[j] = h.p, h.v
+            if not self.alive[j] and self.ever[j]:
+                self.event("agent heard again", j + 1)
+                if j in self._gone_t:
+                    self.gaps.append({"vehicle": j + 1, "t_gone": self._gone_t.pop(j), "t_back": self._t()})
+            self.alive[j] = True
+            self.ever[j] = True
 
     def tick(self, t: float) -> None:
         """The fleet figures at mission time ``t`` (call at the loop rate once started)."""
@@ -171,9 +199,15 @@ class GroundMonitor:
             else:
                 self.topo = self.ctrl.init_topology(st)
             self.stats.observe_graph(self.topo.neighbours)
+            self._heard_set = a.copy()
         else:
             self.topo = self.ctrl.update_topology(self.topo, st)
-            self.stats.observe_topology(_mask_edges(self.topo.neighbours, a))
+            nb = _heard_edges(self.topo.neighbours, a)
+            if np.array_equal(a, self._heard_set):
+                self.stats.observe_topology(nb)
+            else:   # another set of agents heard: a new graph over them (no link lost or added)
+                self.stats.observe_graph(nb)
+                self._heard_set = a.copy()
         idx = np.nonzero(a)[0]
         if idx.size >= 2:
             q = p[idx]
