@@ -121,9 +121,15 @@ def fleetctl_killed_case(fleet, tmp_path, fly_again: bool):
     run, _ = fly_until_loop(fleet, tmp_path)
     time.sleep(INTO_LOOP_S)
     run.proc.kill()
-    t_kill = time.monotonic()
+    t_kill, t_kill_wall = time.monotonic(), time.time()
     run.proc.wait(10)
     run.stop()
+    # OFFBOARD up to the kill, from fleetctl's own tlog (its flushes lose at most the last 0.5 s;
+    # PX4 sends HEARTBEAT at 1 Hz): nothing fleetctl did moved a vehicle out of it
+    hb = tlog_heartbeats(tmp_path / "out" / "flight.tlog")
+    for sysid in (1, 2, 3):
+        t_last, mode, armed = hb[sysid][-1]
+        assert mode == "OFFBOARD" and armed and t_kill_wall - t_last < 2.5, (sysid, hb[sysid][-3:], t_kill_wall)
     with Observer(fleet) as o:
         loss_t = [o.param(i, "COM_OF_LOSS_T") for i in range(3)]
         act = [o.param(i, "COM_OBL_RC_ACT") for i in range(3)]
@@ -134,10 +140,14 @@ def fleetctl_killed_case(fleet, tmp_path, fly_again: bool):
             [o.v[i].changes for i in range(3)]
         for i in range(3):
             v = o.v[i]
-            # still OFFBOARD right after the kill: what follows is PX4's own failsafe
-            assert v.first("mode", lambda m: m == "OFFBOARD", after=t_kill) is not None, v.changes
             t_fs = next((t for t, x in v.text if "Failsafe activated" in x and t > t_kill), None)
             assert t_fs is not None, v.text
+            # still OFFBOARD after the kill, if a heartbeat came before PX4's failsafe (at 1 Hz
+            # it may not: the ground station opens after the kill, the failsafe is 1 s later;
+            # a CI run once saw instance 2's first heartbeat 1.07 s after the kill, in POSCTL)
+            t_hb = v.first("mode", lambda m: True, after=t_kill)
+            if t_hb is not None and t_hb < t_fs:
+                assert v.first("mode", lambda m: m == "OFFBOARD", after=t_kill) == t_hb, v.changes
             assert loss_t[i] - 0.2 <= t_fs - t_kill <= loss_t[i] + 0.5, (t_fs - t_kill, loss_t[i])
             assert left(i) - t_kill <= loss_t[i] + 0.5 + HEARTBEAT_S
             assert v.first("mode", lambda m: m != "OFFBOARD", after=t_kill) == v.first("mode", lambda m: m == want,
