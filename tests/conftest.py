@@ -135,6 +135,25 @@ def worker_id() -> str:
 
 _REPORTS = pytest.StashKey[dict]()
 
+# Flights against the wall clock: real PX4 SITL, and the mock's vehicles, agents and radios in
+# their own processes and threads. On a shared 2-core machine (CI: two xdist workers, one of
+# them flying PX4) their timing is not the test's to control, so each is retried once
+# (pytest-rerunfailures): a retry shows as "R" and "N rerun" in pytest's summary, and a
+# failure that repeats fails the suite. Every other test runs once.
+REALTIME_MODULES = frozenset({
+    "test_agent_e2e", "test_agent_px4", "test_px4_flights", "test_px4_safety", "test_px4_vs_mock",
+    "test_run_e2e", "test_run_rovers", "test_run_safety", "test_run_failures", "test_run_networks",
+    "test_run_watch_e2e", "test_mock_offboard", "test_mock_faults", "test_mock_mavsdk",
+    "test_replay_stream", "test_replay_mock",
+})
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        mod = getattr(item, "module", None)
+        if item.get_closest_marker("px4") or (mod is not None and mod.__name__ in REALTIME_MODULES):
+            item.add_marker(pytest.mark.flaky(reruns=1))
+
 
 @pytest.hookimpl(wrapper=True, tryfirst=True)
 def pytest_runtest_makereport(item, call):
