@@ -80,6 +80,11 @@ def _quickstart_ideal_estimates(tmp_path):
 
     d = yaml.safe_load((ROOT / "missions/quickstart.yaml").read_text())
     d["flight"]["estimator"] = "ideal"
+    # and the vehicle watchdog's slack, as the swarm radio's below: in a CI run (25 Dec) the
+    # ideal-radio flight's agents 1, 4 and 7 found their own vehicles silent for the 1.5 s
+    # default at once (the mock process starved on 2 busy cores, one worker flying PX4) and
+    # landed, as they should; the watchdog is tested by the radio-cut test and test_run_safety
+    d["flight"]["lost_timeout_s"] = 4.0
     path = tmp_path / "quickstart.yaml"
     path.write_text(yaml.safe_dump(d))
     return load_mission(path)

@@ -258,7 +258,7 @@ def _run_decentralized(mission, opts: RunOptions, interrupt: Interrupt, *, netwo
 
         tlog = TlogWriter(out / "monitor.tlog").open()
         monitor = GroundMonitor(mission, f"udp://127.0.0.1:{base + N}", GeoPoint(*home), tlog=tlog,
-                                timeout_s=float(net["neighbour_timeout_s"]), log=view.log).open()
+                                timeout_s=float(mission.model.flight.lost_timeout_s), log=view.log).open()
         if opts.duration is not None:
             monitor.duration = float(opts.duration)
         for k in range(1, N + 1):

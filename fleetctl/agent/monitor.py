@@ -2,8 +2,9 @@
 
 It hears every agent's broadcast on the radio's monitor port (the ground station's radio:
 unlimited range, no loss in the mock), holds the newest state of each agent (zero-order
-hold), drops an agent whose newest state is older than the neighbour timeout (an event: "agent
-gone"), and at the loop rate from the start on feeds the fleet figures of ``run``'s summary:
+hold), drops an agent whose newest state is older than ``timeout_s`` (the launcher gives the
+mission's ``flight.lost_timeout_s``, the age at which ``run`` drops a lost vehicle: the ground
+station's rule, not the agents' shorter neighbour timeout; an event: "agent gone"), and at the loop rate from the start on feeds the fleet figures of ``run``'s summary:
 
 * the proximity graph over the agents still heard, with the hysteresis of Definition 3.2 (the
   mission's controller's ``init_topology`` / ``update_topology`` on the held states), so
