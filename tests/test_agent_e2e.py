@@ -91,6 +91,10 @@ def _quickstart_ideal_estimates(tmp_path):
 
 
 @pytest.mark.slow
+# on the PX4 worker, between PX4 tests, never beside one: 7 agent processes and the mock need
+# ~0.85 of a core (measured, idle machine); beside a 7-instance PX4 flight on the other worker
+# the agents' loops fell to 13.7 Hz and flew another flight (two CI runs on 25 Dec, retried)
+@pytest.mark.xdist_group("px4")
 def test_quickstart_decentralized_matches_run(tmp_path):
     from fleetctl.runtime.flight import run_mission
     from fleetctl.sim import simulate
