@@ -341,6 +341,14 @@ class AgentLoop:
             last_t = t
             raw = ctx.states.read(now)
             if now - float(raw.rx_t[0]) > self.lost_timeout:
+                # look again before judging: this process stopped between the drain above and
+                # here (a loaded machine) reads as a silent vehicle, and its socket holds what
+                # arrived meanwhile (a CI run: agent 5, SIGSTOPped 2.5 s, "own vehicle silent
+                # for 2.5 s" though its vehicle never was)
+                link.drain()
+                now = clock.now()
+                raw = ctx.states.read(now)
+            if now - float(raw.rx_t[0]) > self.lost_timeout:
                 self.exit, self.message = "aborted", f"own vehicle silent for {now - float(raw.rx_t[0]):.1f} s"
                 log.event("vehicle lost", vehicle=ctx.sysids[0], detail=self.message)
                 return
