@@ -1,15 +1,19 @@
 """Vector width of fleetctl's numba kernels.
 
 LLVM vectorises numba loops for at most 256-bit registers on every Intel AVX-512 CPU (its
-"prefer-256-bit" tuning, a guard against the frequency drop of early AVX-512 parts). The campaign's
-compiled loop (:mod:`fleetctl.sim.compiled`) is bound by the per-pair arithmetic, which runs
-about 10-15 % faster with 512-bit registers on the machine in the README. :func:`configure` asks
-numba for them (``NUMBA_CPU_FEATURES`` = the host's features + ``-prefer-256-bit``) when
+"prefer-256-bit" tuning, a guard against the frequency drop of early AVX-512 parts); on AMD's
+AVX-512 CPUs (Zen 4, Zen 5) it uses 512-bit registers by default. The campaign's compiled loop
+(:mod:`fleetctl.sim.compiled`) is bound by the per-pair arithmetic, which runs about 10-15 %
+faster with 512-bit registers on the machine in the README. :func:`configure` sets the width
+explicitly, so it is the same on either vendor, when
 
 - the host has AVX-512F,
-- numba has not been imported yet in this process (its settings are read once, at import),
-- the user has not set ``NUMBA_CPU_FEATURES`` themselves, and
-- ``FLEETCTL_VECTOR_WIDTH`` is not ``256`` (the opt-out).
+- numba has not been imported yet in this process (its settings are read once, at import), and
+- the user has not set ``NUMBA_CPU_FEATURES`` themselves:
+
+``NUMBA_CPU_FEATURES`` = the host's features + ``-prefer-256-bit`` (512-bit vectors), or
++ ``+prefer-256-bit`` when ``FLEETCTL_VECTOR_WIDTH=256`` (the opt-out: 256-bit vectors, also on
+AMD hosts, where leaving numba's default would keep 512).
 
 It changes speed only: the kernels never reassociate floating-point sums, so every lane computes
 exactly what the scalar code would and results are bit-identical at either width (asserted by
@@ -37,10 +41,9 @@ def _host_has_avx512() -> bool:
 
 
 def configure() -> bool:
-    """Ask numba for 512-bit vectors where that is safe (see the module docstring); returns
-    whether the setting was made."""
-    if os.environ.get("FLEETCTL_VECTOR_WIDTH", "").strip() == "256":
-        return False
+    """Set numba's vector width on AVX-512 hosts: 512 bit, or 256 with ``FLEETCTL_VECTOR_WIDTH=256``
+    (see the module docstring); returns whether a setting was made."""
+    narrow = os.environ.get("FLEETCTL_VECTOR_WIDTH", "").strip() == "256"
     if _ENV in os.environ or "numba" in sys.modules or not _host_has_avx512():
         return False
     try:
@@ -51,5 +54,5 @@ def configure() -> bool:
         return False
     if "+avx512f" not in features.split(","):
         return False
-    os.environ[_ENV] = features + ",-prefer-256-bit"
+    os.environ[_ENV] = features + (",+prefer-256-bit" if narrow else ",-prefer-256-bit")
     return True

@@ -141,6 +141,7 @@ def test_neighbour_candidates_are_exactly_the_close_pairs(dim):
 
 _BITS = r"""
 import json, re
+import fleetctl  # first, as the CLI does: fleetctl.simd sets numba's vector width before numba loads
 import numpy as np
 from numba import njit, types
 from fleetctl.mission import mission_from_dict
