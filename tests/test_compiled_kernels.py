@@ -122,13 +122,28 @@ def test_leader_term_matches_flocking_inputs_within_a_few_ulp():
     assert np.mean(out == a + b) > 0.3
 
 
-def test_log_cosh_kernel_is_the_reference_bit_for_bit():
+def test_log_cosh_kernel_is_the_reference_formula_bit_for_bit_and_numpys_within_2_ulp():
+    """ln cosh of the energy (4.25): the kernel is the reference's formula |x| + ln(1 + e^{−2|x|})
+    − ln 2 with no a·b + c, so it is bit-identical to that formula evaluated with the C library's
+    exp and log1p (Python's math), on every host. numpy's reference equals it bit for bit where
+    numpy calls the C library too; on AVX-512 hosts numpy has its own exp and log1p (measured on
+    an AMD EPYC, numpy 2.4: 98.7 % bit-equal, the rest 1-2 ulp of |x| + ln 2, the size of the
+    terms that cancel for small x)."""
+    import math
+
     rng = np.random.default_rng(3)
     x = np.concatenate([rng.uniform(-30, 30, M), rng.normal(0, 1, M), 10 ** rng.uniform(-300, 2.5, M),
                         -(10 ** rng.uniform(-300, 2.5, M)), [0.0, 1e308, -1e308]])
     out = np.empty_like(x)
     _log_cosh(x, out)
-    assert np.array_equal(out, log_cosh(x))
+    ln2 = math.log(2.0)
+    libm = np.array([abs(v) + math.log1p(math.exp(-2.0 * abs(v))) - ln2 for v in x.tolist()])
+    assert np.array_equal(out, libm)
+    with np.errstate(over="ignore"):  # exp(-2|x|) of |x| = 1e308 underflows through an overflow
+        ref = log_cosh(x)
+    err = np.abs(out - ref) / np.spacing(np.abs(x) + ln2)
+    assert err.max() <= 2
+    assert np.mean(out == ref) > 0.95
 
 
 # ---- Definition 3.2: the compiled hysteresis along random walks, as the loop runs it

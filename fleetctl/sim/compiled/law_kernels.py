@@ -15,10 +15,12 @@ They are fast, not bit-identical: the tanh is a branch-free rational within 3 ul
 1/ℓ_ξ and 1/σ_v instead of dividing, and the kernels' FMA contraction
 (:mod:`fleetctl.sim.compiled.jit`) rounds a·b + c once where numpy rounds twice, so even
 :func:`psi`, numpy's formula, differs from ``FlockingAPF.psi`` in the last bit for some
-arguments (:func:`log_cosh` has no a·b + c and matches bit for bit). tests/test_compiled_kernels.py
-compares each with its reference on random arguments: φ/s within 8 ulp, ψ within 6 (apf_nd) and
-3 (psi), tanh within 3, the leader term within 6 ulp of the sum of its two terms' magnitudes,
-ln cosh exact. The loop's summary agrees with ``fleetctl sim`` to round-off, not bit
+arguments (:func:`log_cosh` has no a·b + c: it is the reference's formula with the C library's
+exp and log1p, bit for bit, which numpy's reference matches where numpy calls the C library too;
+numpy's own AVX-512 exp and log1p differ from it by up to 2 ulp of |x| + ln 2).
+tests/test_compiled_kernels.py compares each with its reference on random arguments: φ/s within
+8 ulp, ψ within 6 (apf_nd) and 3 (psi), tanh within 3, the leader term within 6 ulp of the sum of
+its two terms' magnitudes, ln cosh within 2 ulp of |x| + ln 2 (and exact against the formula). The loop's summary agrees with ``fleetctl sim`` to round-off, not bit
 for bit. The collision indicator σ_i (4.19) is not
 computed: the loop reports the minimum pair distance, whose positivity σ_i > 0 indicates.
 
