@@ -589,6 +589,51 @@ def test_disarmed_vehicles_that_cannot_arm_in_their_mode_go_to_hold_first():
     assert preflight.hold_unarmable(ctx) == [] and len(link.commands) == n  # in Hold already: a real refusal
 
 
+class BootingLink(ModeLink):
+    """Vehicles in Hold whose prearm bit is clear until ``ready_at[sysid]`` (run clock): a PX4
+    that has just booted (EKF2 aligning), as `fleetctl run` meets it right after `px4-sitl/start`."""
+
+    def __init__(self, clock, p_ned, ready_at):
+        super().__init__(clock, p_ned, ["HOLD"] * len(p_ned), armable_in_hold=())
+        self.ready_at = ready_at
+        for k, v in self.vehicles.items():
+            v.armable = False
+            v.statustext.append((0.0, 4, "Preflight Fail: ekf2 not ready"))
+
+    def _step(self, h):
+        FakeLink._step(self, h)
+        t = self.clock.t
+        for k, v in self.vehicles.items():
+            if t - v.sys_status_t >= 1.0:
+                v.sys_status_t = t
+                v.armable = v.mode == "HOLD" and t >= self.ready_at[k.sysid]
+
+
+@pytest.mark.parametrize("ready_at, still, waited", [({1: 0.0, 2: 4.2, 3: 6.3}, [], (6.3, 7.4)),
+                                                     ({1: 0.0, 2: 4.2, 3: math.inf}, [3], (20.0, 20.1))])
+def test_preflight_waits_for_prearm_checks_of_a_px4_that_just_booted(ready_at, still, waited):
+    """A vehicle whose prearm bit is clear is waited for (PREARM_WAIT_S, 20 s on the run clock),
+    decided at the first SYS_STATUS that has it set; one that never gets ready is what wait_prearm
+    returns (locate refuses it), after the whole wait. The event names the vehicles and PX4's reason."""
+    m = flock()
+    clock = FakeClock()
+    link = BootingLink(clock, [(0, 0, 0), (0, 2, 0), (2, 0, 0)], ready_at)
+    link.vehicles[link.keys[0]].armable = True
+    log = EventLog(LiveView("off"))
+    log.attach(clock, None)
+    ctx = FlightContext(mission=m, opts=RunOptions(live="off"), link=link, clock=clock, rec=None, log=log,
+                        interrupt=Interrupt(), mock=None, is_rover=agent_kinds(m)).with_vehicles(link.keys)
+    left = preflight.wait_prearm(ctx)
+    assert [k.sysid for k in left] == still
+    assert waited[0] <= clock.t <= waited[1]
+    ev = [e for e in ctx.log.events if e["what"] == "waiting for prearm checks"]
+    assert len(ev) == 1 and ev[0]["detail"] == {"2": "Preflight Fail: ekf2 not ready", "3": "Preflight Fail: ekf2 not ready"}
+    assert not link.commands   # waiting only: nothing is commanded
+    n = len(ctx.log.events)
+    if not still:   # all armable now: no second wait, no event
+        assert preflight.wait_prearm(ctx) == [] and len(ctx.log.events) == n
+
+
 def test_ctrl_c_during_arming_does_not_take_off():
     from fleetctl.link.mavlink import CMD_TAKEOFF
     from fleetctl.runtime.context import Interrupted

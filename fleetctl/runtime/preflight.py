@@ -7,8 +7,9 @@ Steps, each returning what the next needs:
 2. :func:`locate`: request the streams the loop needs (SET_MESSAGE_INTERVAL; the rest down)
    and the origin messages, wait for positions and origins, compute each vehicle's
    ``origin_enu`` in the mission frame (:mod:`fleetctl.link.frames`), put disarmed vehicles
-   that cannot arm in their mode in Hold (:func:`hold_unarmable`), refuse vehicles that are
-   not armable or already armed; returns (origin_enu, reference point).
+   that cannot arm in their mode in Hold (:func:`hold_unarmable`), wait for vehicles whose
+   prearm checks still fail (a PX4 that has just booted, :func:`wait_prearm`), refuse vehicles
+   that are not armable or already armed; returns (origin_enu, reference point).
 3. :func:`prepare`: the state the law starts from (the mission's initial positions when the
    fleet forms up there, else where it is), the rover form-up check, the theorem checks of
    ``fleetctl check`` on that state; returns :class:`Preflight`.
@@ -142,6 +143,7 @@ def locate(ctx: FlightContext):
                         "declare flight.origins in the mission for vehicles without GPS")
     origin_enu, ref = local_origins(ctx, ctx.ref)
     hold_unarmable(ctx)
+    wait_prearm(ctx)
     problems = []
     for i, k in enumerate(keys):
         t = ctx.tel(i)
@@ -152,6 +154,31 @@ def locate(ctx: FlightContext):
     if problems:
         raise LinkError("preflight: " + "; ".join(problems))
     return origin_enu, ref
+
+
+#: how long preflight waits for prearm checks that still fail [s, run clock]: PX4 SITL reports
+#: "Ready for takeoff" 4-10 s after boot, its EKF origin first (px4-sitl README; on 25 Dec two
+#: `fleetctl run`s started as `px4-sitl/start 7` returned were refused at once before this wait)
+PREARM_WAIT_S = 20.0
+
+
+def wait_prearm(ctx: FlightContext, timeout_s: float = PREARM_WAIT_S) -> list:
+    """Wait up to ``timeout_s`` on the run clock for every disarmed vehicle whose prearm bit is
+    clear (``armable is False``: PX4 booting, EKF2 not yet aligned) to become armable; one event
+    names them and PX4's reason. Returns the keys still not armable (:func:`locate` refuses
+    them). Ctrl-C ends the wait (Interrupted)."""
+    def unready():
+        return [k for i, k in enumerate(ctx.keys) if ctx.tel(i).armable is False and not ctx.tel(i).armed]
+
+    first = unready()
+    if not first:
+        return []
+    ctx.log.event("waiting for prearm checks",
+                  detail={ctx.name(k): (ctx.why(k)[2:] or "prearm bit clear") for k in first})
+    wait(ctx, lambda: not unready(), timeout_s * max(ctx.clock.speed, 1))
+    if ctx.interrupt.count:
+        raise Interrupted()
+    return unready()
 
 
 def hold_unarmable(ctx: FlightContext, timeout_s: float = 3.0) -> list:
