@@ -153,6 +153,45 @@ def test_vehicle_disarming_during_take_off_stops_at_once(tmp_path):
             p.stop()
 
 
+class FailsafePeer(FlyingPeer):
+    """Accepts the take-off, then stays on the ground in a failsafe's Land, armed, with PX4's
+    STATUSTEXTs (PX4 SITL booting beside six others on 2 cores, 25 Dec: "Preflight Fail: No valid
+    data from Baro 0", "Failsafe activated", AUTO.LAND)."""
+
+    def handle(self, m):
+        if m.get_type() == "COMMAND_LONG" and m.command == 22 and self.armed:
+            self.commands.append((m.command, m.confirmation, m.param1, m.param2, m.param3))
+            self.send(self.mav.command_ack_encode(22, 0))
+            self.send(self.mav.statustext_encode(3, b"Preflight Fail: No valid data from Baro 0"))
+            self.send(self.mav.statustext_encode(2, b"Failsafe activated"))
+            self.custom_mode = (4 << 16) | (6 << 24)
+            return
+        super().handle(m)
+
+
+def test_a_failsafe_during_take_off_stops_it_at_once(tmp_path):
+    """A vehicle a failsafe takes to Land on its way up ends the take-off within seconds (not the
+    take-off timeout): one line naming it, the mode and PX4's reason; the fleet is landed."""
+    ports = free_udp_ports(2)
+    peers = [FlyingPeer(1, ports[0], pos=(0, 0, 0)), FailsafePeer(2, ports[1], pos=(0, 3, 0))]
+    for p in peers:
+        p.start()
+    try:
+        t0 = time.monotonic()
+        r = fly_two(tmp_path, ports)
+        took = time.monotonic() - t0
+        assert r.returncode == 1, r.stderr
+        line = one_error_line(r)
+        assert "take-off: vehicle(s) 2 switched to LAND before reaching altitude (a failsafe: " in line, line
+        assert "Failsafe activated" in line and "the fleet was landed" in line
+        assert took < 30, took
+        assert not peers[0].armed and peers[0].pos[2] == 0
+        assert not peers[1].armed   # NAV_LAND of the fleet's landing: on the ground, disarmed
+    finally:
+        for p in peers:
+            p.stop()
+
+
 def test_offboard_rejected_lands_the_fleet(tmp_path):
     ports = free_udp_ports(2)
     peers = [FlyingPeer(1, ports[0], pos=(0, 0, 0)), FlyingPeer(2, ports[1], pos=(0, 3, 0), reject_modes={(6, 0)})]

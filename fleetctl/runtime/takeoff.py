@@ -4,7 +4,8 @@ ARM every vehicle (refused anywhere: disarm all, one-line error); NAV_TAKEOFF ev
 multicopter to its altitude of :func:`~fleetctl.runtime.plans.takeoff_plan` (param 7, AMSL
 from its origin; rovers stay on the ground); wait until they are there; start the position
 hold stream (:class:`~fleetctl.runtime.formup.RampedHold`); switch every vehicle to OFFBOARD
-and confirm it from its HEARTBEAT. A refusal or timeout after the ARM lands the fleet first.
+and confirm it from its HEARTBEAT. A refusal or timeout after the ARM lands the fleet first, and so
+does a vehicle that disarms or that a failsafe takes to Land or Return on its way up.
 """
 
 from __future__ import annotations
@@ -26,6 +27,8 @@ ALTITUDE_TOL_M = 0.35   # airborne: within this of the take-off altitude [m]
 #: vehicle armed ("Using minimum takeoff altitude"); a vehicle whose EKF origin sits high gets a
 #: mission altitude that is less above its home, and PX4 takes it to this instead
 PX4_MIN_TAKEOFF_ALT_M = 2.5
+#: modes PX4's failsafes put a vehicle in; never part of a take-off
+FAILSAFE_MODES = ("LAND", "RTL")
 HOLD_BEFORE_OFFBOARD_S = 0.6  # setpoints stream this long (run clock) before the OFFBOARD switch
 
 
@@ -89,15 +92,20 @@ def takeoff(ctx: FlightContext, target_p: np.ndarray, alt: np.ndarray, formup: b
     expect[air] = np.maximum(layer[air], p3[air, 2] + PX4_MIN_TAKEOFF_ALT_M)
 
     disarmed: list = []
+    failsafe: list = []
     acked = time.monotonic()
 
     def up():
         last[0] = ctx.states.read().p3
         # a vehicle that disarms on its way up (auto-disarm, a failsafe) will never get there:
         # a heartbeat received after the take-off was accepted (so sent after the ARM) says so
-        disarmed[:] = [i for i in air if not link.vehicles[keys[i]].armed
-                       and (link.vehicles[keys[i]].heartbeat_wall or 0.0) > acked]
-        return bool(disarmed) or bool(np.all(_up(last[0][air, 2], layer[air], expect[air])))
+        heard = [i for i in air if (link.vehicles[keys[i]].heartbeat_wall or 0.0) > acked]
+        disarmed[:] = [i for i in heard if not link.vehicles[keys[i]].armed]
+        # nor will one that PX4 took out of the take-off into a failsafe's Land or Return (PX4
+        # SITL booting beside six others lost its baro and compass data 2 s after arming, 25 Dec:
+        # "Failsafe activated", AUTO.LAND on the ground, the others waiting out the timeout)
+        failsafe[:] = [i for i in heard if link.vehicles[keys[i]].armed and link.vehicles[keys[i]].mode in FAILSAFE_MODES]
+        return bool(disarmed) or bool(failsafe) or bool(np.all(_up(last[0][air, 2], layer[air], expect[air])))
 
     ok = wait(ctx, up, ctx.opts.takeoff_timeout_s)
     if ctx.interrupt.count:
@@ -107,6 +115,12 @@ def takeoff(ctx: FlightContext, target_p: np.ndarray, alt: np.ndarray, formup: b
         landing.land_all(ctx, "disarmed during take-off")
         raise LinkError(f"take-off: vehicle(s) {', '.join(ctx.name(keys[i]) for i in disarmed)} disarmed before "
                         f"reaching altitude{ctx.why(keys[disarmed[0]])}; the fleet was landed")
+    if failsafe:
+        modes = {link.vehicles[keys[i]].mode for i in failsafe}
+        landing.land_all(ctx, "failsafe during take-off")
+        raise LinkError(f"take-off: vehicle(s) {', '.join(ctx.name(keys[i]) for i in failsafe)} switched to "
+                        f"{'/'.join(sorted(modes))} before reaching altitude (a failsafe{ctx.why(keys[failsafe[0]])}); "
+                        "the fleet was landed")
     if not ok:
         low = [f"{ctx.name(keys[i])} ({p3[i, 2]:.2f} m of {layer[i]:.2f})" for i in air
                if not _up(p3[i, 2], layer[i], expect[i])]
