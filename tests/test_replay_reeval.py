@@ -154,3 +154,31 @@ def test_record_reevaluation_starts_from_the_initial_graph_run_used(tmp_path):
     res = reevaluate_record(path, mission)
     assert res["ticks_compared"] == 20
     assert res["max_diff_N"] < 1e-9
+
+
+def test_events_said_before_the_header_follow_it_and_are_kept_without_one(tmp_path):
+    """Preflight speaks before the record has its header ("waiting for prearm checks", a vehicle
+    put in Hold): the header stays the first line (a flown PX4 record once began with such an
+    event and replay refused it), the early events follow it in order; a run refused before any
+    header keeps its events."""
+    from fleetctl.logs.record import RecordWriter
+    from fleetctl.logs.record_reader import iter_record
+
+    w = RecordWriter(tmp_path / "record.jsonl").open()
+    w.event(0.0, "waiting for prearm checks", detail={"1": "prearm bit clear"})
+    w.event(0.0, "not armable in its mode: to Hold first", detail={"2": "OFFBOARD"})
+    w.header(mission={"name": "x"}, mission_path="x.yaml", vehicles=[{"index": 0, "sysid": 1}],
+             setpoint_mode="velocity", rate_hz=20.0)
+    w.event(0.5, "armed")
+    w.end(1.0, "success")
+    w.close()
+    kinds = [(o["kind"], o.get("what")) for o in iter_record(tmp_path / "record.jsonl")]
+    assert kinds == [("header", None), ("event", "waiting for prearm checks"),
+                     ("event", "not armable in its mode: to Hold first"), ("event", "armed"), ("end", None)]
+
+    w = RecordWriter(tmp_path / "refused.jsonl").open()
+    w.event(0.0, "waiting for prearm checks")
+    w.end(20.0, "error")
+    w.close()
+    lines = [json.loads(x) for x in (tmp_path / "refused.jsonl").read_text().splitlines()]
+    assert [x["kind"] for x in lines] == ["event", "end"]

@@ -89,6 +89,8 @@ class RecordWriter:
         self.ticks = 0
         self.ended = False
         self._pending: list[dict] = []
+        self._header_written = False
+        self._early: list[dict] = []   # events before the header (preflight): written after it
 
     def open(self) -> "RecordWriter":
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -102,8 +104,19 @@ class RecordWriter:
     def _line(self, obj: dict, force_flush: bool = False) -> None:
         if self._f is None:
             return
+        if obj["kind"] == "header":
+            self._header_written = True
+        elif not self._header_written:
+            # the header is the first line (readers require it): what preflight says before it
+            # exists (waiting for prearm checks, a vehicle put in Hold) follows it
+            self._early.append(obj)
+            return
         self._drain_pending()
         self._write(obj)
+        if obj["kind"] == "header":
+            for e in self._early:
+                self._write(e)
+            self._early.clear()
         if force_flush or time.monotonic() - self._last_flush >= self.flush_s:
             self.flush()
 
@@ -162,6 +175,10 @@ class RecordWriter:
 
     def close(self) -> None:
         if self._f is not None:
+            # a run that ended before its header (refused in preflight) keeps what it said
+            for e in self._early:
+                self._write(e)
+            self._early.clear()
             self.flush()
             self._f.close()
             self._f = None
