@@ -813,6 +813,8 @@ class _LazySnapshot:
             self.landed_state = ls.astype(np.uint8)
         elif name in ("armed", "mode", "failsafe"):
             setattr(self, name, getattr(f.ap, name).copy())
+        elif name == "can_arm":
+            self.can_arm = f.ap.can_arm(f.t)
         elif name == "sp_pos":
             self.sp_pos = f.sp_world["pos"] - f.spawn
         elif name in ("sp_vel", "sp_acc"):

@@ -182,6 +182,39 @@ def test_arming_rules_and_return():
         assert np.hypot(p[0], p[1]) < 1.5
 
 
+PREARM = 0x10000000  # MAV_SYS_STATUS_PREARM_CHECK
+
+
+def test_prearm_bit_says_whether_the_vehicle_can_arm_in_its_mode():
+    """SYS_STATUS over real MAVLink: the prearm bit is in ``health`` only (never in ``present``,
+    as PX4 sends it) and set exactly when a plain ARM would be accepted in the current mode: in
+    Hold yes; in Land no (ARM DENIED); in Offboard only while a setpoint stream runs, so a
+    vehicle left disarmed in Offboard (PX4 after an offboard-loss landing) reports it clear."""
+    cfg = MockConfig(estimator="ideal", n_quads=1, speed=2.0).with_free_ports()
+
+    def bit():
+        gs.drain()
+        m = gs.recv("SYS_STATUS", timeout=5.0)
+        assert not m.onboard_control_sensors_present & PREARM
+        return bool(m.onboard_control_sensors_health & PREARM)
+
+    with MockFleet(cfg) as f, GroundStation(f.api_port(0)) as gs:
+        assert gs.wait_heartbeat() is not None
+        assert gs.command(511, 1, 100000).result == 0   # SYS_STATUS at 10 Hz
+        assert f.truth(0)["mode"] == "HOLD" and bit() is True
+        assert gs.set_mode(4, 6).result == 0             # Land, on the ground, disarmed
+        assert bit() is False
+        assert gs.command(400, 1).result == 2            # DENIED, as the bit said
+        assert gs.set_mode(4, 3).result == 0 and bit() is True
+        with Streamer(gs, lambda g: g.velocity_ned(0.0, 0.0, 0.0, 0.0)):
+            time.sleep(0.3)
+            assert gs.set_mode(6).result == 0 and bit() is True
+        time.sleep(0.6 / cfg.speed + 0.2)                # the stream is older than 0.5 s
+        assert f.truth(0)["mode"] == "OFFBOARD" and not f.truth(0)["armed"]
+        assert bit() is False
+        assert gs.command(400, 1).result == 2
+
+
 def test_rover_follows_offboard_velocity_and_refuses_takeoff():
     cfg = MockConfig(estimator="ideal", n_quads=0, n_rovers=1, speed=2.0).with_free_ports()
     with MockFleet(cfg) as f, GroundStation(f.api_port(0)) as gs:

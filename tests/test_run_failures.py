@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import socket
 import subprocess
@@ -70,24 +71,53 @@ def _gcs_set_mode(fleet, i, main, sub):
     raise AssertionError("could not set the mode")
 
 
-def test_vehicle_refusing_to_arm(tmp_path):
-    """Vehicle 2 is in Land on the ground (PX4 denies arming there): nobody takes off."""
+def test_vehicle_left_in_land_is_put_in_hold_and_the_fleet_flies(tmp_path):
+    """Vehicle 2 sits disarmed in Land (PX4 denies arming there and clears its prearm bit, and so
+    does the mock): preflight puts it in Hold first, as on PX4 SIH (test_px4_safety), and the
+    fleet flies. The record still starts with its header (the Hold event came before it) and
+    replays."""
     fleet = start_fleet(FLOCK)
     try:
         fleet.wait_sim_time(1.0)
         _gcs_set_mode(fleet, 1, 4, 6)
         m = write_mission(tmp_path, FLOCK)
-        r = subprocess.run(run_cmd(m, fleet, tmp_path / "o", "--live", "off"), capture_output=True, text=True, timeout=120)
-        assert r.returncode == 1
-        line = one_error_line(r)
-        assert "arming refused by vehicle 2 (DENIED" in line and "all vehicles disarmed" in line
+        r = subprocess.run(run_cmd(m, fleet, tmp_path / "o", "--live", "off", "--no-figures"), capture_output=True,
+                           text=True, timeout=120)
+        assert r.returncode == 0, r.stderr[-2000:]
+        s = json.loads((tmp_path / "o" / "summary.json").read_text())
+        hold = [e for e in s["events"] if e["what"] == "not armable in its mode: to Hold first"]
+        assert len(hold) == 1 and hold[0]["detail"] == {"2": "LAND"}, s["events"][:6]
+        first = json.loads((tmp_path / "o" / "record.jsonl").read_text().splitlines()[0])
+        assert first["kind"] == "header"
+        rp = subprocess.run([sys.executable, "-m", "fleetctl", "replay", str(tmp_path / "o" / "record.jsonl"),
+                             "--out", str(tmp_path / "rp"), "--no-figures"], capture_output=True, text=True, timeout=120)
+        assert rp.returncode == 0, rp.stderr
         time.sleep(0.5)
         for i in range(3):
             t = fleet.truth(i)
             assert not t["armed"] and t["landed"]
-        assert (tmp_path / "o" / "summary.json").exists()
     finally:
         fleet.stop()
+
+
+def test_vehicle_refusing_to_arm(tmp_path):
+    """Vehicle 2 denies the ARM with its prearm bit never cleared (arming checks that fail only
+    when asked): nobody takes off, every vehicle is disarmed, one line names it."""
+    ports = free_udp_ports(2)
+    peers = [FlyingPeer(1, ports[0], pos=(0, 0, 0)), FlyingPeer(2, ports[1], pos=(0, 3, 0), refuse_arm=True)]
+    for p in peers:
+        p.start()
+    try:
+        r = fly_two(tmp_path, ports)
+        assert r.returncode == 1, r.stderr
+        line = one_error_line(r)
+        assert "arming refused by vehicle 2 (TEMPORARILY_REJECTED" in line and "all vehicles disarmed" in line
+        assert not peers[0].armed and not peers[1].armed
+        assert not [c for c in peers[0].commands if c[0] == 22]    # nobody took off
+        assert (tmp_path / "o" / "summary.json").exists()
+    finally:
+        for p in peers:
+            p.stop()
 
 
 class FlyingPeer(Peer):

@@ -148,6 +148,16 @@ class Autopilot:
         """True if an offboard setpoint stream is running (last setpoint <= 0.5 s old)."""
         return (t - self.off_last_t[i]) <= OFFBOARD_STREAM_MAX_AGE_S
 
+    def can_arm(self, t: float) -> np.ndarray:
+        """(n,) bool: whether a (non-forced) ARM would be accepted in the current mode at sim
+        time ``t`` [s]: not in Land or Return, and in Offboard only with a setpoint stream (the
+        rules of :meth:`arm`). It is the SYS_STATUS prearm bit, which PX4 sets when it can arm
+        in its current mode (src/modules/mavlink/streams/SYS_STATUS.hpp: ``can_arm_mode_flags``
+        of the nav state): PX4 disarmed in OFFBOARD after an offboard-loss landing clears it."""
+        stream = (t - self.off_last_t) <= OFFBOARD_STREAM_MAX_AGE_S
+        m = self.mode
+        return ~self.dead & (m != LAND) & (m != RTL) & ((m != OFFBOARD) | stream)
+
     # ------------------------------------------------------------------ commands
     def request_mode(self, i: int, mode: int, t: float, pos_ned: np.ndarray, yaw: np.ndarray) -> int:
         """Mode change (DO_SET_MODE / SET_MODE / NAV_*); returns a MAV_RESULT."""

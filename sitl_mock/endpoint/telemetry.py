@@ -51,7 +51,8 @@ class Snapshot:
     roll, pitch, yaw rad, ``lat``/``lon`` (n,) deg, ``alt`` (n,) m AMSL, ``rel_alt`` (n,) m above
     home, ``home_lat``/``home_lon``/``home_alt`` (n,), ``landed_state`` (n,) MAV_LANDED_STATE,
     ``battery`` (n,) 0..1, ``thrust`` (n,) 0..1, ``armed`` (n,) bool, ``mode`` (n,) px4 mode,
-    ``failsafe`` (n,) bool, ``mav_type`` (n,), ``sp_pos``/``sp_vel``/``sp_acc`` (n, 3) local NED
+    ``failsafe`` (n,) bool, ``can_arm`` (n,) bool (the prearm bit: ARM possible in the current
+    mode), ``mav_type`` (n,), ``sp_pos``/``sp_vel``/``sp_acc`` (n, 3) local NED
     setpoint (NaN unset), ``sp_yaw``/``sp_yaw_rate`` (n,), ``drops`` (n,) packets dropped.
     Position, velocity and attitude are the *estimate* (truth + the estimator's error; ``pos``
     about each vehicle's EKF origin); the truth is in ``true_lat``/``true_lon``/``true_alt``
@@ -79,6 +80,7 @@ class Snapshot:
     armed: np.ndarray
     mode: np.ndarray
     failsafe: np.ndarray
+    can_arm: np.ndarray
     mav_type: np.ndarray
     sp_pos: np.ndarray
     sp_vel: np.ndarray
@@ -286,9 +288,12 @@ def _extended_sys_state(S, r):
 
 def _sys_status(S, r):
     rec = layout("SYS_STATUS").empty(len(r))
-    rec["onboard_control_sensors_present"] = px4.SENSORS_ALL
-    rec["onboard_control_sensors_enabled"] = px4.SENSORS_ALL
-    rec["onboard_control_sensors_health"] = px4.SENSORS_ALL
+    # PX4 sets the prearm bit in `health` only, when it can arm in its current mode, never in
+    # `present` / `enabled` (src/modules/mavlink/streams/SYS_STATUS.hpp)
+    present = px4.SENSORS_ALL & ~px4.SENSOR_PREARM_CHECK
+    rec["onboard_control_sensors_present"] = present
+    rec["onboard_control_sensors_enabled"] = present
+    rec["onboard_control_sensors_health"] = np.where(S.can_arm[r], px4.SENSORS_ALL, present)
     rec["load"] = 250
     rec["voltage_battery"] = _volts(S.battery[r]) * 1000
     rec["current_battery"] = np.where(S.armed[r], (S.thrust[r] * 2000).astype(np.int64) + 50, 50)
