@@ -176,6 +176,14 @@ def test_events_said_before_the_header_follow_it_and_are_kept_without_one(tmp_pa
     assert kinds == [("header", None), ("event", "waiting for prearm checks"),
                      ("event", "not armable in its mode: to Hold first"), ("event", "armed"), ("end", None)]
 
+    # a record written before the writer held them back (a PX4 SITL flight of 25 Dec) reads the same
+    lines = (tmp_path / "record.jsonl").read_text().splitlines()
+    (tmp_path / "old.jsonl").write_text("\n".join([lines[1], lines[2], lines[0], *lines[3:]]) + "\n")
+    assert [(o["kind"], o.get("what")) for o in iter_record(tmp_path / "old.jsonl")] == kinds
+    (tmp_path / "junk.jsonl").write_text(lines[3] + "\n" + lines[4] + "\n" + lines[0] + "\n")   # an end first
+    with pytest.raises(ReplayError, match="line 2: first record is 'end', expected the header"):
+        list(iter_record(tmp_path / "junk.jsonl"))
+
     w = RecordWriter(tmp_path / "refused.jsonl").open()
     w.event(0.0, "waiting for prearm checks")
     w.end(20.0, "error")

@@ -54,13 +54,20 @@ def _arr(x, shape) -> np.ndarray | None:
     return a if a.shape == shape else None
 
 
+#: events a record may hold before its header (preflight's, in records written before the writer
+#: put them after it); more than this and the file is not a record
+MAX_EARLY_EVENTS = 100
+
+
 def iter_record(path, stats: RecordStats | None = None) -> Iterator[dict]:
     """Yield the header, then every valid tick/event/end object, skipping bad lines.
 
-    Raises ReplayError when the first valid line is not a header.
+    Events before the header (older records: preflight's) are yielded right after it. Raises
+    ReplayError when the first valid line that is not such an event is not a header.
     """
     stats = stats if stats is not None else RecordStats()
     header = None
+    early: list[dict] = []   # events before the header (records written before 25 Dec): after it
     with open(path, "rb") as f:
         for lineno, raw in enumerate(f, 1):
             stats.lines += 1
@@ -74,6 +81,9 @@ def iter_record(path, stats: RecordStats | None = None) -> Iterator[dict]:
                 continue
             kind = obj["kind"]
             if header is None:
+                if kind == "event" and len(early) < MAX_EARLY_EVENTS:
+                    early.append(obj)   # preflight spoke before the header existed
+                    continue
                 if kind != "header":
                     raise ReplayError(f"{path}: line {lineno}: first record is {kind!r}, expected the header")
                 vs = obj.get("vehicles")
@@ -81,6 +91,9 @@ def iter_record(path, stats: RecordStats | None = None) -> Iterator[dict]:
                     raise ReplayError(f"{path}: line {lineno}: header has no vehicles")
                 header = obj
                 yield obj
+                for e in early:
+                    stats.events += 1
+                    yield e
                 continue
             N = len(header["vehicles"])
             if kind == "tick":
