@@ -103,21 +103,14 @@ def test_vehicle_left_in_land_is_put_in_hold_and_the_fleet_flies(tmp_path):
 def test_vehicle_refusing_to_arm(tmp_path):
     """Vehicle 2 denies the ARM with its prearm bit never cleared (arming checks that fail only
     when asked): nobody takes off, every vehicle is disarmed, one line names it."""
-    ports = free_udp_ports(2)
-    peers = [FlyingPeer(1, ports[0], pos=(0, 0, 0)), FlyingPeer(2, ports[1], pos=(0, 3, 0), refuse_arm=True)]
-    for p in peers:
-        p.start()
-    try:
-        r = fly_two(tmp_path, ports)
-        assert r.returncode == 1, r.stderr
-        line = one_error_line(r)
-        assert "arming refused by vehicle 2 (TEMPORARILY_REJECTED" in line and "all vehicles disarmed" in line
-        assert not peers[0].armed and not peers[1].armed
-        assert not [c for c in peers[0].commands if c[0] == 22]    # nobody took off
-        assert (tmp_path / "o" / "summary.json").exists()
-    finally:
-        for p in peers:
-            p.stop()
+    r, _, peers = fly_two_peers(tmp_path, lambda ports: [FlyingPeer(1, ports[0], pos=(0, 0, 0)),
+                                                         FlyingPeer(2, ports[1], pos=(0, 3, 0), refuse_arm=True)])
+    assert r.returncode == 1, r.stderr
+    line = one_error_line(r)
+    assert "arming refused by vehicle 2 (TEMPORARILY_REJECTED" in line and "all vehicles disarmed" in line
+    assert not peers[0].armed and not peers[1].armed
+    assert not [c for c in peers[0].commands if c[0] == 22]    # nobody took off
+    assert (tmp_path / "o" / "summary.json").exists()
 
 
 class FlyingPeer(Peer):
@@ -146,6 +139,22 @@ def fly_two(tmp_path, ports):
                "--origin", ",".join(map(str, HOME)), "--live", "off", "--out", tmp_path / "o", "--wait", "10")
 
 
+def fly_two_peers(tmp_path, make_peers):
+    """Start the peers ``make_peers(ports)`` on two free ports, fly TWO against them, stop them:
+    (CompletedProcess, wall seconds, peers)."""
+    ports = free_udp_ports(2)
+    peers = make_peers(ports)
+    for p in peers:
+        p.start()
+    try:
+        t0 = time.monotonic()
+        r = fly_two(tmp_path, ports)
+        return r, time.monotonic() - t0, peers
+    finally:
+        for p in peers:
+            p.stop()
+
+
 class DisarmingPeer(FlyingPeer):
     """Accepts the take-off, then disarms on the ground with PX4's STATUSTEXT (as PX4 does when
     COM_DISARM_PRFLT runs out before the vehicle leaves the ground)."""
@@ -163,24 +172,15 @@ class DisarmingPeer(FlyingPeer):
 def test_vehicle_disarming_during_take_off_stops_at_once(tmp_path):
     """A vehicle that disarms on its way up ends the take-off within seconds (not the 120 s
     take-off timeout), one line naming it and PX4's reason; the fleet is landed."""
-    ports = free_udp_ports(2)
-    peers = [FlyingPeer(1, ports[0], pos=(0, 0, 0)), DisarmingPeer(2, ports[1], pos=(0, 3, 0))]
-    for p in peers:
-        p.start()
-    try:
-        t0 = time.monotonic()
-        r = fly_two(tmp_path, ports)
-        took = time.monotonic() - t0
-        assert r.returncode == 1, r.stderr
-        line = one_error_line(r)
-        assert "take-off: vehicle(s) 2 disarmed before reaching altitude" in line, line
-        assert "auto preflight disarming" in line and "the fleet was landed" in line
-        assert took < 60, took
-        assert not peers[0].armed and peers[0].pos[2] == 0
-        assert [c for c in peers[0].commands if c[0] == 22] and [c for c in peers[1].commands if c[0] == 22]
-    finally:
-        for p in peers:
-            p.stop()
+    r, took, peers = fly_two_peers(tmp_path, lambda ports: [FlyingPeer(1, ports[0], pos=(0, 0, 0)),
+                                                            DisarmingPeer(2, ports[1], pos=(0, 3, 0))])
+    assert r.returncode == 1, r.stderr
+    line = one_error_line(r)
+    assert "take-off: vehicle(s) 2 disarmed before reaching altitude" in line, line
+    assert "auto preflight disarming" in line and "the fleet was landed" in line
+    assert took < 60, took
+    assert not peers[0].armed and peers[0].pos[2] == 0
+    assert [c for c in peers[0].commands if c[0] == 22] and [c for c in peers[1].commands if c[0] == 22]
 
 
 class FailsafePeer(FlyingPeer):
@@ -202,42 +202,26 @@ class FailsafePeer(FlyingPeer):
 def test_a_failsafe_during_take_off_stops_it_at_once(tmp_path):
     """A vehicle a failsafe takes to Land on its way up ends the take-off within seconds (not the
     take-off timeout): one line naming it, the mode and PX4's reason; the fleet is landed."""
-    ports = free_udp_ports(2)
-    peers = [FlyingPeer(1, ports[0], pos=(0, 0, 0)), FailsafePeer(2, ports[1], pos=(0, 3, 0))]
-    for p in peers:
-        p.start()
-    try:
-        t0 = time.monotonic()
-        r = fly_two(tmp_path, ports)
-        took = time.monotonic() - t0
-        assert r.returncode == 1, r.stderr
-        line = one_error_line(r)
-        assert "take-off: vehicle(s) 2 switched to LAND before reaching altitude (a failsafe: " in line, line
-        assert "Failsafe activated" in line and "the fleet was landed" in line
-        assert took < 30, took
-        assert not peers[0].armed and peers[0].pos[2] == 0
-        assert not peers[1].armed   # NAV_LAND of the fleet's landing: on the ground, disarmed
-    finally:
-        for p in peers:
-            p.stop()
+    r, took, peers = fly_two_peers(tmp_path, lambda ports: [FlyingPeer(1, ports[0], pos=(0, 0, 0)),
+                                                            FailsafePeer(2, ports[1], pos=(0, 3, 0))])
+    assert r.returncode == 1, r.stderr
+    line = one_error_line(r)
+    assert "take-off: vehicle(s) 2 switched to LAND before reaching altitude (a failsafe: " in line, line
+    assert "Failsafe activated" in line and "the fleet was landed" in line
+    assert took < 30, took
+    assert not peers[0].armed and peers[0].pos[2] == 0
+    assert not peers[1].armed   # NAV_LAND of the fleet's landing: on the ground, disarmed
 
 
 def test_offboard_rejected_lands_the_fleet(tmp_path):
-    ports = free_udp_ports(2)
-    peers = [FlyingPeer(1, ports[0], pos=(0, 0, 0)), FlyingPeer(2, ports[1], pos=(0, 3, 0), reject_modes={(6, 0)})]
-    for p in peers:
-        p.start()
-    try:
-        r = fly_two(tmp_path, ports)
-        assert r.returncode == 1, r.stderr
-        line = one_error_line(r)
-        assert "switch to OFFBOARD rejected: vehicle 2 (mode OFFBOARD TEMPORARILY_REJECTED)" in line
-        assert "the fleet was landed" in line
-        assert not peers[0].armed and not peers[1].armed
-        assert peers[0].pos[2] == 0 and peers[1].pos[2] == 0
-        # they had taken off to the mission altitude first
-        takeoffs = [c for c in peers[0].commands if c[0] == 22]
-        assert takeoffs
-    finally:
-        for p in peers:
-            p.stop()
+    r, _, peers = fly_two_peers(tmp_path, lambda ports: [FlyingPeer(1, ports[0], pos=(0, 0, 0)),
+                                                         FlyingPeer(2, ports[1], pos=(0, 3, 0), reject_modes={(6, 0)})])
+    assert r.returncode == 1, r.stderr
+    line = one_error_line(r)
+    assert "switch to OFFBOARD rejected: vehicle 2 (mode OFFBOARD TEMPORARILY_REJECTED)" in line
+    assert "the fleet was landed" in line
+    assert not peers[0].armed and not peers[1].armed
+    assert peers[0].pos[2] == 0 and peers[1].pos[2] == 0
+    # they had taken off to the mission altitude first
+    takeoffs = [c for c in peers[0].commands if c[0] == 22]
+    assert takeoffs
